@@ -1,0 +1,12 @@
+//! The rendezvous ground station.
+//!
+//! - [`scenario`]: scenario files, parsed strictly and validated with errors that name the
+//!   file and the JSON path.
+//! - [`plan`]: the trajectory planner (TP): piecewise polynomials, the minimum-snap QP, time
+//!   allocation.
+//! - [`coord`]: coordination variables and functions: each vehicle's coordination manager
+//!   (CM) and the central coordination unit (CU).
+
+pub mod coord;
+pub mod plan;
+pub mod scenario;
