@@ -3,6 +3,12 @@
 //! - [`time`]: simulation time as integer nanoseconds, the one clock every message carries.
 //! - [`frames`]: ENU/NED world frames and FLU/FRD body frames; the only place conversions
 //!   between them happen.
+//! - [`proto`]: sans-IO MAVLink helpers: PX4 custom modes, setpoint type masks, datagram
+//!   decoding (MAVLink 1 and 2, raw COMMAND_LONG/INT), MAVLink 2 encoding, target filtering.
+//! - [`link`]: the async UDP endpoint: a bounded set of peers, each with its own sequence,
+//!   MAVLink 1 and 2 in, MAVLink 2 out.
 
 pub mod frames;
+pub mod link;
+pub mod proto;
 pub mod time;

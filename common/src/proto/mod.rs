@@ -1,0 +1,26 @@
+//! Sans-IO MAVLink helpers: pure functions on bytes and numbers, no sockets, no clocks.
+//!
+//! - [`mode`]: PX4 custom modes (`custom_mode = main << 16 | sub << 24`) and DO_SET_MODE.
+//! - [`mask`]: SET_POSITION_TARGET_LOCAL_NED type masks, classified into the supported
+//!   whole-group combinations, and frames LOCAL_NED / BODY_NED.
+//! - [`wire`]: a UDP datagram → CRC-checked MAVLink 1/2 frames, total on any input.
+//! - [`command`]: COMMAND_LONG / COMMAND_INT / COMMAND_ACK as raw payloads, for command
+//!   numbers the mavlink crate's enum lacks.
+//! - [`encode`]: MAVLink 2 framing with sequence counters and a signing hook.
+//! - [`build`]: HEARTBEAT (vehicle, GCS) and STATUSTEXT builders.
+//! - [`target`]: whether a message's target system/component means us.
+
+pub mod build;
+pub mod command;
+pub mod encode;
+pub mod mask;
+pub mod mode;
+pub mod target;
+pub mod wire;
+
+pub use command::{Command, CommandAck, CommandInt, CommandLong};
+pub use encode::{EncodeError, Encoder, FrameSigner, Outgoing, RawMessage, Sequence};
+pub use mask::{LocalSetpoint, SetpointFrame, SetpointUse, classify_mask};
+pub use mode::{Px4Mode, SetModeRequest, decode_do_set_mode};
+pub use target::Address;
+pub use wire::{Datagram, DecodeStats, Frame, decode_datagram};
