@@ -5,6 +5,7 @@
 //! names the file, the JSON path of the offending value (`vehicles[1].waypoints_m[3]`) and,
 //! where the JSON itself is at fault, the line and column.
 
+use crate::plan::MIN_SEGMENT_LENGTH_M;
 use serde::Deserialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -13,10 +14,6 @@ use std::path::{Path, PathBuf};
 pub const PAPER_SCENARIO_JSON: &str = include_str!("../../scenarios/paper-two-uav.json");
 /// The name under which the embedded paper scenario reports itself in errors.
 pub const PAPER_SCENARIO_SOURCE: &str = "scenarios/paper-two-uav.json (embedded)";
-
-/// Consecutive waypoints closer than this are duplicates: the segment between them has no
-/// direction and no meaningful time allocation. [m]
-pub const MIN_SEGMENT_LENGTH_M: f64 = 1e-6;
 
 /// A whole run: its vehicles and the settings they share.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -1,0 +1,389 @@
+//! The planned trajectory: piecewise polynomials in the flat outputs x, y, z, yaw.
+//!
+//! Each segment keeps its coefficients on normalised time τ = (t − t_start) / T ∈ [0, 1], in
+//! both the Bernstein basis (exact costs, as the solvers saw them) and the monomial basis
+//! (fast Horner evaluation). Uniform time scaling leaves them unchanged: only durations move.
+
+use super::poly::{BasisChange, cost_hessian, monomial_derivatives, quad_form};
+use nalgebra::Vector3;
+
+/// Gravity. [m/s²]
+pub const GRAVITY_MPS2: f64 = 9.81;
+
+/// Flat outputs and their derivatives at one instant (ENU world frame).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FlatState {
+    /// [m]
+    pub position_m: Vector3<f64>,
+    /// [m/s]
+    pub velocity_mps: Vector3<f64>,
+    /// [m/s²]
+    pub acceleration_mps2: Vector3<f64>,
+    /// [m/s³]
+    pub jerk_mps3: Vector3<f64>,
+    /// [m/s⁴]
+    pub snap_mps4: Vector3<f64>,
+    /// [rad]
+    pub yaw_rad: f64,
+    /// [rad/s]
+    pub yaw_rate_radps: f64,
+    /// [rad/s²]
+    pub yaw_accel_radps2: f64,
+}
+
+/// Integral costs in physical time: `∫ (p⁽⁴⁾)² dt` per axis [m²/s⁷] and `∫ ψ''² dt`
+/// [rad²/s³].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AxisCosts {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub yaw: f64,
+}
+
+impl AxisCosts {
+    /// x + y + z: the minimum-snap objective. [m²/s⁷]
+    pub fn total(&self) -> f64 {
+        self.x + self.y + self.z
+    }
+}
+
+/// Extremes over the whole trajectory (found densely, refined by golden section).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Peaks {
+    /// max ‖v‖ [m/s]
+    pub max_speed_mps: f64,
+    /// max ‖a‖ [m/s²]
+    pub max_accel_mps2: f64,
+    /// max |v_i| per axis [m/s]
+    pub max_axis_speed_mps: Vector3<f64>,
+    /// max |a_i| per axis [m/s²]
+    pub max_axis_accel_mps2: Vector3<f64>,
+    /// max specific thrust ‖a + g ẑ‖ [m/s²]
+    pub max_thrust_mps2: f64,
+    /// max angle between a + g ẑ and ẑ (the tilt a flat-output tracker needs) [rad]
+    pub max_tilt_rad: f64,
+}
+
+/// One polynomial piece.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    duration_s: f64,
+    start_s: f64,
+    bernstein: [Vec<f64>; 4],
+    monomial: [Vec<f64>; 4],
+}
+
+impl Segment {
+    /// [s]
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Start time within the trajectory. [s]
+    pub fn start_s(&self) -> f64 {
+        self.start_s
+    }
+
+    /// Bernstein coefficients on τ of axis 0..4 (x, y, z [m], yaw [rad]).
+    pub fn bernstein(&self, axis: usize) -> &[f64] {
+        &self.bernstein[axis]
+    }
+
+    /// Monomial coefficients on τ (`p(τ) = Σ a_k τ^k`) of axis 0..4.
+    pub fn coeffs(&self, axis: usize) -> &[f64] {
+        &self.monomial[axis]
+    }
+
+    /// State at normalised time τ (not clamped).
+    pub fn eval_tau(&self, tau: f64) -> FlatState {
+        let inv = 1.0 / self.duration_s;
+        let mut d = [[0.0; 5]; 3];
+        for (axis, da) in d.iter_mut().enumerate() {
+            *da = monomial_derivatives::<5>(&self.monomial[axis], tau);
+        }
+        let yaw = monomial_derivatives::<3>(&self.monomial[3], tau);
+        let col = |j: usize| Vector3::new(d[0][j], d[1][j], d[2][j]) * inv.powi(j as i32);
+        FlatState {
+            position_m: col(0),
+            velocity_mps: col(1),
+            acceleration_mps2: col(2),
+            jerk_mps3: col(3),
+            snap_mps4: col(4),
+            yaw_rad: yaw[0],
+            yaw_rate_radps: yaw[1] * inv,
+            yaw_accel_radps2: yaw[2] * inv * inv,
+        }
+    }
+
+    /// Velocity [m/s] and acceleration [m/s²] at τ (cheaper than [`Self::eval_tau`]).
+    pub(crate) fn kinematics(&self, tau: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let inv = 1.0 / self.duration_s;
+        let mut v = Vector3::zeros();
+        let mut a = Vector3::zeros();
+        for axis in 0..3 {
+            let d = monomial_derivatives::<3>(&self.monomial[axis], tau);
+            v[axis] = d[1] * inv;
+            a[axis] = d[2] * inv * inv;
+        }
+        (v, a)
+    }
+
+    /// Position at τ. [m]
+    pub(crate) fn position(&self, tau: f64) -> Vector3<f64> {
+        let mut p = Vector3::zeros();
+        for axis in 0..3 {
+            p[axis] = monomial_derivatives::<1>(&self.monomial[axis], tau)[0];
+        }
+        p
+    }
+}
+
+/// A planned trajectory through its waypoints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    order: usize,
+    segments: Vec<Segment>,
+    waypoints: Vec<Vector3<f64>>,
+    total_s: f64,
+}
+
+impl Trajectory {
+    /// Builds from per-segment Bernstein coefficients `[x, y, z, yaw]` (each of length
+    /// order + 1) and durations [s]. Inputs come from the solvers (already validated).
+    pub(crate) fn from_bernstein(
+        order: usize,
+        durations_s: &[f64],
+        coeffs: Vec<[Vec<f64>; 4]>,
+        waypoints: Vec<Vector3<f64>>,
+    ) -> Self {
+        let mut start = 0.0;
+        let change = BasisChange::new(order);
+        let segments = durations_s
+            .iter()
+            .zip(coeffs)
+            .map(|(&duration_s, bernstein)| {
+                let monomial = [
+                    change.apply(&bernstein[0]),
+                    change.apply(&bernstein[1]),
+                    change.apply(&bernstein[2]),
+                    change.apply(&bernstein[3]),
+                ];
+                let seg = Segment { duration_s, start_s: start, bernstein, monomial };
+                start += duration_s;
+                seg
+            })
+            .collect();
+        Self { order, segments, waypoints, total_s: start }
+    }
+
+    /// Polynomial order (degree).
+    pub fn order(&self) -> usize {
+        self.order
+    }
+
+    /// The pieces, in time order.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// The waypoints it passes through. [m]
+    pub fn waypoints_m(&self) -> &[Vector3<f64>] {
+        &self.waypoints
+    }
+
+    /// [s]
+    pub fn total_time_s(&self) -> f64 {
+        self.total_s
+    }
+
+    /// [s]
+    pub fn segment_times_s(&self) -> Vec<f64> {
+        self.segments.iter().map(|s| s.duration_s).collect()
+    }
+
+    /// Times at which the waypoints are reached (0 first, total last). [s]
+    pub fn waypoint_times_s(&self) -> Vec<f64> {
+        let mut t: Vec<f64> = self.segments.iter().map(|s| s.start_s).collect();
+        t.push(self.total_s);
+        t
+    }
+
+    /// State at `t_s` [s], clamped to [0, total]. A NaN time gives a NaN state.
+    pub fn eval(&self, t_s: f64) -> FlatState {
+        let t = t_s.clamp(0.0, self.total_s);
+        let i =
+            self.segments.partition_point(|s| s.start_s <= t).saturating_sub(1).min(self.segments.len() - 1);
+        let seg = &self.segments[i];
+        let tau = ((t - seg.start_s) / seg.duration_s).min(1.0);
+        seg.eval_tau(if t.is_nan() { f64::NAN } else { tau.max(0.0) })
+    }
+
+    /// States every `dt_s` [s] from 0, plus the final instant. A non-positive or non-finite
+    /// `dt_s` gives just the two end states.
+    pub fn sample(&self, dt_s: f64) -> Vec<(f64, FlatState)> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return vec![(0.0, self.eval(0.0)), (self.total_s, self.eval(self.total_s))];
+        }
+        let steps = (self.total_s / dt_s).floor() as usize;
+        let mut out: Vec<(f64, FlatState)> = (0..=steps)
+            .map(|k| k as f64 * dt_s)
+            .filter(|&t| t < self.total_s - 1e-12 * self.total_s.max(1.0))
+            .map(|t| (t, self.eval(t)))
+            .collect();
+        out.push((self.total_s, self.eval(self.total_s)));
+        out
+    }
+
+    /// Exact costs from the Bernstein Hessians, in physical time.
+    pub fn snap_cost(&self) -> AxisCosts {
+        let h4 = cost_hessian(self.order, 4);
+        let h2 = cost_hessian(self.order, 2);
+        let mut c = [0.0; 4];
+        for seg in &self.segments {
+            for (axis, ca) in c.iter_mut().enumerate().take(3) {
+                *ca += quad_form(&h4, &seg.bernstein[axis]) / seg.duration_s.powi(7);
+            }
+            c[3] += quad_form(&h2, &seg.bernstein[3]) / seg.duration_s.powi(3);
+        }
+        AxisCosts { x: c[0], y: c[1], z: c[2], yaw: c[3] }
+    }
+
+    /// The same path flown α times slower (durations × α): snap cost × α⁻⁷, yaw cost × α⁻³.
+    /// A non-positive or non-finite α returns the trajectory unchanged; use
+    /// [`Self::try_time_scaled`] to get the error instead.
+    pub fn time_scaled(&self, alpha: f64) -> Trajectory {
+        self.try_time_scaled(alpha).unwrap_or_else(|_| self.clone())
+    }
+
+    /// [`Self::time_scaled`], refusing a non-positive or non-finite α.
+    pub fn try_time_scaled(&self, alpha: f64) -> Result<Trajectory, super::PlanError> {
+        if !(alpha.is_finite() && alpha > 0.0) {
+            return Err(super::PlanError::NotPositive { what: "time scale alpha".into(), value: alpha });
+        }
+        let mut out = self.clone();
+        let mut start = 0.0;
+        for seg in &mut out.segments {
+            seg.duration_s *= alpha;
+            seg.start_s = start;
+            start += seg.duration_s;
+        }
+        out.total_s = start;
+        Ok(out)
+    }
+
+    /// Peaks over the whole trajectory, accurate to ~1e-9 relative (dense samples, then
+    /// golden section around every near-maximal sample).
+    pub fn peaks(&self) -> Peaks {
+        self.peaks_with(200)
+    }
+
+    /// [`Self::peaks`] with `points` dense samples per segment (at least 16).
+    pub fn peaks_with(&self, points: usize) -> Peaks {
+        let points = points.max(16);
+        let mut best = [0.0f64; PEAK_QUANTITIES];
+        let mut values = vec![[0.0; PEAK_QUANTITIES]; points + 1];
+        for seg in &self.segments {
+            for (k, v) in values.iter_mut().enumerate() {
+                let (vel, acc) = seg.kinematics(k as f64 / points as f64);
+                *v = peak_quantities(vel, acc);
+            }
+            for (q, b) in best.iter_mut().enumerate() {
+                let f = |tau: f64| {
+                    let (vel, acc) = seg.kinematics(tau);
+                    peak_quantities(vel, acc)[q]
+                };
+                let seg_max = values.iter().map(|v| v[q]).fold(f64::MIN, f64::max);
+                // Samples within 1% of the segment's best may hide the true maximum.
+                let threshold = seg_max - 1e-2 * seg_max.abs();
+                for (_, value) in refined_maxima(&f, points, |k| values[k][q], threshold) {
+                    *b = b.max(value);
+                }
+            }
+        }
+        Peaks {
+            max_speed_mps: best[0],
+            max_accel_mps2: best[1],
+            max_axis_speed_mps: Vector3::new(best[2], best[3], best[4]),
+            max_axis_accel_mps2: Vector3::new(best[5], best[6], best[7]),
+            max_thrust_mps2: best[8],
+            max_tilt_rad: best[9],
+        }
+    }
+}
+
+const PEAK_QUANTITIES: usize = 10;
+
+fn peak_quantities(v: Vector3<f64>, a: Vector3<f64>) -> [f64; PEAK_QUANTITIES] {
+    let thrust = a + Vector3::new(0.0, 0.0, GRAVITY_MPS2);
+    let tilt = thrust.xy().norm().atan2(thrust.z);
+    [
+        v.norm(),
+        a.norm(),
+        v.x.abs(),
+        v.y.abs(),
+        v.z.abs(),
+        a.x.abs(),
+        a.y.abs(),
+        a.z.abs(),
+        thrust.norm(),
+        tilt,
+    ]
+}
+
+/// Local maxima of `f` on [0, 1] among `points + 1` samples (`sampled(k)` = f(k/points)) whose
+/// sampled value is ≥ `threshold`, each refined by golden section on its two neighbouring
+/// intervals: (τ, value).
+pub(crate) fn refined_maxima(
+    f: &dyn Fn(f64) -> f64,
+    points: usize,
+    sampled: impl Fn(usize) -> f64,
+    threshold: f64,
+) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    for k in 0..=points {
+        let v = sampled(k);
+        let left_ok = k == 0 || v >= sampled(k - 1);
+        let right_ok = k == points || v > sampled(k + 1);
+        if v >= threshold && left_ok && right_ok {
+            let lo = k.saturating_sub(1) as f64 / points as f64;
+            let hi = (k + 1).min(points) as f64 / points as f64;
+            let (tau, value) = golden_max(f, lo, hi);
+            out.push(if value >= v { (tau, value) } else { (k as f64 / points as f64, v) });
+        }
+    }
+    out
+}
+
+/// Golden-section search for the maximum of a unimodal `f` on [lo, hi], ends included.
+pub(crate) fn golden_max(f: &dyn Fn(f64) -> f64, lo: f64, hi: f64) -> (f64, f64) {
+    const INV_PHI: f64 = 0.618_033_988_749_894_8;
+    let (mut a, mut b) = (lo, hi);
+    let mut c = b - INV_PHI * (b - a);
+    let mut d = a + INV_PHI * (b - a);
+    let (mut fc, mut fd) = (f(c), f(d));
+    // 40 steps shrink an interval of 1e-2 to ~4e-11.
+    for _ in 0..40 {
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = f(d);
+        }
+    }
+    let mut best = if fc > fd { (c, fc) } else { (d, fd) };
+    for t in [lo, hi] {
+        let v = f(t);
+        if v > best.1 {
+            best = (t, v);
+        }
+    }
+    best
+}
