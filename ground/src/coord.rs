@@ -1,1 +1,432 @@
-//! Coordination.
+//! Time coordination with coordination variables (McLain & Beard).
+//!
+//! Each vehicle's coordination manager (CM) reduces its plan to what the team needs to know:
+//! its coordination variable θ_i (the mission time it would choose on its own), the set
+//! Θ_i = [θ_min, θ_max] of mission times it can fly, and its cost as a function of θ. The
+//! central coordination unit (CU) collects those reports and returns θ*, the one mission time
+//! everybody flies; each vehicle's trajectory planner (TP) then replans to it.
+//!
+//! Everything here is pure: reports in, a decision out.
+
+use crate::plan::Trajectory;
+
+/// Standard gravity. [m/s²]
+pub const GRAVITY_MPS2: f64 = 9.81;
+
+/// Θ_i: the mission times a vehicle can fly. [s]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeasibleSet {
+    /// Shortest, set by speed, acceleration, thrust and tilt limits. [s]
+    pub min_s: f64,
+    /// Longest, set by endurance; infinite when unbounded. [s]
+    pub max_s: f64,
+}
+
+impl FeasibleSet {
+    pub const UNBOUNDED: FeasibleSet = FeasibleSet { min_s: 0.0, max_s: f64::INFINITY };
+
+    pub fn contains(&self, theta_s: f64) -> bool {
+        // A relative slack, so θ* computed from a bound is not refused by rounding.
+        let slack = 1e-9 * theta_s.abs().max(1.0);
+        theta_s >= self.min_s - slack && theta_s <= self.max_s + slack
+    }
+
+    fn shifted(&self, by_s: f64) -> FeasibleSet {
+        FeasibleSet { min_s: self.min_s + by_s, max_s: self.max_s + by_s }
+    }
+}
+
+/// What a vehicle can do, as far as its mission time is concerned. Absent limits do not bound.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Capabilities {
+    /// [m/s]
+    pub max_speed_mps: Option<f64>,
+    /// Norm of the acceleration. [m/s²]
+    pub max_accel_mps2: Option<f64>,
+    /// Collective thrust over mass, ‖a + g ẑ‖. [m/s²]
+    pub max_specific_thrust_mps2: Option<f64>,
+    /// Angle between the thrust axis and the vertical. [rad]
+    pub max_tilt_rad: Option<f64>,
+    /// Longest flight. [s]
+    pub endurance_s: Option<f64>,
+}
+
+/// What a vehicle's CM sends to the CU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoordinationReport {
+    pub vehicle_id: u8,
+    /// θ_i: the vehicle's own mission time. [s]
+    pub theta_s: f64,
+    /// Θ_i. [s]
+    pub feasible: FeasibleSet,
+    /// The vehicle arrives this long after θ*. [s]
+    pub arrival_offset_s: f64,
+    /// The snap cost of its plan at θ_i; at another mission time θ the cost of the
+    /// time-scaled plan is this × (θ_i/θ)⁷ (exact without inequalities, an upper bound with
+    /// them, since slowing down keeps a plan feasible). [m²/s⁷]
+    pub snap_cost_at_theta: f64,
+}
+
+impl CoordinationReport {
+    /// φ_i(θ): the vehicle's snap cost when the team's mission time is θ*. [m²/s⁷]
+    pub fn cost_at(&self, theta_star_s: f64) -> f64 {
+        self.snap_cost_at_theta * (self.theta_s / (theta_star_s + self.arrival_offset_s)).powi(7)
+    }
+}
+
+/// A vehicle's coordination manager (CM).
+#[derive(Debug, Clone, Copy)]
+pub struct CoordinationManager {
+    pub vehicle_id: u8,
+    pub capabilities: Capabilities,
+    /// [s]
+    pub arrival_offset_s: f64,
+}
+
+impl CoordinationManager {
+    /// The report for a vehicle whose own plan (at its initial time allocation) is `initial`.
+    ///
+    /// With a uniform allocation θ_i = L(w_i)/v_pre, the straight path length over the preset
+    /// speed: the sum of the segment times.
+    pub fn report(&self, initial: &Trajectory) -> CoordinationReport {
+        let theta_s = initial.total_time_s();
+        CoordinationReport {
+            vehicle_id: self.vehicle_id,
+            theta_s,
+            feasible: feasible_set(initial, &self.capabilities),
+            arrival_offset_s: self.arrival_offset_s,
+            snap_cost_at_theta: initial.snap_cost().total(),
+        }
+    }
+}
+
+/// Θ_i of a plan: time-scaling a plan by α divides its speeds by α and accelerations by α²,
+/// so each limit gives a smallest α, found exactly for speed and acceleration and by
+/// bisection for thrust and tilt (which mix the scaled acceleration with gravity).
+pub fn feasible_set(plan: &Trajectory, capabilities: &Capabilities) -> FeasibleSet {
+    let theta_s = plan.total_time_s();
+    let peaks = plan.peaks();
+    let mut alpha_min: f64 = 0.0;
+    if let Some(max_speed) = capabilities.max_speed_mps {
+        alpha_min = alpha_min.max(peaks.max_speed_mps / max_speed);
+    }
+    if let Some(max_accel) = capabilities.max_accel_mps2 {
+        alpha_min = alpha_min.max((peaks.max_accel_mps2 / max_accel).sqrt());
+    }
+    if capabilities.max_specific_thrust_mps2.is_some() || capabilities.max_tilt_rad.is_some() {
+        let samples = plan.sample(theta_s / 4000.0);
+        let accelerations: Vec<_> = samples.iter().map(|(_, state)| state.acceleration_mps2).collect();
+        let fits = |accel_scale: f64| {
+            accelerations.iter().all(|a| {
+                let thrust = a * accel_scale + nalgebra::Vector3::z() * GRAVITY_MPS2;
+                let thrust_ok = capabilities.max_specific_thrust_mps2.is_none_or(|max| thrust.norm() <= max);
+                let tilt_rad = thrust.xy().norm().atan2(thrust.z);
+                thrust_ok && capabilities.max_tilt_rad.is_none_or(|max| tilt_rad <= max)
+            })
+        };
+        alpha_min = alpha_min.max(smallest_feasible_alpha(fits));
+    }
+    FeasibleSet { min_s: theta_s * alpha_min, max_s: capabilities.endurance_s.unwrap_or(f64::INFINITY) }
+}
+
+/// The smallest time-scaling factor α at which `fits(1/α²)` holds. `fits` must be monotone:
+/// true at 0 (hovering in place always fits) and false beyond some scale, as the thrust and
+/// tilt of a + g ẑ grow with the acceleration's scale. Infinite when even a crawl does not fit.
+fn smallest_feasible_alpha(fits: impl Fn(f64) -> bool) -> f64 {
+    if !fits(0.0) {
+        return f64::INFINITY;
+    }
+    // Bracket the largest feasible acceleration scale s = 1/α².
+    let (mut feasible, mut infeasible) = (0.0, 1.0);
+    while fits(infeasible) {
+        feasible = infeasible;
+        infeasible *= 4.0;
+        if infeasible > 1e12 {
+            return 0.0;
+        }
+    }
+    for _ in 0..60 {
+        let middle = 0.5 * (feasible + infeasible);
+        if fits(middle) {
+            feasible = middle;
+        } else {
+            infeasible = middle;
+        }
+    }
+    if feasible == 0.0 { f64::INFINITY } else { 1.0 / feasible.sqrt() }
+}
+
+/// The coordination function the CU applies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CoordinationFunction {
+    /// θ* = max θ_i (the paper's eq. 16).
+    Max,
+    /// θ* = argmin Σ φ_i(θ) + time_weight · θ over the intersection of the Θ_i (eq. 13).
+    MinCost {
+        /// [m²/s⁸]
+        time_weight: f64,
+    },
+    /// Every vehicle keeps θ_i.
+    None,
+}
+
+/// The CU's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoordinationDecision {
+    /// θ*, absent without coordination. [s]
+    pub theta_star_s: Option<f64>,
+    /// The mission time each vehicle flies, in the order of the reports (θ* plus its arrival
+    /// offset, or its own θ_i without coordination). [s]
+    pub mission_times_s: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CoordinationError {
+    #[error("no vehicle to coordinate")]
+    NoVehicles,
+    #[error("no common arrival time: {}", describe_sets(.sets))]
+    EmptyIntersection {
+        /// Each vehicle's id and its Θ_i shifted by its arrival offset (the θ* it accepts).
+        sets: Vec<(u8, FeasibleSet)>,
+    },
+    #[error(
+        "vehicle {vehicle_id} cannot fly any mission time: its plan exceeds its limits however slowly it flies"
+    )]
+    Infeasible { vehicle_id: u8 },
+    #[error(
+        "min-cost coordination without a time weight needs every vehicle's endurance: the snap cost only falls as the mission gets longer"
+    )]
+    UnboundedMinCost,
+}
+
+fn describe_sets(sets: &[(u8, FeasibleSet)]) -> String {
+    let parts: Vec<String> = sets
+        .iter()
+        .map(|(id, set)| format!("vehicle {id} accepts θ* in [{:.3}, {:.3}] s", set.min_s, set.max_s))
+        .collect();
+    parts.join("; ")
+}
+
+/// The central coordination unit (CU).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoordinationUnit {
+    pub function: CoordinationFunction,
+}
+
+impl CoordinationUnit {
+    pub fn coordinate(
+        &self,
+        reports: &[CoordinationReport],
+    ) -> Result<CoordinationDecision, CoordinationError> {
+        if reports.is_empty() {
+            return Err(CoordinationError::NoVehicles);
+        }
+        if let Some(report) = reports.iter().find(|report| !report.feasible.min_s.is_finite()) {
+            return Err(CoordinationError::Infeasible { vehicle_id: report.vehicle_id });
+        }
+        if self.function == CoordinationFunction::None {
+            return Ok(CoordinationDecision {
+                theta_star_s: None,
+                mission_times_s: reports.iter().map(|report| report.theta_s).collect(),
+            });
+        }
+        // Vehicle i flies θ* + o_i, so it accepts θ* in Θ_i − o_i.
+        let accepted: Vec<(u8, FeasibleSet)> = reports
+            .iter()
+            .map(|report| (report.vehicle_id, report.feasible.shifted(-report.arrival_offset_s)))
+            .collect();
+        let lower_s = accepted.iter().map(|(_, set)| set.min_s).fold(f64::NEG_INFINITY, f64::max);
+        let upper_s = accepted.iter().map(|(_, set)| set.max_s).fold(f64::INFINITY, f64::min);
+        if lower_s > upper_s {
+            return Err(CoordinationError::EmptyIntersection { sets: accepted });
+        }
+        let theta_star_s = match self.function {
+            CoordinationFunction::Max => {
+                // Nobody hurries: the latest preferred arrival, raised into the common set.
+                let latest = reports
+                    .iter()
+                    .map(|report| report.theta_s - report.arrival_offset_s)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                latest.clamp(lower_s, upper_s)
+            }
+            CoordinationFunction::MinCost { time_weight } => {
+                min_team_cost(reports, time_weight, lower_s.max(0.0), upper_s)?
+            }
+            CoordinationFunction::None => unreachable!("handled above"),
+        };
+        if let Some((vehicle_id, set)) = accepted.iter().find(|(_, set)| !set.contains(theta_star_s)) {
+            // Only reachable through rounding at a bound; name the vehicle rather than fly it.
+            return Err(CoordinationError::EmptyIntersection { sets: vec![(*vehicle_id, *set)] });
+        }
+        Ok(CoordinationDecision {
+            theta_star_s: Some(theta_star_s),
+            mission_times_s: reports.iter().map(|report| theta_star_s + report.arrival_offset_s).collect(),
+        })
+    }
+}
+
+/// Minimises Σ J_i (θ_i / (θ + o_i))⁷ + w θ over [lower, upper]. The objective is convex and
+/// its derivative increasing, so the minimiser is the derivative's root, clamped to the set.
+fn min_team_cost(
+    reports: &[CoordinationReport],
+    time_weight: f64,
+    lower_s: f64,
+    upper_s: f64,
+) -> Result<f64, CoordinationError> {
+    let slope = |theta_s: f64| {
+        time_weight
+            - reports
+                .iter()
+                .map(|r| {
+                    7.0 * r.snap_cost_at_theta * r.theta_s.powi(7) / (theta_s + r.arrival_offset_s).powi(8)
+                })
+                .sum::<f64>()
+    };
+    // The smallest θ* at which every vehicle has positive time to fly.
+    let positive_s = reports.iter().map(|r| -r.arrival_offset_s).fold(lower_s, f64::max);
+    let floor_s = if positive_s > 0.0 { positive_s } else { f64::MIN_POSITIVE };
+    if slope(floor_s.max(lower_s)) >= 0.0 {
+        return Ok(lower_s.max(floor_s));
+    }
+    let mut high_s = if upper_s.is_finite() {
+        if slope(upper_s) <= 0.0 {
+            return Ok(upper_s);
+        }
+        upper_s
+    } else {
+        if time_weight <= 0.0 {
+            return Err(CoordinationError::UnboundedMinCost);
+        }
+        let mut high_s = floor_s.max(1.0);
+        while slope(high_s) < 0.0 {
+            high_s *= 2.0;
+        }
+        high_s
+    };
+    let mut low_s = floor_s.max(lower_s);
+    for _ in 0..200 {
+        let middle_s = 0.5 * (low_s + high_s);
+        if slope(middle_s) < 0.0 {
+            low_s = middle_s;
+        } else {
+            high_s = middle_s;
+        }
+        if high_s - low_s <= 1e-12 * high_s {
+            break;
+        }
+    }
+    Ok(0.5 * (low_s + high_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(vehicle_id: u8, theta_s: f64, feasible: FeasibleSet, cost: f64) -> CoordinationReport {
+        CoordinationReport { vehicle_id, theta_s, feasible, arrival_offset_s: 0.0, snap_cost_at_theta: cost }
+    }
+
+    #[test]
+    fn max_picks_the_slowest_vehicle() {
+        let unit = CoordinationUnit { function: CoordinationFunction::Max };
+        let reports =
+            [report(1, 8.0, FeasibleSet::UNBOUNDED, 1.0), report(2, 9.5, FeasibleSet::UNBOUNDED, 1.0)];
+        let decision = unit.coordinate(&reports).unwrap();
+        assert_eq!(decision.theta_star_s, Some(9.5));
+        assert_eq!(decision.mission_times_s, vec![9.5, 9.5]);
+    }
+
+    #[test]
+    fn max_is_raised_to_the_slowest_feasible_time() {
+        let unit = CoordinationUnit { function: CoordinationFunction::Max };
+        let tight = FeasibleSet { min_s: 12.0, max_s: 20.0 };
+        let reports = [report(1, 8.0, tight, 1.0), report(2, 9.5, FeasibleSet::UNBOUNDED, 1.0)];
+        assert_eq!(unit.coordinate(&reports).unwrap().theta_star_s, Some(12.0));
+    }
+
+    #[test]
+    fn offsets_make_arrivals_sequential() {
+        let unit = CoordinationUnit { function: CoordinationFunction::Max };
+        let mut second = report(2, 9.0, FeasibleSet::UNBOUNDED, 1.0);
+        second.arrival_offset_s = 3.0;
+        let reports = [report(1, 8.0, FeasibleSet::UNBOUNDED, 1.0), second];
+        let decision = unit.coordinate(&reports).unwrap();
+        // Vehicle 2 needs 9 s and arrives 3 s after θ*: θ* = 8 lets vehicle 1 keep its pace.
+        assert_eq!(decision.theta_star_s, Some(8.0));
+        assert_eq!(decision.mission_times_s, vec![8.0, 11.0]);
+    }
+
+    #[test]
+    fn disjoint_sets_are_an_error_naming_every_vehicle() {
+        let unit = CoordinationUnit { function: CoordinationFunction::Max };
+        let reports = [
+            report(1, 5.0, FeasibleSet { min_s: 4.0, max_s: 6.0 }, 1.0),
+            report(2, 9.0, FeasibleSet { min_s: 8.0, max_s: 10.0 }, 1.0),
+        ];
+        let err = unit.coordinate(&reports).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("vehicle 1 accepts θ* in [4.000, 6.000] s"), "{text}");
+        assert!(text.contains("vehicle 2 accepts θ* in [8.000, 10.000] s"), "{text}");
+    }
+
+    #[test]
+    fn without_coordination_everyone_keeps_their_own_time() {
+        let unit = CoordinationUnit { function: CoordinationFunction::None };
+        let reports =
+            [report(1, 8.0, FeasibleSet::UNBOUNDED, 1.0), report(2, 9.5, FeasibleSet::UNBOUNDED, 1.0)];
+        let decision = unit.coordinate(&reports).unwrap();
+        assert_eq!(decision.theta_star_s, None);
+        assert_eq!(decision.mission_times_s, vec![8.0, 9.5]);
+    }
+
+    #[test]
+    fn min_cost_balances_snap_against_time_at_the_closed_form_optimum() {
+        // d/dθ [Σ c_i θ_i⁷ θ⁻⁷ + wθ] = 0  ⇒  θ = (7 Σ c_i θ_i⁷ / w)^(1/8).
+        let reports =
+            [report(1, 8.0, FeasibleSet::UNBOUNDED, 0.3), report(2, 9.0, FeasibleSet::UNBOUNDED, 0.2)];
+        let time_weight = 1e-3;
+        let numerator = 7.0 * (0.3 * 8.0f64.powi(7) + 0.2 * 9.0f64.powi(7));
+        let expected = (numerator / time_weight).powf(1.0 / 8.0);
+        let unit = CoordinationUnit { function: CoordinationFunction::MinCost { time_weight } };
+        let theta = unit.coordinate(&reports).unwrap().theta_star_s.unwrap();
+        assert!((theta - expected).abs() < 1e-9 * expected, "{theta} vs {expected}");
+        // And it is a minimum: the team cost is higher on either side.
+        let team_cost = |t: f64| reports.iter().map(|r| r.cost_at(t)).sum::<f64>() + time_weight * t;
+        assert!(team_cost(theta) < team_cost(theta * 0.99) && team_cost(theta) < team_cost(theta * 1.01));
+    }
+
+    #[test]
+    fn min_cost_without_a_time_weight_takes_the_longest_common_time() {
+        let reports = [
+            report(1, 8.0, FeasibleSet { min_s: 5.0, max_s: 30.0 }, 0.3),
+            report(2, 9.0, FeasibleSet { min_s: 6.0, max_s: 25.0 }, 0.2),
+        ];
+        let unit = CoordinationUnit { function: CoordinationFunction::MinCost { time_weight: 0.0 } };
+        assert_eq!(unit.coordinate(&reports).unwrap().theta_star_s, Some(25.0));
+        let unbounded = [report(1, 8.0, FeasibleSet::UNBOUNDED, 0.3)];
+        assert_eq!(unit.coordinate(&unbounded), Err(CoordinationError::UnboundedMinCost));
+    }
+
+    #[test]
+    fn min_cost_respects_the_lower_bound() {
+        // A heavy time weight wants θ* tiny; the feasible sets forbid it.
+        let reports = [report(1, 8.0, FeasibleSet { min_s: 7.0, max_s: f64::INFINITY }, 0.3)];
+        let unit = CoordinationUnit { function: CoordinationFunction::MinCost { time_weight: 1e6 } };
+        assert_eq!(unit.coordinate(&reports).unwrap().theta_star_s, Some(7.0));
+    }
+
+    #[test]
+    fn a_vehicle_that_can_never_fit_is_named() {
+        let unit = CoordinationUnit { function: CoordinationFunction::Max };
+        let reports = [report(4, 8.0, FeasibleSet { min_s: f64::INFINITY, max_s: f64::INFINITY }, 1.0)];
+        assert_eq!(unit.coordinate(&reports), Err(CoordinationError::Infeasible { vehicle_id: 4 }));
+    }
+
+    #[test]
+    fn the_smallest_feasible_alpha_inverts_a_known_bound() {
+        // fits(s) ⇔ s·a ≤ a_max with a = 8, a_max = 2: s ≤ 1/4, α = 2.
+        let alpha = smallest_feasible_alpha(|s| s * 8.0 <= 2.0);
+        assert!((alpha - 2.0).abs() < 1e-9, "{alpha}");
+        assert_eq!(smallest_feasible_alpha(|_| false), f64::INFINITY);
+    }
+}

@@ -6,7 +6,11 @@
 //!   allocation.
 //! - [`coord`]: coordination variables and functions: each vehicle's coordination manager
 //!   (CM) and the central coordination unit (CU).
+//! - [`team`]: the whole scenario planned, coordinated and checked (limits, separation).
+//! - [`report`]: the plan as JSON and as a table.
 
 pub mod coord;
 pub mod plan;
+pub mod report;
 pub mod scenario;
+pub mod team;

@@ -1,0 +1,214 @@
+//! What the ground reports: the plan as JSON and as a table.
+
+use crate::plan::{AxisCosts, Trajectory};
+use crate::team::TeamPlan;
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// `ground plan --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanSummary {
+    pub scenario: String,
+    /// θ*, null without coordination. [s]
+    pub theta_star_s: Option<f64>,
+    pub vehicles: Vec<VehiclePlanSummary>,
+    /// Null with fewer than two vehicles.
+    pub min_separation: Option<SeparationSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VehiclePlanSummary {
+    pub id: u8,
+    /// [m]
+    pub path_length_m: f64,
+    /// θ_i. [s]
+    pub theta_s: f64,
+    /// Θ_i: [min, max]; max is null when unbounded. [s]
+    pub feasible_theta_s: [Option<f64>; 2],
+    /// [s]
+    pub arrival_offset_s: f64,
+    pub initial: TrajectorySummary,
+    pub coordinated: TrajectorySummary,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrajectorySummary {
+    /// [s]
+    pub segment_times_s: Vec<f64>,
+    /// [s]
+    pub total_time_s: f64,
+    /// ∫(p⁽⁴⁾)² dt per axis in physical time. [m²/s⁷]
+    pub snap_cost: SnapCostSummary,
+    /// [m/s]
+    pub max_speed_mps: f64,
+    /// [m/s²]
+    pub max_accel_mps2: f64,
+    /// Largest ‖a + g ẑ‖. [m/s²]
+    pub max_specific_thrust_mps2: f64,
+    /// [deg]
+    pub max_tilt_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SnapCostSummary {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub total: f64,
+    /// ∫(ψ'')² dt. [rad²/s³]
+    pub yaw: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SeparationSummary {
+    /// [m]
+    pub distance_m: f64,
+    /// [s]
+    pub time_s: f64,
+    pub pair: [u8; 2],
+    /// Midpoint of the pair then, ENU. [m]
+    pub midpoint_m: [f64; 3],
+}
+
+impl From<AxisCosts> for SnapCostSummary {
+    fn from(costs: AxisCosts) -> Self {
+        SnapCostSummary { x: costs.x, y: costs.y, z: costs.z, total: costs.total(), yaw: costs.yaw }
+    }
+}
+
+impl TrajectorySummary {
+    pub fn of(trajectory: &Trajectory) -> Self {
+        let peaks = trajectory.peaks();
+        TrajectorySummary {
+            segment_times_s: trajectory.segment_times_s(),
+            total_time_s: trajectory.total_time_s(),
+            snap_cost: trajectory.snap_cost().into(),
+            max_speed_mps: peaks.max_speed_mps,
+            max_accel_mps2: peaks.max_accel_mps2,
+            max_specific_thrust_mps2: peaks.max_thrust_mps2,
+            max_tilt_deg: peaks.max_tilt_rad.to_degrees(),
+        }
+    }
+}
+
+impl PlanSummary {
+    pub fn of(scenario_name: &str, team: &TeamPlan) -> Self {
+        PlanSummary {
+            scenario: scenario_name.to_owned(),
+            theta_star_s: team.theta_star_s,
+            vehicles: team
+                .vehicles
+                .iter()
+                .map(|plan| VehiclePlanSummary {
+                    id: plan.vehicle_id,
+                    path_length_m: plan.path_length_m,
+                    theta_s: plan.report.theta_s,
+                    feasible_theta_s: [
+                        Some(plan.report.feasible.min_s),
+                        plan.report.feasible.max_s.is_finite().then_some(plan.report.feasible.max_s),
+                    ],
+                    arrival_offset_s: plan.report.arrival_offset_s,
+                    initial: TrajectorySummary::of(&plan.initial),
+                    coordinated: TrajectorySummary::of(&plan.coordinated),
+                })
+                .collect(),
+            min_separation: team.closest_approach.map(|closest| SeparationSummary {
+                distance_m: closest.distance_m,
+                time_s: closest.time_s,
+                pair: [closest.pair.0, closest.pair.1],
+                midpoint_m: closest.midpoint_m.into(),
+            }),
+        }
+    }
+
+    /// A table for people.
+    pub fn to_table(&self) -> String {
+        let mut out = String::new();
+        let times = |times: &[f64]| times.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(" ");
+        let _ = writeln!(out, "scenario {}", self.scenario);
+        for vehicle in &self.vehicles {
+            let _ = writeln!(out);
+            let _ = writeln!(
+                out,
+                "vehicle {}: path length {:.3} m, θ_i {:.3} s, feasible θ in [{:.3}, {}] s{}",
+                vehicle.id,
+                vehicle.path_length_m,
+                vehicle.theta_s,
+                vehicle.feasible_theta_s[0].unwrap_or(0.0),
+                vehicle.feasible_theta_s[1].map_or("∞".to_owned(), |max| format!("{max:.3}")),
+                if vehicle.arrival_offset_s > 0.0 {
+                    format!(", arrives {:.3} s after θ*", vehicle.arrival_offset_s)
+                } else {
+                    String::new()
+                },
+            );
+            let _ = writeln!(
+                out,
+                "  {:<12} {:>9} {:>12} {:>12} {:>12} {:>12} {:>9} {:>10} {:>8}  segment times [s]",
+                "", "T [s]", "J_x", "J_y", "J_z", "J [m²/s⁷]", "v [m/s]", "a [m/s²]", "tilt [°]"
+            );
+            for (label, plan) in [("initial", &vehicle.initial), ("coordinated", &vehicle.coordinated)] {
+                let _ = writeln!(
+                    out,
+                    "  {:<12} {:>9.3} {:>12} {:>12} {:>12} {:>12} {:>9.3} {:>10.3} {:>8.2}  {}",
+                    label,
+                    plan.total_time_s,
+                    significant(plan.snap_cost.x),
+                    significant(plan.snap_cost.y),
+                    significant(plan.snap_cost.z),
+                    significant(plan.snap_cost.total),
+                    plan.max_speed_mps,
+                    plan.max_accel_mps2,
+                    plan.max_tilt_deg,
+                    times(&plan.segment_times_s),
+                );
+            }
+        }
+        let _ = writeln!(out);
+        match self.theta_star_s {
+            Some(theta) => {
+                let _ = writeln!(out, "θ* = {theta:.3} s (coordinated arrival)");
+            }
+            None => {
+                let _ = writeln!(out, "no coordination: each vehicle keeps its own θ_i");
+            }
+        }
+        if let Some(closest) = &self.min_separation {
+            let [x, y, z] = closest.midpoint_m;
+            let _ = writeln!(
+                out,
+                "closest approach: vehicles {} and {}, {:.3} m apart at t = {:.3} s near ({x:.3}, {y:.3}, {z:.3})",
+                closest.pair[0], closest.pair[1], closest.distance_m, closest.time_s
+            );
+        }
+        out
+    }
+}
+
+/// Five significant digits, in plain notation where that stays short.
+fn significant(value: f64) -> String {
+    let magnitude = value.abs();
+    if magnitude == 0.0 {
+        return "0".to_owned();
+    }
+    if (1e-3..1e6).contains(&magnitude) {
+        let decimals = (4 - magnitude.log10().floor() as i32).clamp(0, 7) as usize;
+        format!("{value:.decimals$}")
+    } else {
+        format!("{value:.4e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::significant;
+
+    #[test]
+    fn costs_keep_five_significant_digits() {
+        assert_eq!(significant(19.26912), "19.269");
+        assert_eq!(significant(0.0123456), "0.012346");
+        assert_eq!(significant(123456.7), "123457");
+        assert_eq!(significant(2.5e-7), "2.5000e-7");
+        assert_eq!(significant(0.0), "0");
+    }
+}

@@ -1,0 +1,409 @@
+//! The whole team planned and coordinated, as the paper's Figure 3 lays it out.
+//!
+//! Each vehicle's trajectory planner (TP) plans its waypoints at its own time allocation;
+//! its coordination manager (CM) reports θ_i and Θ_i to the coordination unit (CU); the CU
+//! answers θ*; each TP replans to it. Then the team's plans are checked against the
+//! vehicles' limits and against each other (closest approach).
+
+use crate::coord::{
+    Capabilities, CoordinationDecision, CoordinationError, CoordinationFunction, CoordinationManager,
+    CoordinationReport, CoordinationUnit,
+};
+use crate::plan::{
+    self, Corridor, EndState, LimitNorm, Limits, PlanError, PlanRequest, PlannerSettings, Solver, Trajectory,
+    time_alloc,
+};
+use crate::scenario::{
+    CoordinationConfig, EndStateSpec, LimitNormSpec, Scenario, SolverChoice, TimeAllocationConfig,
+    VehicleSpec,
+};
+use nalgebra::Vector3;
+
+/// One vehicle's plans before and after coordination.
+#[derive(Debug, Clone)]
+pub struct VehiclePlan {
+    pub vehicle_id: u8,
+    /// L(w_i): the straight path through the waypoints. [m]
+    pub path_length_m: f64,
+    /// What its CM sent to the CU.
+    pub report: CoordinationReport,
+    /// The plan at its own time allocation (mission time θ_i).
+    pub initial: Trajectory,
+    /// The plan it flies (mission time θ* plus its arrival offset).
+    pub coordinated: Trajectory,
+}
+
+/// The closest two vehicles' planned paths come to each other.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClosestApproach {
+    /// [m]
+    pub distance_m: f64,
+    /// Mission time at which it happens. [s]
+    pub time_s: f64,
+    pub pair: (u8, u8),
+    /// Midpoint of the two vehicles then, ENU. [m]
+    pub midpoint_m: Vector3<f64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct TeamPlan {
+    /// θ*, absent when the scenario does not coordinate. [s]
+    pub theta_star_s: Option<f64>,
+    pub vehicles: Vec<VehiclePlan>,
+    /// Absent with fewer than two vehicles.
+    pub closest_approach: Option<ClosestApproach>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TeamPlanError {
+    #[error("vehicles[{index}] (id {vehicle_id}): {source}")]
+    Plan {
+        index: usize,
+        vehicle_id: u8,
+        #[source]
+        source: PlanError,
+    },
+    #[error("coordination: {0}")]
+    Coordination(#[from] CoordinationError),
+    #[error(
+        "vehicles {} and {} come within {distance_m:.3} m of each other at t = {time_s:.2} s, closer than min_separation_m = {min_separation_m} m",
+        .pair.0, .pair.1
+    )]
+    TooClose { pair: (u8, u8), distance_m: f64, time_s: f64, min_separation_m: f64 },
+    #[error("vehicle {vehicle_id}: its coordinated plan exceeds {what}")]
+    ExceedsLimit { vehicle_id: u8, what: String },
+}
+
+/// Plans, coordinates and checks a whole scenario.
+pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
+    let mut requests = Vec::with_capacity(scenario.vehicles.len());
+    let mut initials = Vec::with_capacity(scenario.vehicles.len());
+    let mut reports = Vec::with_capacity(scenario.vehicles.len());
+    for (index, vehicle) in scenario.vehicles.iter().enumerate() {
+        let at = |source| TeamPlanError::Plan { index, vehicle_id: vehicle.id, source };
+        // TP: the vehicle's own plan.
+        let request = plan_request(scenario, vehicle).map_err(at)?;
+        let initial = solve(scenario, &request).map_err(at)?;
+        // CM: θ_i and Θ_i to the CU.
+        let manager = CoordinationManager {
+            vehicle_id: vehicle.id,
+            capabilities: capabilities(vehicle),
+            arrival_offset_s: vehicle.arrival_offset_s,
+        };
+        reports.push(manager.report(&initial));
+        requests.push(request);
+        initials.push(initial);
+    }
+    // CU: θ*.
+    let unit = CoordinationUnit { function: coordination_function(&scenario.coordination) };
+    let CoordinationDecision { theta_star_s, mission_times_s } = unit.coordinate(&reports)?;
+
+    let mut vehicles = Vec::with_capacity(scenario.vehicles.len());
+    for (index, (((vehicle, request), initial), report)) in
+        scenario.vehicles.iter().zip(&requests).zip(initials).zip(reports).enumerate()
+    {
+        // TP: replan to the mission time the CU gave.
+        let coordinated = replan(scenario, request, &initial, mission_times_s[index])
+            .map_err(|source| TeamPlanError::Plan { index, vehicle_id: vehicle.id, source })?;
+        check_limits(vehicle.id, &coordinated, &capabilities(vehicle))?;
+        vehicles.push(VehiclePlan {
+            vehicle_id: vehicle.id,
+            path_length_m: vehicle.path_length_m(),
+            report,
+            initial,
+            coordinated,
+        });
+    }
+    let trajectories: Vec<(u8, &Trajectory)> =
+        vehicles.iter().map(|plan| (plan.vehicle_id, &plan.coordinated)).collect();
+    let closest_approach = closest_approach(&trajectories);
+    if let (Some(min_separation_m), Some(closest)) = (scenario.min_separation_m, closest_approach)
+        && closest.distance_m < min_separation_m
+    {
+        return Err(TeamPlanError::TooClose {
+            pair: closest.pair,
+            distance_m: closest.distance_m,
+            time_s: closest.time_s,
+            min_separation_m,
+        });
+    }
+    Ok(TeamPlan { theta_star_s, vehicles, closest_approach })
+}
+
+/// The TP's problem for one vehicle at its own time allocation.
+pub fn plan_request(scenario: &Scenario, vehicle: &VehicleSpec) -> Result<PlanRequest, PlanError> {
+    let waypoints_m: Vec<Vector3<f64>> = vehicle.waypoints_m.iter().map(|w| Vector3::from(*w)).collect();
+    let segment_times_s = match scenario.time_allocation {
+        TimeAllocationConfig::Uniform { v_pre_mps } | TimeAllocationConfig::Optimal { v_pre_mps } => {
+            time_alloc::uniform(&waypoints_m, v_pre_mps)?
+        }
+        TimeAllocationConfig::Trapezoidal { v_max_mps, a_max_mps2 } => {
+            time_alloc::trapezoidal(&waypoints_m, v_max_mps, a_max_mps2)?
+        }
+    };
+    let limits = vehicle.limits.map_or(Limits::default(), |limits| Limits {
+        max_speed_mps: limits.max_speed_mps,
+        max_accel_mps2: limits.max_accel_mps2,
+        norm: match limits.norm {
+            LimitNormSpec::PerAxis => LimitNorm::PerAxis,
+            LimitNormSpec::Euclidean => LimitNorm::Euclidean,
+        },
+    });
+    let mut request = PlanRequest {
+        yaw_rad: vehicle.yaw_deg.as_ref().map(|yaw| yaw.iter().map(|deg| deg.to_radians()).collect()),
+        initial_yaw_rad: 0.0,
+        start: end_state(&vehicle.start),
+        end: end_state(&vehicle.end),
+        segment_times_s,
+        settings: PlannerSettings {
+            order: scenario.planner.order,
+            continuity: scenario.planner.continuity,
+            ..PlannerSettings::default()
+        },
+        corridor: vehicle.corridor.map(|corridor| Corridor { half_width_m: corridor.half_width_m }),
+        limits,
+        waypoints_m,
+    };
+    if let TimeAllocationConfig::Optimal { .. } = scenario.time_allocation {
+        let total_s: f64 = request.segment_times_s.iter().sum();
+        request.segment_times_s =
+            time_alloc::optimal(&request, total_s, &time_alloc::OptimalSettings::default())?.segment_times_s;
+    }
+    Ok(request)
+}
+
+fn end_state(spec: &EndStateSpec) -> EndState {
+    EndState {
+        velocity_mps: spec.velocity_mps.map(Vector3::from),
+        acceleration_mps2: spec.acceleration_mps2.map(Vector3::from),
+        jerk_mps3: spec.jerk_mps3.map(Vector3::from),
+    }
+}
+
+fn solve(scenario: &Scenario, request: &PlanRequest) -> Result<Trajectory, PlanError> {
+    match scenario.planner.solver {
+        SolverChoice::Auto => plan::plan(request),
+        SolverChoice::Clarabel => plan::plan_with(request, Solver::Clarabel),
+    }
+}
+
+/// Without inequalities, stretching every segment by α = θ/θ_i is exactly the optimum at the
+/// new time (the cost is homogeneous in time), so no solve is needed; with inequalities the
+/// active set may change, so the TP solves again.
+fn replan(
+    scenario: &Scenario,
+    request: &PlanRequest,
+    initial: &Trajectory,
+    mission_time_s: f64,
+) -> Result<Trajectory, PlanError> {
+    let alpha = mission_time_s / initial.total_time_s();
+    if !request.has_inequalities() {
+        return Ok(initial.time_scaled(alpha));
+    }
+    let mut scaled = request.clone();
+    scaled.segment_times_s.iter_mut().for_each(|time_s| *time_s *= alpha);
+    solve(scenario, &scaled)
+}
+
+fn capabilities(vehicle: &VehicleSpec) -> Capabilities {
+    Capabilities {
+        max_speed_mps: vehicle.limits.and_then(|limits| limits.max_speed_mps),
+        max_accel_mps2: vehicle.limits.and_then(|limits| limits.max_accel_mps2),
+        max_specific_thrust_mps2: None,
+        max_tilt_rad: None,
+        endurance_s: vehicle.endurance_s,
+    }
+}
+
+fn coordination_function(config: &CoordinationConfig) -> CoordinationFunction {
+    match *config {
+        CoordinationConfig::Max => CoordinationFunction::Max,
+        CoordinationConfig::MinCost { time_weight } => CoordinationFunction::MinCost { time_weight },
+        CoordinationConfig::None => CoordinationFunction::None,
+    }
+}
+
+/// Relative slack on limits, for peaks found numerically at a bound.
+const LIMIT_SLACK: f64 = 1e-6;
+
+fn check_limits(vehicle_id: u8, plan: &Trajectory, capabilities: &Capabilities) -> Result<(), TeamPlanError> {
+    let peaks = plan.peaks();
+    let exceeds = |what: String| Err(TeamPlanError::ExceedsLimit { vehicle_id, what });
+    if let Some(max) = capabilities.max_speed_mps
+        && peaks.max_speed_mps > max * (1.0 + LIMIT_SLACK)
+    {
+        return exceeds(format!("its speed limit: {:.3} m/s > {max} m/s", peaks.max_speed_mps));
+    }
+    if let Some(max) = capabilities.max_accel_mps2
+        && peaks.max_accel_mps2 > max * (1.0 + LIMIT_SLACK)
+    {
+        return exceeds(format!("its acceleration limit: {:.3} m/s² > {max} m/s²", peaks.max_accel_mps2));
+    }
+    if let Some(max) = capabilities.max_specific_thrust_mps2
+        && peaks.max_thrust_mps2 > max * (1.0 + LIMIT_SLACK)
+    {
+        return exceeds(format!(
+            "its thrust: {:.3} m/s² of specific thrust > {max:.3} m/s²",
+            peaks.max_thrust_mps2
+        ));
+    }
+    if let Some(max) = capabilities.max_tilt_rad
+        && peaks.max_tilt_rad > max * (1.0 + LIMIT_SLACK)
+    {
+        return exceeds(format!(
+            "its tilt limit: {:.1}° > {:.1}°",
+            peaks.max_tilt_rad.to_degrees(),
+            max.to_degrees()
+        ));
+    }
+    Ok(())
+}
+
+/// Sampling step of the closest-approach search; the minimum is then refined. [s]
+const SEPARATION_SAMPLE_S: f64 = 0.01;
+
+/// The closest any two vehicles come, over the mission. A vehicle that has finished stays at
+/// its last waypoint.
+pub fn closest_approach(trajectories: &[(u8, &Trajectory)]) -> Option<ClosestApproach> {
+    if trajectories.len() < 2 {
+        return None;
+    }
+    let end_s = trajectories.iter().map(|(_, t)| t.total_time_s()).fold(0.0, f64::max);
+    let steps = (end_s / SEPARATION_SAMPLE_S).ceil().max(1.0) as usize;
+    let times: Vec<f64> = (0..=steps).map(|k| end_s * k as f64 / steps as f64).collect();
+    let positions: Vec<Vec<Vector3<f64>>> = trajectories
+        .iter()
+        .map(|(_, trajectory)| times.iter().map(|&t| trajectory.eval(t).position_m).collect())
+        .collect();
+    let mut best: Option<(f64, usize, usize, usize)> = None;
+    for a in 0..trajectories.len() {
+        for b in a + 1..trajectories.len() {
+            for (k, (pa, pb)) in positions[a].iter().zip(&positions[b]).enumerate() {
+                let distance_m = (pa - pb).norm();
+                if best.is_none_or(|(d, ..)| distance_m < d) {
+                    best = Some((distance_m, a, b, k));
+                }
+            }
+        }
+    }
+    let (_, a, b, k) = best?;
+    let (ta, tb) = (trajectories[a].1, trajectories[b].1);
+    let distance_at = |t: f64| (ta.eval(t).position_m - tb.eval(t).position_m).norm();
+    // Golden-section search within the neighbouring samples.
+    let (mut low, mut high) = (times[k.saturating_sub(1)], times[(k + 1).min(steps)]);
+    let ratio = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..80 {
+        let left = high - ratio * (high - low);
+        let right = low + ratio * (high - low);
+        if distance_at(left) <= distance_at(right) {
+            high = right;
+        } else {
+            low = left;
+        }
+    }
+    let refined_s = 0.5 * (low + high);
+    let time_s = if distance_at(refined_s) <= distance_at(times[k]) { refined_s } else { times[k] };
+    let (pa, pb) = (ta.eval(time_s).position_m, tb.eval(time_s).position_m);
+    Some(ClosestApproach {
+        distance_m: (pa - pb).norm(),
+        time_s,
+        pair: (trajectories[a].0, trajectories[b].0),
+        midpoint_m: 0.5 * (pa + pb),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_vehicles_are_coordinated_by_the_slower_one() {
+        let scenario = Scenario::paper();
+        let team = plan_team(&scenario).unwrap();
+        // θ_i = L(w_i)/v_pre, with L from the waypoints by hand.
+        let l1 = 2f64.sqrt() + 2.0 * 1.25f64.sqrt() + 1.0;
+        let l2 = 3.0 * 1.25f64.sqrt() + 0.5;
+        let (theta1, theta2) = (l1 / 0.5, l2 / 0.5);
+        assert!((team.vehicles[0].report.theta_s - theta1).abs() < 1e-12);
+        assert!((team.vehicles[1].report.theta_s - theta2).abs() < 1e-12);
+        let theta_star = team.theta_star_s.unwrap();
+        assert!((theta_star - theta1.max(theta2)).abs() < 1e-12);
+        for vehicle in &team.vehicles {
+            assert!((vehicle.coordinated.total_time_s() - theta_star).abs() < 1e-9);
+            let end = vehicle.coordinated.eval(theta_star).position_m;
+            assert!((end - Vector3::new(0.0, 2.0, 3.0)).norm() < 1e-9, "ends at {end}");
+        }
+    }
+
+    #[test]
+    fn the_paper_vehicles_meet_at_their_common_target_at_theta_star() {
+        let team = plan_team(&Scenario::paper()).unwrap();
+        let closest = team.closest_approach.unwrap();
+        assert!(closest.distance_m < 1e-6, "{closest:?}");
+        assert!((closest.midpoint_m - Vector3::new(0.0, 2.0, 3.0)).norm() < 1e-3, "{closest:?}");
+        // They can only meet at the target, which both reach at θ*.
+        let theta_star = team.theta_star_s.unwrap();
+        assert!((closest.time_s - theta_star).abs() < 0.05, "{closest:?} θ* = {theta_star}");
+    }
+
+    #[test]
+    fn replanning_by_time_scaling_equals_a_full_re_solve() {
+        let scenario = Scenario::paper();
+        let team = plan_team(&scenario).unwrap();
+        for (vehicle, plan) in scenario.vehicles.iter().zip(&team.vehicles) {
+            let mut request = plan_request(&scenario, vehicle).unwrap();
+            let alpha = plan.coordinated.total_time_s() / plan.initial.total_time_s();
+            request.segment_times_s.iter_mut().for_each(|t| *t *= alpha);
+            let solved = plan::plan(&request).unwrap();
+            let (scaled_cost, solved_cost) =
+                (plan.coordinated.snap_cost().total(), solved.snap_cost().total());
+            assert!(
+                (scaled_cost - solved_cost).abs() <= 1e-8 * solved_cost,
+                "{scaled_cost} vs {solved_cost}"
+            );
+            for k in 0..=200 {
+                let t = solved.total_time_s() * k as f64 / 200.0;
+                let gap = (plan.coordinated.eval(t).position_m - solved.eval(t).position_m).norm();
+                assert!(gap < 1e-9, "{gap} m apart at t = {t}");
+            }
+        }
+    }
+
+    #[test]
+    fn too_close_plans_are_refused() {
+        let mut scenario = Scenario::paper();
+        scenario.min_separation_m = Some(0.3);
+        match plan_team(&scenario) {
+            Err(TeamPlanError::TooClose { pair: (1, 2), distance_m, .. }) => assert!(distance_m < 0.3),
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn without_coordination_each_vehicle_keeps_its_own_time() {
+        let mut scenario = Scenario::paper();
+        scenario.coordination = CoordinationConfig::None;
+        let team = plan_team(&scenario).unwrap();
+        assert_eq!(team.theta_star_s, None);
+        for plan in &team.vehicles {
+            assert!((plan.coordinated.total_time_s() - plan.report.theta_s).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn closest_approach_of_two_crossing_lines_is_found_between_samples() {
+        // Two straight rest-to-rest moves that cross at (0.5, 0.5, 1) at mid-time, one of them
+        // lifted by 0.2 m: the closest approach is 0.2 m at t = T/2, by symmetry.
+        let make = |from: [f64; 3], to: [f64; 3]| {
+            let mut request = PlanRequest::new(vec![Vector3::from(from), Vector3::from(to)], vec![3.3]);
+            request.start = EndState::rest();
+            request.end = EndState::rest();
+            plan::plan(&request).unwrap()
+        };
+        let a = make([0.0, 0.0, 1.0], [1.0, 1.0, 1.0]);
+        let b = make([1.0, 0.0, 1.2], [0.0, 1.0, 1.2]);
+        let closest = closest_approach(&[(1, &a), (2, &b)]).unwrap();
+        assert!((closest.distance_m - 0.2).abs() < 1e-9, "{closest:?}");
+        assert!((closest.time_s - 1.65).abs() < 1e-4, "{closest:?}");
+    }
+}
