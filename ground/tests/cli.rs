@@ -137,3 +137,46 @@ fn plans_closer_than_the_minimum_separation_exit_2() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("min_separation_m"), "{stderr}");
 }
+
+#[test]
+fn every_shipped_scenario_plans() {
+    let dir = repo_file("scenarios");
+    let mut planned = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|ext| ext != "json") {
+            continue;
+        }
+        let output = ground(&["plan", path.to_str().unwrap(), "--json"]);
+        assert!(output.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&output.stderr));
+        let plan: Value = serde_json::from_slice(&output.stdout).unwrap();
+        for vehicle in plan["vehicles"].as_array().unwrap() {
+            // Every vehicle flies θ* plus its offset, or its own θ_i without coordination.
+            let flown = vehicle["coordinated"]["total_time_s"].as_f64().unwrap();
+            let expected = match plan["theta_star_s"].as_f64() {
+                Some(theta_star) => theta_star + vehicle["arrival_offset_s"].as_f64().unwrap(),
+                None => vehicle["theta_s"].as_f64().unwrap(),
+            };
+            assert!((flown - expected).abs() < 1e-9, "{}: {flown} vs {expected}", path.display());
+        }
+        planned += 1;
+    }
+    assert!(planned >= 6, "only {planned} scenarios in {}", dir.display());
+}
+
+#[test]
+fn the_uncoordinated_paper_variant_arrives_at_two_different_times() {
+    let path = repo_file("scenarios/paper-two-uav-uncoordinated.json");
+    let output = ground(&["plan", path.to_str().unwrap(), "--json"]);
+    let plan: Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(plan["theta_star_s"].is_null());
+    let times: Vec<f64> = plan["vehicles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["coordinated"]["total_time_s"].as_f64().unwrap())
+        .collect();
+    // (L₁ − L₂)/v_pre, from the waypoints: 2(√2 − √1.25 + 0.5) s.
+    let expected_spread = 2.0 * (2f64.sqrt() - 1.25f64.sqrt() + 0.5);
+    assert!(((times[0] - times[1]).abs() - expected_spread).abs() < 1e-9, "{times:?}");
+}
