@@ -1,0 +1,291 @@
+//! The position loop: the paper's tracking controller TT (eq. 9),
+//! a_cmd = a_ff + k_p·(p_des − p) + k_d·(v_des − v), per axis.
+//!
+//! Written as a cascade that is identical to the PD law while no limit is active:
+//! v_dem = v_des + (k_p/k_d)·(p_des − p), a_cmd = a_ff + k_d·(v_dem − v). The form exposes
+//! the velocity the law is asking for, so a speed limit is a clamp on v_dem, which keeps a
+//! large position step from turning into a dangerous speed. An optional integral term
+//! (off by default, as in the paper) removes steady offsets such as those of a constant wind.
+//! Tilt and thrust limits then shape the acceleration: the vertical part has priority, and
+//! the horizontal part is cut to what the tilt limit and the remaining thrust allow.
+
+use super::{AxisSetpoint, Setpoint};
+use crate::dynamics::State;
+use crate::model::{GRAVITY_MPS2, VehicleModel};
+use nalgebra::{Vector2, Vector3};
+
+/// Gains of the PD (+ optional I) law, horizontal (x, y) and vertical (z).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionGains {
+    /// [1/s²] k_p horizontal.
+    pub kp_xy_per_s2: f64,
+    /// [1/s] k_d horizontal.
+    pub kd_xy_per_s: f64,
+    /// [1/s²] k_p vertical.
+    pub kp_z_per_s2: f64,
+    /// [1/s] k_d vertical.
+    pub kd_z_per_s: f64,
+    /// [1/s³] Integral gain horizontal (0: the paper's law).
+    pub ki_xy_per_s3: f64,
+    /// [1/s³] Integral gain vertical.
+    pub ki_z_per_s3: f64,
+    /// [m/s²] Bound on each axis's integral contribution (anti-windup).
+    pub integral_limit_mps2: f64,
+}
+
+impl Default for PositionGains {
+    /// Horizontal ω_n = 5 rad/s, vertical 6 rad/s, both ζ = 1: no overshoot on steps, about
+    /// a fifth of the attitude loop's bandwidth, and stiff enough that trajectory-tracking
+    /// errors from motor and attitude lag stay at millimetres.
+    fn default() -> Self {
+        PositionGains {
+            kp_xy_per_s2: 25.0,
+            kd_xy_per_s: 10.0,
+            kp_z_per_s2: 36.0,
+            kd_z_per_s: 12.0,
+            ki_xy_per_s3: 0.0,
+            ki_z_per_s3: 0.0,
+            integral_limit_mps2: 2.0,
+        }
+    }
+}
+
+/// Speed, tilt and thrust limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// [m/s] Horizontal speed the law may demand.
+    pub max_speed_xy_mps: f64,
+    /// [m/s] Climb rate the law may demand.
+    pub max_speed_up_mps: f64,
+    /// [m/s] Descent rate the law may demand.
+    pub max_speed_down_mps: f64,
+    /// [rad] Largest angle between body z and world z.
+    pub max_tilt_rad: f64,
+    /// [m/s²] Least collective thrust per unit mass: thrust is never negative, and a little
+    /// keeps the attitude controllable.
+    pub min_collective_accel_mps2: f64,
+    /// Fraction of the model's full thrust the position loop may ask for, in (0, 1]; the
+    /// rest is left to the mixer for attitude control.
+    pub max_thrust_fraction: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_speed_xy_mps: 3.0,
+            max_speed_up_mps: 2.0,
+            max_speed_down_mps: 1.5,
+            max_tilt_rad: 40f64.to_radians(),
+            min_collective_accel_mps2: 1.0,
+            max_thrust_fraction: 0.9,
+        }
+    }
+}
+
+/// The position loop of one vehicle.
+#[derive(Debug, Clone)]
+pub struct PositionController {
+    gains: PositionGains,
+    limits: Limits,
+    /// [kg]
+    mass_kg: f64,
+    /// [N/(m/s)] Body drag, for the feedforward; zero when it is off.
+    drag_n_per_mps: Vector3<f64>,
+    /// [m/s²] The collective acceleration the limits allow.
+    max_collective_accel_mps2: f64,
+    /// tan of the tilt limit, computed once.
+    tan_max_tilt: f64,
+    /// [m/s²] Integral contribution per axis.
+    integral_mps2: Vector3<f64>,
+}
+
+impl PositionController {
+    /// With `drag_feedforward`, the drag the model predicts at the velocity setpoint is
+    /// added to the acceleration, so the feedback does not have to find it as an error.
+    pub fn new(model: &VehicleModel, gains: PositionGains, limits: Limits, drag_feedforward: bool) -> Self {
+        PositionController {
+            gains,
+            limits,
+            mass_kg: model.mass_kg,
+            drag_n_per_mps: if drag_feedforward {
+                Vector3::from(model.body_drag_coefficients_n_per_mps)
+            } else {
+                Vector3::zeros()
+            },
+            max_collective_accel_mps2: limits.max_thrust_fraction * model.max_thrust_n() / model.mass_kg,
+            tan_max_tilt: limits.max_tilt_rad.tan(),
+            integral_mps2: Vector3::zeros(),
+        }
+    }
+
+    pub fn gains(&self) -> &PositionGains {
+        &self.gains
+    }
+
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// Forgets the integral.
+    pub fn reset(&mut self) {
+        self.integral_mps2 = Vector3::zeros();
+    }
+
+    /// [m/s²] The integral contribution now, ENU.
+    pub fn integral_mps2(&self) -> Vector3<f64> {
+        self.integral_mps2
+    }
+
+    /// [m/s²] The commanded acceleration (ENU, gravity not included) for `setpoint`,
+    /// after speed, tilt and thrust limits; `dt_s` [s] advances the integral.
+    pub fn update(&mut self, state: &State, setpoint: &Setpoint, dt_s: f64) -> Vector3<f64> {
+        let g = &self.gains;
+        let kp = Vector3::new(g.kp_xy_per_s2, g.kp_xy_per_s2, g.kp_z_per_s2);
+        let kd = Vector3::new(g.kd_xy_per_s, g.kd_xy_per_s, g.kd_z_per_s);
+        let ki = Vector3::new(g.ki_xy_per_s3, g.ki_xy_per_s3, g.ki_z_per_s3);
+        let dt_s = if dt_s.is_finite() && dt_s > 0.0 { dt_s } else { 0.0 };
+
+        let mut v_dem = Vector3::zeros();
+        let mut a_ff = Vector3::zeros();
+        let mut v_ff = Vector3::zeros();
+        for i in 0..3 {
+            let axis: AxisSetpoint = setpoint.axis(i);
+            v_ff[i] = axis.velocity_mps.unwrap_or(0.0);
+            a_ff[i] = axis.acceleration_mps2.unwrap_or(0.0);
+            v_dem[i] = v_ff[i];
+            match axis.position_m {
+                Some(p_des) => {
+                    let e_p = p_des - state.position_m[i];
+                    v_dem[i] += kp[i] / kd[i] * e_p;
+                    let limit = g.integral_limit_mps2;
+                    self.integral_mps2[i] = (self.integral_mps2[i] + ki[i] * e_p * dt_s).clamp(-limit, limit);
+                }
+                // No position for this axis: its integral means nothing any more.
+                None => self.integral_mps2[i] = 0.0,
+            }
+        }
+
+        // Speed limits on what the law demands.
+        let l = &self.limits;
+        let v_xy = Vector2::new(v_dem.x, v_dem.y);
+        let speed_xy = v_xy.norm();
+        if speed_xy > l.max_speed_xy_mps {
+            let s = l.max_speed_xy_mps / speed_xy;
+            v_dem.x *= s;
+            v_dem.y *= s;
+        }
+        v_dem.z = v_dem.z.clamp(-l.max_speed_down_mps, l.max_speed_up_mps);
+
+        let mut a_cmd = a_ff + kd.component_mul(&(v_dem - state.velocity_mps)) + self.integral_mps2;
+        if self.drag_n_per_mps != Vector3::zeros() && v_ff != Vector3::zeros() {
+            let q = &state.attitude;
+            let drag_body = self.drag_n_per_mps.component_mul(&q.inverse_transform_vector(&v_ff));
+            a_cmd += q.transform_vector(&drag_body) / self.mass_kg;
+        }
+        self.limit(a_cmd)
+    }
+
+    /// Vertical first (collective between its bounds), then the horizontal part cut to the
+    /// tilt limit and to the thrust left over.
+    fn limit(&self, a_cmd: Vector3<f64>) -> Vector3<f64> {
+        let l = &self.limits;
+        let a_max = self.max_collective_accel_mps2;
+        let a_up = (a_cmd.z + GRAVITY_MPS2).clamp(l.min_collective_accel_mps2.min(a_max), a_max);
+        let by_tilt = a_up * self.tan_max_tilt;
+        let thrust_left_sq = (a_max * a_max - a_up * a_up).max(0.0);
+        let mut h = Vector2::new(a_cmd.x, a_cmd.y);
+        let n_sq = h.norm_squared();
+        if !n_sq.is_finite() {
+            h = Vector2::zeros();
+        } else if n_sq > by_tilt * by_tilt || n_sq > thrust_left_sq {
+            // Compared squared first: the square roots are only needed when a limit bites.
+            let horizontal_max = by_tilt.min(thrust_left_sq.sqrt());
+            h *= horizontal_max / n_sq.sqrt();
+        }
+        Vector3::new(h.x, h.y, a_up - GRAVITY_MPS2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn controller() -> PositionController {
+        let m = VehicleModel::builtin("crazyflie").unwrap();
+        PositionController::new(&m, PositionGains::default(), Limits::default(), false)
+    }
+
+    #[test]
+    fn unlimited_it_is_the_papers_pd_law() {
+        let mut c = controller();
+        let state = State {
+            velocity_mps: Vector3::new(0.1, -0.2, 0.05),
+            ..State::at_rest(Vector3::new(1.0, 2.0, 3.0))
+        };
+        let p_des = Vector3::new(1.05, 1.98, 3.01);
+        let v_des = Vector3::new(0.2, -0.1, 0.0);
+        let a_ff = Vector3::new(0.3, 0.1, -0.2);
+        let sp = Setpoint::trajectory(p_des, v_des, a_ff, 0.0);
+        let a = c.update(&state, &sp, 1e-3);
+        let g = PositionGains::default();
+        let kp = Vector3::new(g.kp_xy_per_s2, g.kp_xy_per_s2, g.kp_z_per_s2);
+        let kd = Vector3::new(g.kd_xy_per_s, g.kd_xy_per_s, g.kd_z_per_s);
+        let expected = a_ff
+            + kp.component_mul(&(p_des - state.position_m))
+            + kd.component_mul(&(v_des - state.velocity_mps));
+        assert!((a - expected).norm() < 1e-12, "{a} vs {expected}");
+    }
+
+    #[test]
+    fn limits_hold_for_any_demand() {
+        let mut c = controller();
+        let l = Limits::default();
+        let state = State::at_rest(Vector3::zeros());
+        for target in [
+            Vector3::new(1e3, 0.0, 0.0),
+            Vector3::new(-1e3, 1e3, 1e3),
+            Vector3::new(0.0, 0.0, -1e3),
+            Vector3::new(5.0, 5.0, -1e3),
+        ] {
+            let a = c.update(&state, &Setpoint::hold(target, 0.0), 1e-3);
+            let up = a.z + GRAVITY_MPS2;
+            assert!(up >= l.min_collective_accel_mps2 - 1e-12, "{a}");
+            let tilt = a.xy().norm().atan2(up);
+            assert!(tilt <= l.max_tilt_rad + 1e-12, "tilt {tilt} for {target}");
+            assert!(a.norm() <= c.max_collective_accel_mps2 + 1e-9);
+        }
+        // The speed limit: a far target asks for no more than the speed limit's worth.
+        let a = c.update(&state, &Setpoint::hold(Vector3::new(0.0, 1e3, 0.0), 0.0), 1e-3);
+        assert!(a.y <= PositionGains::default().kd_xy_per_s * l.max_speed_xy_mps + 1e-12);
+    }
+
+    #[test]
+    fn a_velocity_only_axis_has_no_position_gain() {
+        let mut c = controller();
+        let state = State::at_rest(Vector3::new(10.0, -4.0, 2.0));
+        let sp = Setpoint {
+            velocity_mps: [Some(0.5), None, None],
+            position_m: [None, None, Some(2.0)],
+            ..Default::default()
+        };
+        let a = c.update(&state, &sp, 1e-3);
+        let g = PositionGains::default();
+        assert!((a.x - g.kd_xy_per_s * 0.5).abs() < 1e-12);
+        assert_eq!(a.y, 0.0);
+        assert!(a.z.abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_integral_is_bounded() {
+        let m = VehicleModel::builtin("crazyflie").unwrap();
+        let gains = PositionGains { ki_xy_per_s3: 5.0, ..PositionGains::default() };
+        let mut c = PositionController::new(&m, gains, Limits::default(), false);
+        let state = State::at_rest(Vector3::zeros());
+        for _ in 0..10_000 {
+            c.update(&state, &Setpoint::hold(Vector3::new(1.0, 0.0, 0.0), 0.0), 1e-3);
+        }
+        assert_eq!(c.integral_mps2().x, gains.integral_limit_mps2);
+        c.reset();
+        assert_eq!(c.integral_mps2(), Vector3::zeros());
+    }
+}
