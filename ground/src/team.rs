@@ -18,6 +18,8 @@ use crate::scenario::{
     VehicleSpec,
 };
 use nalgebra::Vector3;
+use rendezvous_vehicle::VehicleModel;
+use rendezvous_vehicle::control::position::Limits as ControlLimits;
 
 /// One vehicle's plans before and after coordination.
 #[derive(Debug, Clone)]
@@ -63,6 +65,13 @@ pub enum TeamPlanError {
         #[source]
         source: PlanError,
     },
+    #[error("vehicles[{index}].model (id {vehicle_id}): {source}")]
+    Model {
+        index: usize,
+        vehicle_id: u8,
+        #[source]
+        source: rendezvous_vehicle::ModelError,
+    },
     #[error("coordination: {0}")]
     Coordination(#[from] CoordinationError),
     #[error(
@@ -79,18 +88,26 @@ pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
     let mut requests = Vec::with_capacity(scenario.vehicles.len());
     let mut initials = Vec::with_capacity(scenario.vehicles.len());
     let mut reports = Vec::with_capacity(scenario.vehicles.len());
+    let mut all_capabilities = Vec::with_capacity(scenario.vehicles.len());
     for (index, vehicle) in scenario.vehicles.iter().enumerate() {
         let at = |source| TeamPlanError::Plan { index, vehicle_id: vehicle.id, source };
+        let model = VehicleModel::load(&vehicle.model).map_err(|source| TeamPlanError::Model {
+            index,
+            vehicle_id: vehicle.id,
+            source,
+        })?;
+        let capabilities = capabilities(vehicle, &model);
         // TP: the vehicle's own plan.
         let request = plan_request(scenario, vehicle).map_err(at)?;
         let initial = solve(scenario, &request).map_err(at)?;
         // CM: θ_i and Θ_i to the CU.
         let manager = CoordinationManager {
             vehicle_id: vehicle.id,
-            capabilities: capabilities(vehicle),
+            capabilities,
             arrival_offset_s: vehicle.arrival_offset_s,
         };
         reports.push(manager.report(&initial));
+        all_capabilities.push(capabilities);
         requests.push(request);
         initials.push(initial);
     }
@@ -105,7 +122,7 @@ pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
         // TP: replan to the mission time the CU gave.
         let coordinated = replan(scenario, request, &initial, mission_times_s[index])
             .map_err(|source| TeamPlanError::Plan { index, vehicle_id: vehicle.id, source })?;
-        check_limits(vehicle.id, &coordinated, &capabilities(vehicle))?;
+        check_limits(vehicle.id, &coordinated, &all_capabilities[index])?;
         vehicles.push(VehiclePlan {
             vehicle_id: vehicle.id,
             path_length_m: vehicle.path_length_m(),
@@ -205,12 +222,15 @@ fn replan(
     solve(scenario, &scaled)
 }
 
-fn capabilities(vehicle: &VehicleSpec) -> Capabilities {
+/// The scenario's limits, and what the vehicle's model and its controller's default limits
+/// allow: the thrust the position loop may command and the largest tilt.
+fn capabilities(vehicle: &VehicleSpec, model: &VehicleModel) -> Capabilities {
+    let control = ControlLimits::default();
     Capabilities {
         max_speed_mps: vehicle.limits.and_then(|limits| limits.max_speed_mps),
         max_accel_mps2: vehicle.limits.and_then(|limits| limits.max_accel_mps2),
-        max_specific_thrust_mps2: None,
-        max_tilt_rad: None,
+        max_specific_thrust_mps2: Some(model.max_thrust_n() * control.max_thrust_fraction / model.mass_kg),
+        max_tilt_rad: Some(control.max_tilt_rad),
         endurance_s: vehicle.endurance_s,
     }
 }
@@ -367,6 +387,36 @@ mod tests {
                 assert!(gap < 1e-9, "{gap} m apart at t = {t}");
             }
         }
+    }
+
+    #[test]
+    fn the_crazyflies_thrust_and_tilt_bound_how_fast_it_may_fly() {
+        let scenario = Scenario::paper();
+        let team = plan_team(&scenario).unwrap();
+        let model = VehicleModel::builtin("crazyflie").unwrap();
+        let control = ControlLimits::default();
+        let max_thrust = model.max_thrust_n() * control.max_thrust_fraction / model.mass_kg;
+        for plan in &team.vehicles {
+            // At θ_min the plan's peak thrust or tilt sits at its limit; sampled here densely.
+            let fastest = plan.initial.time_scaled(plan.report.feasible.min_s / plan.report.theta_s);
+            let (mut thrust, mut tilt) = (0.0f64, 0.0f64);
+            for (_, state) in fastest.sample(fastest.total_time_s() / 20_000.0) {
+                let f = state.acceleration_mps2 + Vector3::z() * 9.81;
+                thrust = thrust.max(f.norm());
+                tilt = tilt.max(f.xy().norm().atan2(f.z));
+            }
+            let at_limit = (thrust / max_thrust).max(tilt / control.max_tilt_rad);
+            assert!((at_limit - 1.0).abs() < 1e-3, "vehicle {}: {at_limit}", plan.vehicle_id);
+            assert!(plan.report.feasible.min_s < plan.report.theta_s);
+        }
+    }
+
+    #[test]
+    fn an_unknown_model_is_named_with_its_vehicle() {
+        let mut scenario = Scenario::paper();
+        scenario.vehicles[1].model = "no-such-model".into();
+        let err = plan_team(&scenario).unwrap_err();
+        assert!(err.to_string().starts_with("vehicles[1].model (id 2)"), "{err}");
     }
 
     #[test]
