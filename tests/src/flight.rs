@@ -1,0 +1,70 @@
+//! Planned trajectories flown by the simulated vehicle, without sockets: the ground's plan
+//! sampled every physics step as the setpoint of the vehicle's tracking controller (TT).
+
+use nalgebra::Vector3;
+use rendezvous_ground::plan::Trajectory;
+use rendezvous_vehicle::{Controller, Quadrotor, Setpoint, VehicleModel};
+
+/// What one flight measured.
+#[derive(Debug, Clone)]
+pub struct FlightRecord {
+    /// Physics step. [s]
+    pub dt_s: f64,
+    /// Position after every step, ENU. [m]
+    pub positions_m: Vec<Vector3<f64>>,
+    /// The plan's position at the same instants. [m]
+    pub planned_m: Vec<Vector3<f64>>,
+}
+
+impl FlightRecord {
+    /// Time of sample `k`. [s]
+    pub fn time_s(&self, k: usize) -> f64 {
+        (k + 1) as f64 * self.dt_s
+    }
+
+    /// RMS and maximum distance from the plan over the first `until_s` seconds. [m]
+    pub fn tracking_error_m(&self, until_s: f64) -> (f64, f64) {
+        let errors: Vec<f64> = (0..self.positions_m.len())
+            .take_while(|&k| self.time_s(k) <= until_s + 1e-9)
+            .map(|k| (self.positions_m[k] - self.planned_m[k]).norm())
+            .collect();
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        (rms, errors.iter().copied().fold(0.0, f64::max))
+    }
+
+    /// The first moment within `radius_m` of `target_m` after which the vehicle stays
+    /// there, as the ground measures arrival; `None` if it never settles. [s]
+    pub fn arrival_time_s(&self, target_m: &Vector3<f64>, radius_m: f64) -> Option<f64> {
+        let last_outside = self.positions_m.iter().rposition(|p| (p - target_m).norm() > radius_m);
+        match last_outside {
+            None => Some(self.time_s(0)),
+            Some(k) if k + 1 < self.positions_m.len() => Some(self.time_s(k + 1)),
+            Some(_) => None,
+        }
+    }
+}
+
+/// Flies `plan` from a hover at its start for its duration plus `hold_s`, the setpoint being
+/// the plan's position, velocity, acceleration and yaw at every step (held at the end).
+pub fn fly_plan(model: &VehicleModel, plan: &Trajectory, dt_s: f64, hold_s: f64) -> FlightRecord {
+    let start = plan.eval(0.0);
+    let mut quad = Quadrotor::hovering(model.clone(), start.position_m);
+    let mut controller = Controller::new(model);
+    let steps = ((plan.total_time_s() + hold_s) / dt_s).round() as usize;
+    let mut record =
+        FlightRecord { dt_s, positions_m: Vec::with_capacity(steps), planned_m: Vec::with_capacity(steps) };
+    for k in 0..steps {
+        let desired = plan.eval(k as f64 * dt_s);
+        let setpoint = Setpoint::trajectory(
+            desired.position_m,
+            desired.velocity_mps,
+            desired.acceleration_mps2,
+            desired.yaw_rad,
+        );
+        let command = controller.update(quad.state(), &setpoint, dt_s);
+        quad.step(dt_s, command, Vector3::zeros());
+        record.positions_m.push(quad.state().position_m);
+        record.planned_m.push(plan.eval((k + 1) as f64 * dt_s).position_m);
+    }
+    record
+}
