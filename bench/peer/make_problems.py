@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Write a deterministic problem set for rotorpy_minsnap.py to stdout.
 
-Always contains the paper problem
+Always contains the paper's two problems (v_avg = 0.5 m/s)
 
-    waypoints (0,1,0) (1,1,1) (0.5,1,2) (0.5,1,3) (0,2,3), v_avg = 0.5 m/s
+    paper_uav1: (0,1,0) (1,1,1) (0.5,1,2) (0.5,1,3) (0,2,3)
+    paper_uav2: (-1,1,0) (-1,1.5,1) (-0.5,1.5,2) (0,1.5,2) (0,2,3)
 
 followed by one random chain per ``--segments`` value. A random chain starts
 at the origin; each step has a direction uniform on the sphere and a length
@@ -23,12 +24,16 @@ import sys
 
 import numpy as np
 
-PAPER = {
-    "name": "paper",
-    "waypoints": [[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.5, 1.0, 2.0],
-                  [0.5, 1.0, 3.0], [0.0, 2.0, 3.0]],
-    "v_avg": 0.5,
-}
+PAPER = [
+    {"name": "paper_uav1",
+     "waypoints": [[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.5, 1.0, 2.0],
+                   [0.5, 1.0, 3.0], [0.0, 2.0, 3.0]],
+     "v_avg": 0.5},
+    {"name": "paper_uav2",
+     "waypoints": [[-1.0, 1.0, 0.0], [-1.0, 1.5, 1.0], [-0.5, 1.5, 2.0],
+                   [0.0, 1.5, 2.0], [0.0, 2.0, 3.0]],
+     "v_avg": 0.5},
+]
 
 
 def random_chain(n: int, seed: int, lo: float, hi: float) -> list:
@@ -56,11 +61,13 @@ def main(argv=None) -> int:
     ap.add_argument("--max-step", type=float, default=1.5)
     ap.add_argument("--repeats", type=int, default=None,
                     help="repeats for every problem (default: by size)")
+    ap.add_argument("--indent", type=int, default=None,
+                    help="pretty-print the JSON with this indent")
     args = ap.parse_args(argv)
     if args.min_step <= 0.1 or args.max_step < args.min_step:
         ap.error("need 0.1 < --min-step <= --max-step")
 
-    problems = [dict(PAPER, repeats=args.repeats or default_repeats(4))]
+    problems = [dict(p, repeats=args.repeats or default_repeats(4)) for p in PAPER]
     for n in args.segments:
         problems.append({
             "name": f"random_{n}",
@@ -68,7 +75,7 @@ def main(argv=None) -> int:
             "v_avg": args.v_avg,
             "repeats": args.repeats or default_repeats(n),
         })
-    json.dump({"problems": problems}, sys.stdout)
+    json.dump({"problems": problems}, sys.stdout, indent=args.indent)
     sys.stdout.write("\n")
     return 0
 
