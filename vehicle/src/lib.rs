@@ -8,15 +8,27 @@
 //! - [`battery`]: charge, voltage and current from the power the rotors draw.
 //! - [`control`]: the paper's tracking controller TT (PD + feedforward), differential
 //!   flatness, geometric attitude control on SO(3) and the X mixer.
+//! - [`params`]: the parameter table (PX4 names, PARAM_* semantics, file overrides).
+//! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
+//!   OFFBOARD setpoint stream.
+//! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
+//! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
 
+pub mod autopilot;
 pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod model;
+pub mod params;
+pub mod sim;
+pub mod telemetry;
 pub mod wind;
 
 pub use battery::Battery;
 pub use control::{Controller, ControllerConfig, Setpoint};
 pub use dynamics::{Quadrotor, State};
 pub use model::{ModelError, VehicleModel};
+pub use params::{ParamTable, Settings};
+pub use sim::{Destination, Incoming, OutMessage, Outbound, Sim, SimConfig, SimError};
+pub use telemetry::GeoOrigin;
 pub use wind::{Wind, WindModel};

@@ -1,0 +1,693 @@
+//! The autopilot: PX4 flight modes, arming, takeoff, landing, the land detector and the
+//! failsafes (offboard loss, low battery, geofence). Pure and synchronous: every call takes
+//! the time and an [`Observation`] of the vehicle, and [`Autopilot::update`] turns the
+//! state into a [`Demand`] for the tracking controller (TT).
+//!
+//! Modes (PX4 behaviour with the sticks centred, since no RC exists here):
+//! - POSCTL (the boot mode) and AUTO.LOITER: hold the position and heading of entry.
+//! - AUTO.TAKEOFF: climb at MPC_TKO_SPEED to MIS_TAKEOFF_ALT above home, then AUTO.LOITER.
+//! - AUTO.LAND: hold x/y, descend at MPC_LAND_SPEED, land, auto-disarm after COM_DISARM_LAND.
+//! - OFFBOARD: follow the setpoint stream ([`offboard`]), entry only while it is alive.
+//! - MANUAL, ALTCTL, STABILIZED, ACRO need manual control: TEMPORARILY_REJECTED.
+//!   AUTO.MISSION (no mission), AUTO.RTL and AUTO.READY: DENIED.
+//!
+//! On the ground and armed, hold modes spin the motors at idle (PX4 will not take off from
+//! a centred stick); OFFBOARD and AUTO.TAKEOFF fly whatever their setpoint says.
+
+pub mod offboard;
+
+use mavlink::dialects::common::{MavLandedState, MavResult, MavSeverity};
+use nalgebra::Vector3;
+use rendezvous_common::proto::{LocalSetpoint, Px4Mode};
+use rendezvous_common::time::{SimDuration, SimTime};
+
+use crate::control::Setpoint;
+use crate::params::{FenceAction, OffboardLossAction, Settings};
+use offboard::{EnuSetpoint, OffboardStream, SenderId};
+
+/// Continuous ground contact this long means landed (debounces touchdown).
+pub const LAND_DETECT_TIME: SimDuration = SimDuration::from_millis(250);
+/// [m] Closer to the ground than this and slower than [`LAND_DETECT_SPEED_MPS`] counts as
+/// contact: a vehicle balancing its weight on the ground floats a hair above it.
+pub const LAND_DETECT_HEIGHT_M: f64 = 0.05;
+/// [m/s] Vertical speed below which a vehicle near the ground is landing, not leaving.
+pub const LAND_DETECT_SPEED_MPS: f64 = 0.2;
+/// [m] Takeoff is complete within this of the target altitude.
+pub const TAKEOFF_ACCEPTANCE_M: f64 = 0.1;
+/// [s] How far ahead a velocity-only setpoint is checked against the geofence.
+pub const FENCE_LOOKAHEAD_S: f64 = 1.0;
+
+/// What the autopilot needs to know about the vehicle, ENU, SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub now: SimTime,
+    /// [m]
+    pub position_m: Vector3<f64>,
+    /// [m/s]
+    pub velocity_mps: Vector3<f64>,
+    /// [rad] ENU heading.
+    pub yaw_rad: f64,
+    /// Touching the ground (the physics' contact flag).
+    pub on_ground: bool,
+    /// [m] Height above the ground under the vehicle.
+    pub height_above_ground_m: f64,
+    /// Every number of the physical state is finite.
+    pub state_finite: bool,
+    /// Battery charge in [0, 1].
+    pub battery_soc: f64,
+}
+
+/// What the motors should do. Made and consumed once per step, so the large `Track` is
+/// not worth a box.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Demand {
+    /// Disarmed: stopped.
+    Off,
+    /// Armed on the ground: idle speed.
+    Idle,
+    /// Fly the tracking controller to this setpoint.
+    Track(Setpoint),
+}
+
+/// A command the autopilot would not carry out, with the MAV_RESULT and the reason (which
+/// also goes out as a STATUSTEXT).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    pub result: MavResult,
+    pub reason: String,
+}
+
+impl Refusal {
+    fn new(result: MavResult, reason: impl Into<String>) -> Self {
+        Refusal { result, reason: reason.into() }
+    }
+}
+
+/// A STATUSTEXT to send.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Notice {
+    pub severity: MavSeverity,
+    pub text: String,
+}
+
+/// MAV_LANDED_STATE (EXTENDED_SYS_STATE).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LandedState {
+    OnGround,
+    Takeoff,
+    InAir,
+    Landing,
+}
+
+impl LandedState {
+    pub fn mav(self) -> MavLandedState {
+        match self {
+            LandedState::OnGround => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+            LandedState::Takeoff => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+            LandedState::InAir => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+            LandedState::Landing => MavLandedState::MAV_LANDED_STATE_LANDING,
+        }
+    }
+}
+
+/// Battery warning level, rising only (until the charge comes back above the low level).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum BatteryLevel {
+    Ok,
+    Low,
+    Critical,
+}
+
+/// The home position: HOME_POSITION, the geofence centre, the takeoff reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Home {
+    /// [m] ENU.
+    pub position_m: Vector3<f64>,
+    /// [rad] ENU heading.
+    pub yaw_rad: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Hold {
+    position_m: Vector3<f64>,
+    yaw_rad: f64,
+}
+
+impl Hold {
+    fn here(obs: &Observation) -> Self {
+        Hold { position_m: obs.position_m, yaw_rad: obs.yaw_rad }
+    }
+
+    fn setpoint(&self) -> Setpoint {
+        Setpoint::hold(self.position_m, self.yaw_rad)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TakeoffPlan {
+    /// [m] Where the climb starts.
+    start_m: Vector3<f64>,
+    yaw_rad: f64,
+    /// [m] ENU z to reach.
+    target_z_m: f64,
+    started: SimTime,
+    /// [m/s]
+    speed_mps: f64,
+}
+
+impl TakeoffPlan {
+    /// A ramp in z at the takeoff speed, velocity feedforward while it climbs.
+    fn setpoint(&self, now: SimTime) -> (Setpoint, bool) {
+        let dt = now.saturating_since(self.started).as_secs_f64();
+        let climb = self.target_z_m - self.start_m.z;
+        let (z, vz, done) = if climb <= 0.0 || self.speed_mps * dt >= climb {
+            (self.target_z_m, 0.0, true)
+        } else {
+            (self.start_m.z + self.speed_mps * dt, self.speed_mps, false)
+        };
+        let sp = Setpoint {
+            position_m: [Some(self.start_m.x), Some(self.start_m.y), Some(z)],
+            velocity_mps: [Some(0.0), Some(0.0), Some(vz)],
+            yaw_rad: Some(self.yaw_rad),
+            ..Default::default()
+        };
+        (sp, done)
+    }
+}
+
+/// The autopilot state machine. Construct with [`Autopilot::new`]; feed commands through
+/// its methods and call [`Autopilot::update`] once per physics step.
+#[derive(Debug, Clone)]
+pub struct Autopilot {
+    mode: Px4Mode,
+    armed: bool,
+    armed_at: SimTime,
+    /// Left the ground since arming (selects COM_DISARM_LAND over COM_DISARM_PRFLT).
+    flown_since_arming: bool,
+    landed: bool,
+    contact_since: Option<SimTime>,
+    landed_at: SimTime,
+    home: Home,
+    /// POSCTL / AUTO.LOITER target; captured lazily when `None`.
+    hold: Option<Hold>,
+    takeoff: Option<TakeoffPlan>,
+    /// AUTO.LAND x/y and heading.
+    land: Option<Hold>,
+    /// OFFBOARD holding here because setpoints were refused by the geofence.
+    fence_hold: Option<Hold>,
+    fence_breached: bool,
+    offboard: OffboardStream,
+    battery: BatteryLevel,
+    /// The last setpoint refusal announced, so a refused stream gives one STATUSTEXT.
+    setpoint_refusal: Option<String>,
+    notices: Vec<Notice>,
+}
+
+impl Autopilot {
+    /// Disarmed in POSCTL; landed if `on_ground`.
+    pub fn new(home: Home, on_ground: bool) -> Self {
+        Autopilot {
+            mode: Px4Mode::Posctl,
+            armed: false,
+            armed_at: SimTime::ZERO,
+            flown_since_arming: false,
+            landed: on_ground,
+            contact_since: on_ground.then_some(SimTime::ZERO),
+            landed_at: SimTime::ZERO,
+            home,
+            hold: None,
+            takeoff: None,
+            land: None,
+            fence_hold: None,
+            fence_breached: false,
+            offboard: OffboardStream::new(),
+            battery: BatteryLevel::Ok,
+            setpoint_refusal: None,
+            notices: Vec::new(),
+        }
+    }
+
+    pub fn mode(&self) -> Px4Mode {
+        self.mode
+    }
+
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The land detector's verdict.
+    pub fn landed(&self) -> bool {
+        self.landed
+    }
+
+    pub fn landed_state(&self) -> LandedState {
+        if self.landed {
+            LandedState::OnGround
+        } else {
+            match self.mode {
+                Px4Mode::AutoTakeoff => LandedState::Takeoff,
+                Px4Mode::AutoLand => LandedState::Landing,
+                _ => LandedState::InAir,
+            }
+        }
+    }
+
+    pub fn home(&self) -> &Home {
+        &self.home
+    }
+
+    pub fn set_home(&mut self, home: Home) {
+        self.home = home;
+    }
+
+    pub fn battery_level(&self) -> BatteryLevel {
+        self.battery
+    }
+
+    pub fn offboard(&self) -> &OffboardStream {
+        &self.offboard
+    }
+
+    /// OFFBOARD is holding because the geofence refused setpoints.
+    pub fn fence_holding(&self) -> bool {
+        self.fence_hold.is_some()
+    }
+
+    /// STATUSTEXTs produced since the last call.
+    pub fn drain_notices(&mut self) -> Vec<Notice> {
+        std::mem::take(&mut self.notices)
+    }
+
+    fn notify(&mut self, severity: MavSeverity, text: impl Into<String>) {
+        self.notices.push(Notice { severity, text: text.into() });
+    }
+
+    fn refuse(&mut self, severity: MavSeverity, refusal: Refusal) -> Refusal {
+        self.notify(severity, refusal.reason.clone());
+        refusal
+    }
+
+    /// Why arming would be refused now (`None`: it would not). `force` (param2 = 21196)
+    /// skips every check but a broken state.
+    pub fn arming_refusal(&self, obs: &Observation, s: &Settings, force: bool) -> Option<Refusal> {
+        use MavResult::*;
+        if !obs.state_finite {
+            return Some(Refusal::new(MAV_RESULT_DENIED, "Arming denied: vehicle state invalid"));
+        }
+        if force {
+            return None;
+        }
+        if !self.landed && !self.armed {
+            return Some(Refusal::new(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: vehicle not landed"));
+        }
+        if obs.battery_soc < s.battery_critical {
+            return Some(Refusal::new(MAV_RESULT_DENIED, "Arming denied: battery critically low"));
+        }
+        if self.mode == Px4Mode::Offboard && !self.offboard.ready_for_entry(obs.now) {
+            return Some(Refusal::new(
+                MAV_RESULT_TEMPORARILY_REJECTED,
+                "Arming denied: no offboard setpoints",
+            ));
+        }
+        None
+    }
+
+    /// SYS_STATUS PREARM_CHECK health: arming would be accepted (MAVLINK.md item 4).
+    pub fn prearm_ok(&self, obs: &Observation, s: &Settings) -> bool {
+        self.arming_refusal(obs, s, false).is_none()
+    }
+
+    /// MAV_CMD_COMPONENT_ARM_DISARM with param1 = 1.
+    pub fn arm(&mut self, obs: &Observation, s: &Settings, force: bool) -> Result<(), Refusal> {
+        if self.armed {
+            return Ok(());
+        }
+        if let Some(r) = self.arming_refusal(obs, s, force) {
+            return Err(self.refuse(MavSeverity::MAV_SEVERITY_CRITICAL, r));
+        }
+        self.armed = true;
+        self.armed_at = obs.now;
+        self.landed_at = obs.now;
+        self.flown_since_arming = !self.landed;
+        self.hold = None;
+        self.land = None;
+        if self.mode == Px4Mode::AutoTakeoff {
+            self.takeoff = Some(self.plan_takeoff(obs, s, None));
+        }
+        self.notify(MavSeverity::MAV_SEVERITY_INFO, "Armed by external command");
+        Ok(())
+    }
+
+    /// MAV_CMD_COMPONENT_ARM_DISARM with param1 = 0. In the air only with `force`.
+    pub fn disarm(&mut self, obs: &Observation, force: bool) -> Result<(), Refusal> {
+        let _ = obs;
+        if !self.armed {
+            return Ok(());
+        }
+        if !self.landed && !force {
+            return Err(self.refuse(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                Refusal::new(MavResult::MAV_RESULT_TEMPORARILY_REJECTED, "Disarming denied: not landed"),
+            ));
+        }
+        self.disarm_now("Disarmed by external command");
+        Ok(())
+    }
+
+    fn disarm_now(&mut self, why: &str) {
+        self.armed = false;
+        self.takeoff = None;
+        self.notify(MavSeverity::MAV_SEVERITY_INFO, why);
+    }
+
+    /// MAV_CMD_DO_SET_MODE to `mode`.
+    pub fn set_mode(&mut self, obs: &Observation, s: &Settings, mode: Px4Mode) -> Result<(), Refusal> {
+        use MavResult::*;
+        use Px4Mode::*;
+        if mode == self.mode {
+            return Ok(());
+        }
+        let refusal = match mode {
+            Posctl | AutoLoiter | AutoLand | AutoTakeoff => None,
+            Offboard if self.offboard.ready_for_entry(obs.now) => None,
+            Offboard => {
+                Some(Refusal::new(MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD denied: no setpoints at 2 Hz"))
+            }
+            Manual | Altctl | Stabilized | Acro => Some(Refusal::new(
+                MAV_RESULT_TEMPORARILY_REJECTED,
+                format!("{} denied: no manual control input", mode.name()),
+            )),
+            AutoMission => Some(Refusal::new(MAV_RESULT_DENIED, "AUTO.MISSION denied: no mission")),
+            AutoRtl | AutoReady => {
+                Some(Refusal::new(MAV_RESULT_DENIED, format!("{} not supported", mode.name())))
+            }
+        };
+        if let Some(r) = refusal {
+            return Err(self.refuse(MavSeverity::MAV_SEVERITY_WARNING, r));
+        }
+        self.enter(mode, obs, s);
+        Ok(())
+    }
+
+    fn enter(&mut self, mode: Px4Mode, obs: &Observation, s: &Settings) {
+        self.mode = mode;
+        self.hold = None;
+        self.land = None;
+        self.fence_hold = None;
+        self.takeoff = None;
+        if mode == Px4Mode::AutoTakeoff && self.armed {
+            self.takeoff = Some(self.plan_takeoff(obs, s, None));
+        }
+    }
+
+    fn plan_takeoff(&self, obs: &Observation, s: &Settings, altitude_m: Option<f64>) -> TakeoffPlan {
+        let mut altitude = altitude_m.unwrap_or(s.takeoff_altitude_m).max(s.takeoff_altitude_m);
+        if let Some(h) = s.fence_height_m {
+            altitude = altitude.min(h);
+        }
+        TakeoffPlan {
+            start_m: obs.position_m,
+            yaw_rad: obs.yaw_rad,
+            // Already higher (a takeoff command in flight): hold the altitude, as PX4 does.
+            target_z_m: (self.home.position_m.z + altitude).max(obs.position_m.z),
+            started: obs.now,
+            speed_mps: s.takeoff_speed_mps,
+        }
+    }
+
+    /// MAV_CMD_NAV_TAKEOFF: `altitude_m` [m] above home if the command gave one (PX4 never
+    /// takes off lower than MIS_TAKEOFF_ALT), otherwise MIS_TAKEOFF_ALT.
+    pub fn takeoff(
+        &mut self,
+        obs: &Observation,
+        s: &Settings,
+        altitude_m: Option<f64>,
+    ) -> Result<(), Refusal> {
+        if !self.armed {
+            return Err(self.refuse(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                Refusal::new(MavResult::MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: vehicle not armed"),
+            ));
+        }
+        self.enter(Px4Mode::AutoTakeoff, obs, s);
+        self.takeoff = Some(self.plan_takeoff(obs, s, altitude_m));
+        Ok(())
+    }
+
+    /// MAV_CMD_NAV_LAND: AUTO.LAND where the vehicle is.
+    pub fn land(&mut self, obs: &Observation, s: &Settings) -> Result<(), Refusal> {
+        if self.mode != Px4Mode::AutoLand {
+            self.enter(Px4Mode::AutoLand, obs, s);
+        }
+        Ok(())
+    }
+
+    /// A valid SET_POSITION_TARGET_LOCAL_NED addressed to us. `Err` carries the refusal,
+    /// already announced once.
+    pub fn on_setpoint(
+        &mut self,
+        obs: &Observation,
+        s: &Settings,
+        sp: &LocalSetpoint,
+        sender: SenderId,
+        sender_time_ms: u32,
+    ) -> Result<(), String> {
+        let enu = EnuSetpoint::from_local(sp, &obs.position_m, obs.yaw_rad);
+        if let Some(e) = enu.range_error() {
+            return Err(self.refuse_setpoint(format!("Setpoint refused: {e}")));
+        }
+        if s.fence_action != FenceAction::Off
+            && let Some(p) = enu.predicted_position_m(&obs.position_m, FENCE_LOOKAHEAD_S)
+            && self.outside_fence(&p, s)
+        {
+            self.offboard.heard(obs.now);
+            if self.mode == Px4Mode::Offboard && self.fence_hold.is_none() {
+                self.fence_hold = Some(Hold::here(obs));
+            }
+            return Err(self.refuse_setpoint("Geofence: setpoint outside, holding".to_owned()));
+        }
+        if self.offboard.offer(obs.now, enu, sender, sender_time_ms) == offboard::Arrival::Applied {
+            self.fence_hold = None;
+            self.setpoint_refusal = None;
+        }
+        Ok(())
+    }
+
+    /// Announces a setpoint refusal, once per distinct reason in a row; returns the reason.
+    pub fn refuse_setpoint(&mut self, reason: String) -> String {
+        if self.setpoint_refusal.as_deref() != Some(reason.as_str()) {
+            self.notify(MavSeverity::MAV_SEVERITY_WARNING, reason.clone());
+            self.setpoint_refusal = Some(reason.clone());
+        }
+        reason
+    }
+
+    fn outside_fence(&self, p: &Vector3<f64>, s: &Settings) -> bool {
+        let d = p - self.home.position_m;
+        s.fence_radius_m.is_some_and(|r| d.xy().norm() > r) || s.fence_height_m.is_some_and(|h| d.z > h)
+    }
+
+    /// One step: land detector, auto-disarm, failsafes, takeoff progress; then the demand.
+    pub fn update(&mut self, obs: &Observation, s: &Settings) -> Demand {
+        let now = obs.now;
+        self.detect_landing(obs);
+        self.auto_disarm(now, s);
+        self.check_offboard_loss(obs, s);
+        self.check_battery(obs, s);
+        self.check_fence(obs, s);
+        if !self.armed {
+            return Demand::Off;
+        }
+        match self.mode {
+            Px4Mode::Offboard => {
+                if let Some(h) = self.fence_hold {
+                    return Demand::Track(h.setpoint());
+                }
+                match self.offboard.setpoint_at(now, s.offboard_loss_timeout_s) {
+                    Some(sp) => Demand::Track(sp),
+                    None => Demand::Track(self.hold_here(obs).setpoint()),
+                }
+            }
+            Px4Mode::AutoTakeoff => {
+                let plan = *self.takeoff.get_or_insert_with(|| TakeoffPlan {
+                    start_m: obs.position_m,
+                    yaw_rad: obs.yaw_rad,
+                    target_z_m: obs.position_m.z,
+                    started: now,
+                    speed_mps: s.takeoff_speed_mps,
+                });
+                let (sp, ramp_done) = plan.setpoint(now);
+                if ramp_done && (obs.position_m.z - plan.target_z_m).abs() < TAKEOFF_ACCEPTANCE_M {
+                    self.enter(Px4Mode::AutoLoiter, obs, s);
+                    self.hold = Some(Hold {
+                        position_m: Vector3::new(plan.start_m.x, plan.start_m.y, plan.target_z_m),
+                        yaw_rad: plan.yaw_rad,
+                    });
+                }
+                Demand::Track(sp)
+            }
+            Px4Mode::AutoLand => {
+                if self.landed {
+                    return Demand::Idle;
+                }
+                let l = *self.land.get_or_insert_with(|| Hold::here(obs));
+                Demand::Track(Setpoint {
+                    position_m: [Some(l.position_m.x), Some(l.position_m.y), None],
+                    velocity_mps: [Some(0.0), Some(0.0), Some(-s.land_speed_mps)],
+                    yaw_rad: Some(l.yaw_rad),
+                    ..Default::default()
+                })
+            }
+            _ => {
+                if self.landed {
+                    return Demand::Idle;
+                }
+                Demand::Track(self.hold_here(obs).setpoint())
+            }
+        }
+    }
+
+    fn hold_here(&mut self, obs: &Observation) -> Hold {
+        *self.hold.get_or_insert_with(|| Hold::here(obs))
+    }
+
+    fn detect_landing(&mut self, obs: &Observation) {
+        let near_ground = obs.on_ground
+            || (obs.height_above_ground_m < LAND_DETECT_HEIGHT_M
+                && obs.velocity_mps.z.abs() < LAND_DETECT_SPEED_MPS);
+        if near_ground {
+            self.contact_since.get_or_insert(obs.now);
+        } else {
+            self.contact_since = None;
+        }
+        if self.landed {
+            if !near_ground {
+                self.landed = false;
+                if self.armed {
+                    self.flown_since_arming = true;
+                }
+            }
+        } else if self.contact_since.is_some_and(|t| obs.now.saturating_since(t) >= LAND_DETECT_TIME) {
+            self.landed = true;
+            self.landed_at = obs.now;
+            // A landed vehicle holds nothing from the flight.
+            self.hold = None;
+            self.fence_hold = None;
+        }
+    }
+
+    fn auto_disarm(&mut self, now: SimTime, s: &Settings) {
+        if !(self.armed && self.landed) {
+            return;
+        }
+        let (timeout, why) = if self.flown_since_arming {
+            (s.disarm_after_landing_s, "Disarmed after landing")
+        } else {
+            (s.disarm_preflight_s, "Disarmed: no takeoff after arming")
+        };
+        // Takeoff modes are about to leave the ground: the preflight timeout still applies.
+        let since = self.landed_at.max(self.armed_at);
+        if timeout.is_some_and(|t| now.saturating_since(since).as_secs_f64() >= t) {
+            self.disarm_now(why);
+        }
+    }
+
+    fn check_offboard_loss(&mut self, obs: &Observation, s: &Settings) {
+        if self.mode != Px4Mode::Offboard || !self.offboard.lost(obs.now, s.offboard_loss_timeout_s) {
+            return;
+        }
+        let warn = MavSeverity::MAV_SEVERITY_WARNING;
+        match s.offboard_loss_action {
+            OffboardLossAction::PositionHold => {
+                self.notify(warn, "Offboard lost: position hold (POSCTL)");
+                self.enter(Px4Mode::Posctl, obs, s);
+            }
+            OffboardLossAction::Hold => {
+                self.notify(warn, "Offboard lost: hold (AUTO.LOITER)");
+                self.enter(Px4Mode::AutoLoiter, obs, s);
+            }
+            OffboardLossAction::Land => {
+                self.notify(warn, "Offboard lost: landing");
+                self.enter(Px4Mode::AutoLand, obs, s);
+            }
+            OffboardLossAction::DisarmWhenLanded if self.landed => {
+                self.notify(warn, "Offboard lost: disarming");
+                if self.armed {
+                    self.disarm_now("Disarmed by offboard loss");
+                }
+                self.enter(Px4Mode::Posctl, obs, s);
+            }
+            OffboardLossAction::DisarmWhenLanded => {
+                self.notify(warn, "Offboard lost: landing, then disarm");
+                self.enter(Px4Mode::AutoLand, obs, s);
+            }
+        }
+    }
+
+    fn check_battery(&mut self, obs: &Observation, s: &Settings) {
+        let soc = obs.battery_soc;
+        let level = if soc < s.battery_critical {
+            BatteryLevel::Critical
+        } else if soc < s.battery_low {
+            BatteryLevel::Low
+        } else {
+            BatteryLevel::Ok
+        };
+        if level <= self.battery {
+            // Only a recharge (a test hook) lowers the level; no announcement then.
+            if level < self.battery {
+                self.battery = level;
+            }
+            return;
+        }
+        self.battery = level;
+        match level {
+            BatteryLevel::Low => self.notify(MavSeverity::MAV_SEVERITY_WARNING, "Low battery level"),
+            BatteryLevel::Critical => {
+                let flying = self.armed && !self.landed;
+                if s.land_on_critical_battery && flying {
+                    self.notify(MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level: landing");
+                    if self.mode != Px4Mode::AutoLand {
+                        self.enter(Px4Mode::AutoLand, obs, s);
+                    }
+                } else {
+                    self.notify(MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level");
+                }
+            }
+            BatteryLevel::Ok => {}
+        }
+    }
+
+    fn check_fence(&mut self, obs: &Observation, s: &Settings) {
+        if s.fence_action == FenceAction::Off || !self.armed || self.landed {
+            self.fence_breached = false;
+            return;
+        }
+        let outside = self.outside_fence(&obs.position_m, s);
+        if outside && !self.fence_breached {
+            let warn = MavSeverity::MAV_SEVERITY_WARNING;
+            match s.fence_action {
+                FenceAction::Off => {}
+                FenceAction::Warn => {
+                    self.notify(warn, "Geofence breached");
+                    if self.mode == Px4Mode::Offboard && self.fence_hold.is_none() {
+                        self.fence_hold = Some(Hold::here(obs));
+                    }
+                }
+                FenceAction::Hold => {
+                    self.notify(warn, "Geofence breached: holding");
+                    self.enter(Px4Mode::AutoLoiter, obs, s);
+                }
+                FenceAction::Land => {
+                    self.notify(warn, "Geofence breached: landing");
+                    self.enter(Px4Mode::AutoLand, obs, s);
+                }
+            }
+        }
+        self.fence_breached = outside;
+    }
+}
+
+#[cfg(test)]
+mod tests;

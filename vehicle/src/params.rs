@@ -1,0 +1,852 @@
+//! The parameter table: PX4 names, MAVLink parameter-protocol semantics (MAVLINK.md item 17).
+//!
+//! Every parameter is data with its type, default, range, unit and description, and every
+//! one is read by the simulation (through [`Settings`] and
+//! [`ParamTable::controller_config`], rebuilt whenever a value changes). Types are
+//! `MAV_PARAM_TYPE_INT32` or `MAV_PARAM_TYPE_REAL32`; on the wire INT32 values travel
+//! bytewise (the int32 bits in the float field, `PARAM_ENCODE_BYTEWISE`), REAL32 as is.
+//!
+//! Where PX4 has a parameter for a behaviour we use its name and meaning; defaults are
+//! PX4's except for the tracking-law gains and limits, which are the paper's controller
+//! (see [`ControllerConfig::default`]): a test keeps the two in step.
+//!
+//! Overrides load from a JSON object (`{"MIS_TAKEOFF_ALT": 5.0}`) or from QGroundControl's
+//! `.params` text (`sysid compid NAME value type`, tab or space separated, `#` comments);
+//! errors name the file, the line and the parameter.
+
+use std::fmt;
+use std::path::Path;
+
+use mavlink::dialects::common::MavParamType;
+use thiserror::Error;
+
+use crate::control::ControllerConfig;
+
+/// The longest parameter name MAVLink carries (`param_id` is 16 bytes, NUL-padded).
+pub const MAX_NAME_LEN: usize = 16;
+
+/// How a parameter's value is typed on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ParamType {
+    /// `MAV_PARAM_TYPE_INT32` (6), encoded bytewise.
+    Int32,
+    /// `MAV_PARAM_TYPE_REAL32` (9).
+    Real32,
+}
+
+impl ParamType {
+    pub const fn mav_type(self) -> MavParamType {
+        match self {
+            ParamType::Int32 => MavParamType::MAV_PARAM_TYPE_INT32,
+            ParamType::Real32 => MavParamType::MAV_PARAM_TYPE_REAL32,
+        }
+    }
+
+    /// The `MAV_PARAM_TYPE` number.
+    pub const fn raw(self) -> u8 {
+        match self {
+            ParamType::Int32 => 6,
+            ParamType::Real32 => 9,
+        }
+    }
+
+    pub const fn from_raw(raw: u8) -> Option<Self> {
+        match raw {
+            6 => Some(ParamType::Int32),
+            9 => Some(ParamType::Real32),
+            _ => None,
+        }
+    }
+}
+
+/// A parameter value, typed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamValue {
+    Int32(i32),
+    Real32(f32),
+}
+
+impl ParamValue {
+    pub const fn param_type(self) -> ParamType {
+        match self {
+            ParamValue::Int32(_) => ParamType::Int32,
+            ParamValue::Real32(_) => ParamType::Real32,
+        }
+    }
+
+    pub fn as_f64(self) -> f64 {
+        match self {
+            ParamValue::Int32(i) => f64::from(i),
+            ParamValue::Real32(f) => f64::from(f),
+        }
+    }
+
+    /// The `param_value` field of PARAM_VALUE / PARAM_SET: REAL32 as is, INT32 bytewise
+    /// (MAVLINK.md item 17).
+    pub fn to_wire(self) -> f32 {
+        match self {
+            ParamValue::Int32(i) => f32::from_bits(i as u32),
+            ParamValue::Real32(f) => f,
+        }
+    }
+
+    /// Reads a `param_value` field of type `ty`.
+    pub fn from_wire(ty: ParamType, raw: f32) -> Self {
+        match ty {
+            ParamType::Int32 => ParamValue::Int32(raw.to_bits() as i32),
+            ParamType::Real32 => ParamValue::Real32(raw),
+        }
+    }
+}
+
+impl fmt::Display for ParamValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ParamValue::Int32(i) => write!(f, "{i}"),
+            ParamValue::Real32(x) => write!(f, "{x}"),
+        }
+    }
+}
+
+/// One parameter's definition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamSpec {
+    /// PX4's name, at most [`MAX_NAME_LEN`] characters.
+    pub name: &'static str,
+    pub ty: ParamType,
+    pub default: f64,
+    /// Inclusive range.
+    pub min: f64,
+    pub max: f64,
+    pub unit: &'static str,
+    /// For enumerations: the only values accepted (empty: any value in range).
+    pub allowed: &'static [i32],
+    pub description: &'static str,
+}
+
+impl ParamSpec {
+    /// Checks `value` against type, finiteness, range and the allowed set.
+    pub fn validate(&self, value: ParamValue) -> Result<ParamValue, ParamError> {
+        let name = self.name.to_owned();
+        if value.param_type() != self.ty {
+            return Err(ParamError::TypeMismatch { name, expected: self.ty, got: value.param_type() });
+        }
+        let v = value.as_f64();
+        if !v.is_finite() {
+            return Err(ParamError::NonFinite { name });
+        }
+        if v < self.min || v > self.max {
+            return Err(ParamError::OutOfRange {
+                name,
+                value: v,
+                min: self.min,
+                max: self.max,
+                unit: self.unit,
+            });
+        }
+        if let ParamValue::Int32(i) = value
+            && !self.allowed.is_empty()
+            && !self.allowed.contains(&i)
+        {
+            return Err(ParamError::NotAllowed { name, value: i, allowed: self.allowed });
+        }
+        Ok(value)
+    }
+
+    /// A number from a file or a test as this parameter's type: integers must be whole.
+    pub fn value_from_f64(&self, v: f64) -> Result<ParamValue, ParamError> {
+        let value = match self.ty {
+            ParamType::Real32 => {
+                if !v.is_finite() {
+                    return Err(ParamError::NonFinite { name: self.name.to_owned() });
+                }
+                ParamValue::Real32(v as f32)
+            }
+            ParamType::Int32 => {
+                if !(v.is_finite()
+                    && v.fract() == 0.0
+                    && v >= f64::from(i32::MIN)
+                    && v <= f64::from(i32::MAX))
+                {
+                    return Err(ParamError::NotInteger { name: self.name.to_owned(), value: v });
+                }
+                ParamValue::Int32(v as i32)
+            }
+        };
+        self.validate(value)
+    }
+
+    pub fn default_value(&self) -> ParamValue {
+        match self.ty {
+            ParamType::Int32 => ParamValue::Int32(self.default as i32),
+            ParamType::Real32 => ParamValue::Real32(self.default as f32),
+        }
+    }
+}
+
+/// Why a value was not accepted.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ParamError {
+    #[error("unknown parameter {0:?}")]
+    Unknown(String),
+    #[error("{name}: type {got:?} sent, the parameter is {expected:?}")]
+    TypeMismatch { name: String, expected: ParamType, got: ParamType },
+    #[error("{name}: value is not finite")]
+    NonFinite { name: String },
+    #[error("{name}: {value} is not a 32-bit integer")]
+    NotInteger { name: String, value: f64 },
+    #[error("{name}: {value} is outside [{min}, {max}] {unit}")]
+    OutOfRange { name: String, value: f64, min: f64, max: f64, unit: &'static str },
+    #[error("{name}: {value} is not one of {allowed:?}")]
+    NotAllowed { name: String, value: i32, allowed: &'static [i32] },
+}
+
+/// Why a parameter file could not be applied.
+#[derive(Debug, Error)]
+pub enum ParamFileError {
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}: {message}")]
+    Syntax { file: String, line: usize, message: String },
+    #[error("{file}:{line}: parameter {name}: {source}")]
+    Param {
+        file: String,
+        line: usize,
+        name: String,
+        #[source]
+        source: ParamError,
+    },
+}
+
+/// One value to apply at start-up, with where it came from (for error messages).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamOverride {
+    pub name: String,
+    pub value: f64,
+    /// `file:line`, or whatever the caller wants errors to name.
+    pub origin: String,
+}
+
+impl ParamOverride {
+    pub fn new(name: &str, value: f64) -> Self {
+        ParamOverride { name: name.to_owned(), value, origin: "override".to_owned() }
+    }
+}
+
+macro_rules! param_table {
+    ($( $id:ident: $name:literal, $ty:ident, $default:expr, [$min:expr, $max:expr], $unit:literal,
+        [$($allowed:expr),*], $desc:literal; )*) => {
+        /// Every parameter, by its PX4 name; the discriminant is its `param_index`.
+        #[allow(non_camel_case_types)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum Param { $($id),* }
+
+        impl Param {
+            /// In `param_index` order.
+            pub const ALL: &'static [Param] = &[$(Param::$id),*];
+
+            pub const fn spec(self) -> &'static ParamSpec {
+                &SPECS[self as usize]
+            }
+
+            pub const fn index(self) -> usize {
+                self as usize
+            }
+        }
+
+        /// Definitions, in `param_index` order.
+        pub const SPECS: &[ParamSpec] = &[$(ParamSpec {
+            name: $name,
+            ty: ParamType::$ty,
+            default: $default,
+            min: $min,
+            max: $max,
+            unit: $unit,
+            allowed: &[$($allowed),*],
+            description: $desc,
+        }),*];
+    };
+}
+
+param_table! {
+    BAT_CRIT_THR: "BAT_CRIT_THR", Real32, 0.07, [0.05, 0.25], "norm", [],
+        "Critical battery level (fraction of charge): arming refused below it, COM_LOW_BAT_ACT applies";
+    BAT_LOW_THR: "BAT_LOW_THR", Real32, 0.15, [0.12, 0.5], "norm", [],
+        "Low battery level (fraction of charge): a warning below it";
+    COM_DISARM_LAND: "COM_DISARM_LAND", Real32, 2.0, [-1.0, 20.0], "s", [],
+        "Auto-disarm this long after landing (<= 0: never)";
+    COM_DISARM_PRFLT: "COM_DISARM_PRFLT", Real32, 10.0, [-1.0, 20.0], "s", [],
+        "Auto-disarm this long after arming when the vehicle has not taken off (<= 0: never)";
+    COM_LOW_BAT_ACT: "COM_LOW_BAT_ACT", Int32, 0.0, [0.0, 2.0], "", [0, 2],
+        "Critical battery action: 0 warning only, 2 land";
+    COM_OBL_RC_ACT: "COM_OBL_RC_ACT", Int32, 0.0, [0.0, 7.0], "", [0, 4, 5, 7],
+        "Offboard loss action: 0 position hold, 4 land, 5 hold (AUTO.LOITER), 7 disarm if landed (else land)";
+    COM_OF_LOSS_T: "COM_OF_LOSS_T", Real32, 1.0, [0.0, 60.0], "s", [],
+        "Offboard setpoints missing this long in OFFBOARD trigger COM_OBL_RC_ACT";
+    GF_ACTION: "GF_ACTION", Int32, 2.0, [0.0, 5.0], "", [0, 1, 2, 5],
+        "Geofence: 0 off, 1 warn and hold in OFFBOARD, 2 hold (AUTO.LOITER), 5 land";
+    GF_MAX_HOR_DIST: "GF_MAX_HOR_DIST", Real32, 0.0, [0.0, 10000.0], "m", [],
+        "Geofence radius around home (0: no limit)";
+    GF_MAX_VER_DIST: "GF_MAX_VER_DIST", Real32, 0.0, [0.0, 10000.0], "m", [],
+        "Geofence height above home (0: no limit)";
+    MAV_SYS_ID: "MAV_SYS_ID", Int32, 1.0, [1.0, 250.0], "", [],
+        "MAVLink system id; a start-up override sets it, a change takes effect at the next start";
+    MIS_TAKEOFF_ALT: "MIS_TAKEOFF_ALT", Real32, 2.5, [0.5, 500.0], "m", [],
+        "Takeoff altitude above home (NAV_TAKEOFF, AUTO.TAKEOFF)";
+    MPC_LAND_SPEED: "MPC_LAND_SPEED", Real32, 0.7, [0.1, 3.0], "m/s", [],
+        "Descent speed in AUTO.LAND";
+    MPC_TILTMAX_AIR: "MPC_TILTMAX_AIR", Real32, 40.0, [5.0, 89.0], "deg", [],
+        "Largest tilt the position controller may command";
+    MPC_TKO_SPEED: "MPC_TKO_SPEED", Real32, 1.5, [0.2, 5.0], "m/s", [],
+        "Climb speed in AUTO.TAKEOFF";
+    MPC_XY_P: "MPC_XY_P", Real32, 2.5, [0.0, 20.0], "1/s", [],
+        "Horizontal position gain kp/kd of the tracking law (kp = MPC_XY_P * MPC_XY_VEL_P_ACC)";
+    MPC_XY_VEL_MAX: "MPC_XY_VEL_MAX", Real32, 3.0, [0.1, 20.0], "m/s", [],
+        "Horizontal speed the tracking law may demand";
+    MPC_XY_VEL_P_ACC: "MPC_XY_VEL_P_ACC", Real32, 10.0, [0.1, 50.0], "1/s", [],
+        "Horizontal velocity gain kd of the tracking law";
+    MPC_Z_P: "MPC_Z_P", Real32, 3.0, [0.0, 20.0], "1/s", [],
+        "Vertical position gain kp/kd of the tracking law (kp = MPC_Z_P * MPC_Z_VEL_P_ACC)";
+    MPC_Z_VEL_MAX_DN: "MPC_Z_VEL_MAX_DN", Real32, 1.5, [0.1, 10.0], "m/s", [],
+        "Descent speed the tracking law may demand";
+    MPC_Z_VEL_MAX_UP: "MPC_Z_VEL_MAX_UP", Real32, 2.0, [0.1, 10.0], "m/s", [],
+        "Climb speed the tracking law may demand";
+    MPC_Z_VEL_P_ACC: "MPC_Z_VEL_P_ACC", Real32, 12.0, [0.1, 50.0], "1/s", [],
+        "Vertical velocity gain kd of the tracking law";
+    SYS_AUTOSTART: "SYS_AUTOSTART", Int32, 10015.0, [1.0, 9999999.0], "", [],
+        "Airframe id (PX4's SITL quadrotor); non-zero tells QGroundControl the airframe is set up";
+}
+
+/// Offboard-loss action (`COM_OBL_RC_ACT`, MAVLINK.md item 16).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OffboardLossAction {
+    /// 0: POSCTL, holding where the vehicle is.
+    PositionHold,
+    /// 4: AUTO.LAND.
+    Land,
+    /// 5: AUTO.LOITER where the vehicle is.
+    Hold,
+    /// 7: disarm if landed, land otherwise.
+    DisarmWhenLanded,
+}
+
+impl OffboardLossAction {
+    pub fn from_param(v: i32) -> Self {
+        match v {
+            4 => OffboardLossAction::Land,
+            5 => OffboardLossAction::Hold,
+            7 => OffboardLossAction::DisarmWhenLanded,
+            _ => OffboardLossAction::PositionHold,
+        }
+    }
+}
+
+/// Geofence action (`GF_ACTION`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FenceAction {
+    /// 0: no fence.
+    Off,
+    /// 1: refuse outside setpoints and hold in OFFBOARD; warn on a breach.
+    Warn,
+    /// 2: AUTO.LOITER.
+    Hold,
+    /// 5: AUTO.LAND.
+    Land,
+}
+
+impl FenceAction {
+    pub fn from_param(v: i32) -> Self {
+        match v {
+            0 => FenceAction::Off,
+            1 => FenceAction::Warn,
+            5 => FenceAction::Land,
+            _ => FenceAction::Hold,
+        }
+    }
+}
+
+/// The autopilot's view of the parameters, typed and in SI units, rebuilt on every change
+/// so that the per-tick code never looks names up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// [m] above home.
+    pub takeoff_altitude_m: f64,
+    /// [m/s]
+    pub takeoff_speed_mps: f64,
+    /// [m/s]
+    pub land_speed_mps: f64,
+    /// [s]
+    pub offboard_loss_timeout_s: f64,
+    pub offboard_loss_action: OffboardLossAction,
+    /// [s] `None`: never.
+    pub disarm_after_landing_s: Option<f64>,
+    /// [s] `None`: never.
+    pub disarm_preflight_s: Option<f64>,
+    /// [m] `None`: no limit.
+    pub fence_radius_m: Option<f64>,
+    /// [m] above home; `None`: no limit.
+    pub fence_height_m: Option<f64>,
+    pub fence_action: FenceAction,
+    /// Fraction of charge.
+    pub battery_low: f64,
+    /// Fraction of charge.
+    pub battery_critical: f64,
+    /// COM_LOW_BAT_ACT = 2.
+    pub land_on_critical_battery: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        ParamTable::new().settings()
+    }
+}
+
+/// The table of values, indexed like [`SPECS`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamTable {
+    values: Vec<ParamValue>,
+    /// Counts changes, so readers can rebuild what depends on values only when needed.
+    revision: u64,
+}
+
+impl Default for ParamTable {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ParamTable {
+    /// Every parameter at its default.
+    pub fn new() -> Self {
+        ParamTable { values: SPECS.iter().map(ParamSpec::default_value).collect(), revision: 0 }
+    }
+
+    /// `param_count`.
+    pub fn count(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Bumped by every accepted change.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
+    /// The index of `name` (exact, case-sensitive as PX4).
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        SPECS.iter().position(|s| s.name == name)
+    }
+
+    pub fn spec(&self, index: usize) -> Option<&'static ParamSpec> {
+        SPECS.get(index)
+    }
+
+    pub fn get(&self, index: usize) -> Option<ParamValue> {
+        self.values.get(index).copied()
+    }
+
+    pub fn get_by_name(&self, name: &str) -> Option<ParamValue> {
+        self.index_of(name).and_then(|i| self.get(i))
+    }
+
+    pub fn value(&self, p: Param) -> ParamValue {
+        self.values[p.index()]
+    }
+
+    /// A REAL32 (or INT32) parameter as f64.
+    pub fn f64(&self, p: Param) -> f64 {
+        self.value(p).as_f64()
+    }
+
+    /// An INT32 parameter (a REAL32 one is truncated).
+    pub fn i32(&self, p: Param) -> i32 {
+        match self.value(p) {
+            ParamValue::Int32(i) => i,
+            ParamValue::Real32(f) => f as i32,
+        }
+    }
+
+    /// Sets parameter `index` after validation; returns the value now held.
+    pub fn set(&mut self, index: usize, value: ParamValue) -> Result<ParamValue, ParamError> {
+        let spec = self.spec(index).ok_or_else(|| ParamError::Unknown(format!("#{index}")))?;
+        let value = spec.validate(value)?;
+        if self.values[index] != value {
+            self.values[index] = value;
+            self.revision += 1;
+        }
+        Ok(value)
+    }
+
+    /// Sets by name from a plain number (files, tests, command lines).
+    pub fn set_f64(&mut self, name: &str, value: f64) -> Result<ParamValue, ParamError> {
+        let index = self.index_of(name).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
+        let value = SPECS[index].value_from_f64(value)?;
+        self.set(index, value)
+    }
+
+    /// A PARAM_SET as received: `raw_type` is the sender's `MAV_PARAM_TYPE`, `raw_value` the
+    /// float field (bytewise for INT32). Returns the index set.
+    pub fn set_from_wire(&mut self, name: &str, raw_value: f32, raw_type: u8) -> Result<usize, ParamError> {
+        let index = self.index_of(name).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
+        let spec = &SPECS[index];
+        let Some(ty) = ParamType::from_raw(raw_type) else {
+            // Some senders put 0 here; PX4 takes the parameter's own type then.
+            if raw_type == 0 {
+                self.set(index, ParamValue::from_wire(spec.ty, raw_value))?;
+                return Ok(index);
+            }
+            return Err(ParamError::TypeMismatch {
+                name: name.to_owned(),
+                expected: spec.ty,
+                got: if raw_type == 10 { ParamType::Real32 } else { ParamType::Int32 },
+            });
+        };
+        self.set(index, ParamValue::from_wire(ty, raw_value))?;
+        Ok(index)
+    }
+
+    /// Applies start-up overrides in order; the first bad one is the error.
+    pub fn apply_overrides(&mut self, overrides: &[ParamOverride]) -> Result<(), ParamFileError> {
+        for o in overrides {
+            self.set_f64(&o.name, o.value).map_err(|source| {
+                let (file, line) = split_origin(&o.origin);
+                ParamFileError::Param { file, line, name: o.name.clone(), source }
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The typed view the autopilot reads.
+    pub fn settings(&self) -> Settings {
+        let positive = |p: Param| Some(self.f64(p)).filter(|v| *v > 0.0);
+        Settings {
+            takeoff_altitude_m: self.f64(Param::MIS_TAKEOFF_ALT),
+            takeoff_speed_mps: self.f64(Param::MPC_TKO_SPEED),
+            land_speed_mps: self.f64(Param::MPC_LAND_SPEED),
+            offboard_loss_timeout_s: self.f64(Param::COM_OF_LOSS_T),
+            offboard_loss_action: OffboardLossAction::from_param(self.i32(Param::COM_OBL_RC_ACT)),
+            disarm_after_landing_s: positive(Param::COM_DISARM_LAND),
+            disarm_preflight_s: positive(Param::COM_DISARM_PRFLT),
+            fence_radius_m: positive(Param::GF_MAX_HOR_DIST),
+            fence_height_m: positive(Param::GF_MAX_VER_DIST),
+            fence_action: FenceAction::from_param(self.i32(Param::GF_ACTION)),
+            battery_low: self.f64(Param::BAT_LOW_THR),
+            battery_critical: self.f64(Param::BAT_CRIT_THR),
+            land_on_critical_battery: self.i32(Param::COM_LOW_BAT_ACT) == 2,
+        }
+    }
+
+    /// `base` with the tracking-law gains and limits the parameters set:
+    /// kd = MPC_*_VEL_P_ACC, kp = MPC_*_P · kd (the PD law written as PX4's P → velocity,
+    /// velocity → acceleration cascade), speed limits and the tilt limit.
+    pub fn controller_config(&self, base: &ControllerConfig) -> ControllerConfig {
+        let mut c = *base;
+        let kd_xy = self.f64(Param::MPC_XY_VEL_P_ACC);
+        let kd_z = self.f64(Param::MPC_Z_VEL_P_ACC);
+        c.position.kd_xy_per_s = kd_xy;
+        c.position.kp_xy_per_s2 = self.f64(Param::MPC_XY_P) * kd_xy;
+        c.position.kd_z_per_s = kd_z;
+        c.position.kp_z_per_s2 = self.f64(Param::MPC_Z_P) * kd_z;
+        c.limits.max_speed_xy_mps = self.f64(Param::MPC_XY_VEL_MAX);
+        c.limits.max_speed_up_mps = self.f64(Param::MPC_Z_VEL_MAX_UP);
+        c.limits.max_speed_down_mps = self.f64(Param::MPC_Z_VEL_MAX_DN);
+        c.limits.max_tilt_rad = self.f64(Param::MPC_TILTMAX_AIR).to_radians();
+        c
+    }
+}
+
+fn split_origin(origin: &str) -> (String, usize) {
+    match origin.rsplit_once(':') {
+        Some((file, line)) if line.parse::<usize>().is_ok() => (file.to_owned(), line.parse().unwrap_or(0)),
+        _ => (origin.to_owned(), 0),
+    }
+}
+
+/// Reads overrides from a file: JSON when the text starts with `{`, QGC `.params` otherwise.
+pub fn read_overrides_file(path: impl AsRef<Path>) -> Result<Vec<ParamOverride>, ParamFileError> {
+    let path = path.as_ref();
+    let file = path.display().to_string();
+    let text =
+        std::fs::read_to_string(path).map_err(|source| ParamFileError::Io { file: file.clone(), source })?;
+    parse_overrides(&text, &file)
+}
+
+/// Parses override text; `file` names it in errors. Every name and value is checked
+/// against the table, so an error names the exact line.
+pub fn parse_overrides(text: &str, file: &str) -> Result<Vec<ParamOverride>, ParamFileError> {
+    let overrides =
+        if text.trim_start().starts_with('{') { parse_json(text, file)? } else { parse_qgc(text, file)? };
+    // Validate each against a scratch table now, so the error carries the line.
+    ParamTable::new().apply_overrides(&overrides)?;
+    Ok(overrides)
+}
+
+fn line_of_key(text: &str, key: &str) -> usize {
+    let quoted = format!("\"{key}\"");
+    text.lines().position(|l| l.contains(&quoted)).map_or(0, |i| i + 1)
+}
+
+fn parse_json(text: &str, file: &str) -> Result<Vec<ParamOverride>, ParamFileError> {
+    let map: serde_json::Map<String, serde_json::Value> = serde_json::from_str(text).map_err(|e| {
+        ParamFileError::Syntax { file: file.to_owned(), line: e.line(), message: e.to_string() }
+    })?;
+    let mut out = Vec::with_capacity(map.len());
+    for (name, value) in &map {
+        let line = line_of_key(text, name);
+        let Some(v) = value.as_f64() else {
+            return Err(ParamFileError::Syntax {
+                file: file.to_owned(),
+                line,
+                message: format!("parameter {name}: value must be a number, got {value}"),
+            });
+        };
+        out.push(ParamOverride { name: name.clone(), value: v, origin: format!("{file}:{line}") });
+    }
+    // serde_json's map is sorted by name; apply in file order so later lines win.
+    out.sort_by_key(|o| split_origin(&o.origin).1);
+    Ok(out)
+}
+
+fn parse_qgc(text: &str, file: &str) -> Result<Vec<ParamOverride>, ParamFileError> {
+    let mut out = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = i + 1;
+        let l = raw.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        let syntax = |message: String| ParamFileError::Syntax { file: file.to_owned(), line, message };
+        let fields: Vec<&str> = l.split_whitespace().collect();
+        let [sys, comp, name, value, ty] = fields[..] else {
+            return Err(syntax(format!(
+                "expected `sysid compid NAME value type`, got {} fields",
+                fields.len()
+            )));
+        };
+        sys.parse::<u8>().map_err(|_| syntax(format!("system id {sys:?} is not a number in 0..=255")))?;
+        let comp: u8 =
+            comp.parse().map_err(|_| syntax(format!("component id {comp:?} is not a number in 0..=255")))?;
+        // A file saved from a whole system lists other components' parameters too.
+        if comp != 1 {
+            continue;
+        }
+        let v: f64 = value
+            .parse()
+            .map_err(|_| syntax(format!("parameter {name}: value {value:?} is not a number")))?;
+        let ty: u8 =
+            ty.parse().map_err(|_| syntax(format!("parameter {name}: type {ty:?} is not a number")))?;
+        let param_err =
+            |source| ParamFileError::Param { file: file.to_owned(), line, name: name.to_owned(), source };
+        let Some(index) = SPECS.iter().position(|s| s.name == name) else {
+            return Err(param_err(ParamError::Unknown(name.to_owned())));
+        };
+        let spec = &SPECS[index];
+        let file_ty = ParamType::from_raw(ty);
+        if file_ty != Some(spec.ty) {
+            return Err(param_err(ParamError::TypeMismatch {
+                name: name.to_owned(),
+                expected: spec.ty,
+                got: file_ty.unwrap_or(if ty == 10 { ParamType::Real32 } else { ParamType::Int32 }),
+            }));
+        }
+        out.push(ParamOverride { name: name.to_owned(), value: v, origin: format!("{file}:{line}") });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_is_well_formed() {
+        assert_eq!(SPECS.len(), Param::ALL.len());
+        for (i, (spec, p)) in SPECS.iter().zip(Param::ALL).enumerate() {
+            assert_eq!(p.index(), i);
+            assert_eq!(format!("{p:?}"), spec.name, "enum and name agree");
+            assert!(!spec.name.is_empty() && spec.name.len() <= MAX_NAME_LEN, "{}", spec.name);
+            assert!(spec.name.bytes().all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_'));
+            assert!(spec.min <= spec.default && spec.default <= spec.max, "{} default in range", spec.name);
+            assert!(spec.validate(spec.default_value()).is_ok(), "{} default valid", spec.name);
+            assert!(!spec.description.is_empty());
+            if spec.ty == ParamType::Int32 {
+                assert_eq!(spec.default.fract(), 0.0);
+            } else {
+                assert!(spec.allowed.is_empty());
+            }
+        }
+        let mut names: Vec<_> = SPECS.iter().map(|s| s.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), SPECS.len(), "names are unique");
+        // MAVLINK.md item 17 names these.
+        for required in ["MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MAV_SYS_ID", "SYS_AUTOSTART"]
+        {
+            assert!(ParamTable::new().index_of(required).is_some(), "{required}");
+        }
+        assert_ne!(ParamTable::new().i32(Param::SYS_AUTOSTART), 0);
+        assert_eq!(ParamTable::new().f64(Param::MIS_TAKEOFF_ALT), 2.5);
+        assert_eq!(ParamTable::new().f64(Param::COM_OF_LOSS_T), 1.0);
+    }
+
+    #[test]
+    fn defaults_are_the_controllers_own() {
+        // The parameters must not change the flight of a vehicle that sets none of them.
+        let base = ControllerConfig::default();
+        let mapped = ParamTable::new().controller_config(&base);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+        let (p, q) = (&mapped.position, &base.position);
+        assert!(close(p.kp_xy_per_s2, q.kp_xy_per_s2) && close(p.kd_xy_per_s, q.kd_xy_per_s));
+        assert!(close(p.kp_z_per_s2, q.kp_z_per_s2) && close(p.kd_z_per_s, q.kd_z_per_s));
+        let (l, m) = (&mapped.limits, &base.limits);
+        assert!(close(l.max_speed_xy_mps, m.max_speed_xy_mps));
+        assert!(close(l.max_speed_up_mps, m.max_speed_up_mps));
+        assert!(close(l.max_speed_down_mps, m.max_speed_down_mps));
+        assert!(close(l.max_tilt_rad, m.max_tilt_rad));
+        assert!(mapped.validate().is_ok());
+    }
+
+    #[test]
+    fn any_accepted_value_gives_a_valid_controller() {
+        let mut t = ParamTable::new();
+        for p in [
+            Param::MPC_XY_P,
+            Param::MPC_Z_P,
+            Param::MPC_XY_VEL_P_ACC,
+            Param::MPC_Z_VEL_P_ACC,
+            Param::MPC_XY_VEL_MAX,
+            Param::MPC_Z_VEL_MAX_UP,
+            Param::MPC_Z_VEL_MAX_DN,
+            Param::MPC_TILTMAX_AIR,
+        ] {
+            for v in [p.spec().min, p.spec().max] {
+                t.set_f64(p.spec().name, v).unwrap();
+                let c = t.controller_config(&ControllerConfig::default());
+                assert!(c.validate().is_ok(), "{} = {v}", p.spec().name);
+            }
+        }
+    }
+
+    #[test]
+    fn int32_travels_bytewise() {
+        // MAVLINK.md item 17: int32 bits in the float field. 10015 = 0x271F.
+        let wire = ParamValue::Int32(10015).to_wire();
+        assert_eq!(wire.to_bits(), 0x0000_271F);
+        assert_eq!(ParamValue::from_wire(ParamType::Int32, wire), ParamValue::Int32(10015));
+        let neg = ParamValue::Int32(-1).to_wire();
+        assert_eq!(neg.to_bits(), 0xFFFF_FFFF);
+        assert_eq!(ParamValue::from_wire(ParamType::Int32, neg), ParamValue::Int32(-1));
+        assert_eq!(ParamValue::Real32(2.5).to_wire(), 2.5);
+        let mut t = ParamTable::new();
+        let i = t.set_from_wire("COM_OBL_RC_ACT", f32::from_bits(4), 6).unwrap();
+        assert_eq!(t.get(i), Some(ParamValue::Int32(4)));
+        // The same number sent as a C cast (4.0) is a different bit pattern: 0x40800000.
+        assert!(t.set_from_wire("COM_OBL_RC_ACT", 4.0, 6).is_err());
+    }
+
+    #[test]
+    fn sets_are_validated() {
+        let mut t = ParamTable::new();
+        let r0 = t.revision();
+        assert_eq!(t.set_f64("MIS_TAKEOFF_ALT", 5.0), Ok(ParamValue::Real32(5.0)));
+        assert_eq!(t.revision(), r0 + 1);
+        assert!(matches!(t.set_f64("MIS_TAKEOFF_ALT", 1e6), Err(ParamError::OutOfRange { .. })));
+        assert!(matches!(t.set_f64("MIS_TAKEOFF_ALT", f64::NAN), Err(ParamError::NonFinite { .. })));
+        assert!(matches!(t.set_f64("COM_OBL_RC_ACT", 2.0), Err(ParamError::NotAllowed { .. })));
+        assert!(matches!(t.set_f64("COM_OBL_RC_ACT", 4.5), Err(ParamError::NotInteger { .. })));
+        assert!(matches!(t.set_f64("NOPE", 1.0), Err(ParamError::Unknown(_))));
+        assert!(matches!(
+            t.set_from_wire("MIS_TAKEOFF_ALT", 3.0, 6),
+            Err(ParamError::TypeMismatch { expected: ParamType::Real32, got: ParamType::Int32, .. })
+        ));
+        assert!(t.set_from_wire("MIS_TAKEOFF_ALT", f32::INFINITY, 9).is_err());
+        assert_eq!(t.f64(Param::MIS_TAKEOFF_ALT), 5.0, "failed sets change nothing");
+        assert_eq!(t.revision(), r0 + 1);
+        // Setting the same value again is not a change.
+        t.set_f64("MIS_TAKEOFF_ALT", 5.0).unwrap();
+        assert_eq!(t.revision(), r0 + 1);
+    }
+
+    #[test]
+    fn settings_follow_values() {
+        let mut t = ParamTable::new();
+        let s = t.settings();
+        assert_eq!(s.offboard_loss_action, OffboardLossAction::PositionHold);
+        assert_eq!((s.fence_radius_m, s.fence_height_m), (None, None));
+        assert_eq!(s.disarm_after_landing_s, Some(2.0));
+        t.set_f64("COM_OBL_RC_ACT", 7.0).unwrap();
+        t.set_f64("GF_MAX_HOR_DIST", 30.0).unwrap();
+        t.set_f64("COM_DISARM_LAND", -1.0).unwrap();
+        t.set_f64("COM_LOW_BAT_ACT", 2.0).unwrap();
+        let s = t.settings();
+        assert_eq!(s.offboard_loss_action, OffboardLossAction::DisarmWhenLanded);
+        assert_eq!(s.fence_radius_m, Some(30.0));
+        assert_eq!(s.disarm_after_landing_s, None);
+        assert!(s.land_on_critical_battery);
+    }
+
+    #[test]
+    fn json_overrides() {
+        let text = "{\n  \"MIS_TAKEOFF_ALT\": 4.0,\n  \"COM_OBL_RC_ACT\": 4\n}\n";
+        let o = parse_overrides(text, "p.json").unwrap();
+        assert_eq!(o.len(), 2);
+        let mut t = ParamTable::new();
+        t.apply_overrides(&o).unwrap();
+        assert_eq!(t.f64(Param::MIS_TAKEOFF_ALT), 4.0);
+        assert_eq!(t.i32(Param::COM_OBL_RC_ACT), 4);
+
+        let bad = "{\n  \"MIS_TAKEOFF_ALT\": 4.0,\n  \"COM_OBL_RC_ACT\": 3\n}\n";
+        let e = parse_overrides(bad, "p.json").unwrap_err().to_string();
+        assert!(e.starts_with("p.json:3: parameter COM_OBL_RC_ACT:"), "{e}");
+        let unknown = "{\"MIS_TAKEOF_ALT\": 4.0}";
+        let e = parse_overrides(unknown, "p.json").unwrap_err().to_string();
+        assert!(e.contains("p.json:1") && e.contains("MIS_TAKEOF_ALT"), "{e}");
+        let e = parse_overrides("{\"MIS_TAKEOFF_ALT\": \"high\"}", "p.json").unwrap_err().to_string();
+        assert!(e.contains("must be a number"), "{e}");
+        let e = parse_overrides("{\n\"MIS_TAKEOFF_ALT\": ,}", "p.json").unwrap_err().to_string();
+        assert!(e.starts_with("p.json:2:"), "{e}");
+    }
+
+    #[test]
+    fn qgc_overrides() {
+        let text = "# Onboard parameters for Vehicle 1\n#\n# Vehicle-Id Component-Id Name Value Type\n\
+                    1\t1\tMIS_TAKEOFF_ALT\t6.000000000000000000\t9\n\
+                    1\t1\tCOM_OBL_RC_ACT\t5\t6\n\
+                    1\t100\tCAM_SOMETHING\t1\t6\n";
+        let o = parse_overrides(text, "v.params").unwrap();
+        assert_eq!(o.len(), 2);
+        let mut t = ParamTable::new();
+        t.apply_overrides(&o).unwrap();
+        assert_eq!(t.f64(Param::MIS_TAKEOFF_ALT), 6.0);
+        assert_eq!(t.i32(Param::COM_OBL_RC_ACT), 5);
+
+        let cases = [
+            ("1\t1\tMIS_TAKEOFF_ALT\t6\n", "v.params:1: expected"),
+            ("\n1 1 MIS_TAKEOFF_ALT 6 6\n", "v.params:2: parameter MIS_TAKEOFF_ALT:"),
+            ("1 1 BOGUS 6 9\n", "v.params:1: parameter BOGUS: unknown"),
+            ("1 1 MIS_TAKEOFF_ALT x 9\n", "v.params:1: parameter MIS_TAKEOFF_ALT: value"),
+            ("1 1 MIS_TAKEOFF_ALT 9000 9\n", "v.params:1: parameter MIS_TAKEOFF_ALT:"),
+            ("1 1 COM_OBL_RC_ACT 1.5 6\n", "v.params:1: parameter COM_OBL_RC_ACT:"),
+        ];
+        for (text, want) in cases {
+            let e = parse_overrides(text, "v.params").unwrap_err().to_string();
+            assert!(e.starts_with(want), "{text:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn files_are_read_from_disk() {
+        let dir = std::env::temp_dir().join(format!("rendezvous-params-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.json");
+        std::fs::write(&path, "{\"MPC_LAND_SPEED\": 0.5}").unwrap();
+        let o = read_overrides_file(&path).unwrap();
+        assert_eq!(o[0].name, "MPC_LAND_SPEED");
+        let e = read_overrides_file(dir.join("missing.json")).unwrap_err().to_string();
+        assert!(e.contains("missing.json: cannot read"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

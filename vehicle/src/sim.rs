@@ -1,0 +1,849 @@
+//! The one deterministic step of a vehicle (DESIGN.md): [`Sim::tick`] takes the frames that
+//! arrived since the last tick, handles them (commands, parameters, missions, setpoints),
+//! runs autopilot → tracking controller (TT) → physics for one fixed step, and returns what
+//! to send, telemetry included, all in sim time.
+//!
+//! No sockets and no clocks: the shell owns both. It decodes datagrams with
+//! `rendezvous_common::proto::decode_datagram`, wraps each frame in an [`Incoming`] with an
+//! opaque peer handle `P` (a `SocketAddr`, or a link and an address), calls [`Sim::tick`]
+//! at the physics rate (paced against the wall clock), and sends each [`Outbound`] to every
+//! peer ([`Destination::All`]: telemetry, STATUSTEXT, parameter changes) or to the one that
+//! asked ([`Destination::Peer`]: COMMAND_ACK, parameter and mission replies, PING), framed
+//! with a `proto::Encoder` for [`Sim::address`].
+//!
+//! ```
+//! use rendezvous_common::proto::Encoder;
+//! use rendezvous_vehicle::{Destination, Incoming, Sim, SimConfig};
+//! use std::net::SocketAddr;
+//!
+//! let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+//! let encoder = Encoder::new(sim.address().system_id, sim.address().component_id);
+//! // Per received datagram: `inbox.extend(Incoming::from_datagram(peer, &buf[..n]))`.
+//! let inbox: Vec<Incoming<SocketAddr>> = Vec::new();
+//! for out in sim.tick(&inbox) {
+//!     let bytes = encoder.encode(0 /* the receiving peer's sequence */, &out.message).unwrap();
+//!     match out.to {
+//!         Destination::All => { /* every peer of every link */ }
+//!         Destination::Peer(_addr) => { /* only the one that asked */ }
+//!     }
+//!     assert_eq!(bytes[0], 0xFD);
+//! }
+//! assert_eq!(sim.now().as_nanos(), 1_000_000); // one 1 kHz step
+//! ```
+
+use std::collections::VecDeque;
+
+use mavlink::dialects::common::{
+    MESSAGE_INTERVAL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA, MavMessage, MavMissionResult,
+    MavMissionType, MavResult, MavSeverity, PARAM_VALUE_DATA,
+};
+use mavlink::{MAVLinkV2MessageRaw, MavHeader};
+use nalgebra::{UnitQuaternion, Vector3};
+use rendezvous_common::proto::build::statustext;
+use rendezvous_common::proto::encode::EncodeError;
+use rendezvous_common::proto::{
+    Address, Command, CommandAck, Frame, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
+    decode_do_set_mode,
+};
+use rendezvous_common::time::{SimDuration, SimTime};
+use thiserror::Error;
+
+use crate::autopilot::{Autopilot, Demand, Home, LandedState, Notice, Observation, Refusal};
+use crate::battery::Battery;
+use crate::control::{ConfigError, Controller, ControllerConfig};
+use crate::dynamics::{Quadrotor, State};
+use crate::model::VehicleModel;
+use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
+use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams, ids};
+use crate::wind::{Wind, WindError, WindModel};
+
+/// MAV_COMP_ID_AUTOPILOT1.
+pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+/// ARM_DISARM param2 that forces the transition (PX4, MAVLink).
+pub const FORCE_ARM_MAGIC: f32 = 21196.0;
+/// [Hz] The physics rates accepted.
+pub const PHYSICS_RATE_RANGE_HZ: (f64, f64) = (50.0, 10_000.0);
+/// SET_POSITION_TARGET_LOCAL_NED.
+const SET_POSITION_TARGET_LOCAL_NED_ID: u32 = 84;
+/// Idle rotor speed as a fraction of the hover speed (armed on the ground).
+pub const IDLE_FRACTION_OF_HOVER: f64 = 0.3;
+/// A resend (confirmation > 0) within this long of the original is answered, not redone.
+pub const RESEND_WINDOW: SimDuration = SimDuration::from_millis(5_000);
+
+/// Command numbers handled here (`MAV_CMD_*`).
+pub mod cmd {
+    pub const NAV_LOITER_UNLIM: u16 = 17;
+    pub const NAV_LAND: u16 = 21;
+    pub const NAV_TAKEOFF: u16 = 22;
+    pub const DO_SET_MODE: u16 = 176;
+    pub const DO_SET_HOME: u16 = 179;
+    pub const COMPONENT_ARM_DISARM: u16 = 400;
+    pub const GET_MESSAGE_INTERVAL: u16 = 510;
+    pub const SET_MESSAGE_INTERVAL: u16 = 511;
+    pub const REQUEST_MESSAGE: u16 = 512;
+    pub const REQUEST_AUTOPILOT_CAPABILITIES: u16 = 520;
+}
+
+/// How a vehicle is set up. [`SimConfig::new`] gives the defaults.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// MAVLink system id (instance i → i + 1), unless a MAV_SYS_ID override says otherwise.
+    pub system_id: u8,
+    /// MAVLink component id: 1, the autopilot.
+    pub component_id: u8,
+    pub model: VehicleModel,
+    /// Attitude gains and the parts of the tracking law the parameters do not set.
+    pub controller: ControllerConfig,
+    /// [m] ENU from the world origin: home, and the ground height under the vehicle.
+    pub spawn_position_m: Vector3<f64>,
+    /// [rad] ENU heading at spawn.
+    pub spawn_yaw_rad: f64,
+    /// The geodetic point of the world origin, shared by every vehicle of a run.
+    pub origin: GeoOrigin,
+    /// [Hz] Physics (and tick) rate.
+    pub physics_rate_hz: f64,
+    /// Parameter values applied at start, in order (see `params::read_overrides_file`).
+    pub param_overrides: Vec<ParamOverride>,
+    pub wind: WindModel,
+    /// Seeds every random source (the wind gusts).
+    pub seed: u64,
+}
+
+impl SimConfig {
+    /// The default model and controller, spawned at the origin facing east, 1 kHz, calm.
+    pub fn new(system_id: u8) -> Self {
+        SimConfig {
+            system_id,
+            component_id: AUTOPILOT_COMPONENT_ID,
+            model: VehicleModel::default_model(),
+            controller: ControllerConfig::default(),
+            spawn_position_m: Vector3::zeros(),
+            spawn_yaw_rad: 0.0,
+            origin: GeoOrigin::default(),
+            physics_rate_hz: 1000.0,
+            param_overrides: Vec::new(),
+            wind: WindModel::calm(),
+            seed: 0,
+        }
+    }
+}
+
+/// Why a [`SimConfig`] cannot be run.
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error("physics rate {0} Hz is outside 50..=10000 Hz")]
+    PhysicsRate(f64),
+    #[error("system id {0} is outside 1..=250 (MAV_SYS_ID)")]
+    SystemId(u8),
+    #[error("spawn position and yaw must be finite")]
+    Spawn,
+    #[error(transparent)]
+    Params(#[from] ParamFileError),
+    #[error("controller: {0}")]
+    Controller(#[from] ConfigError),
+    #[error(transparent)]
+    Wind(#[from] WindError),
+}
+
+/// A frame received from peer `from`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Incoming<P> {
+    pub from: P,
+    pub frame: Frame,
+}
+
+impl<P> Incoming<P> {
+    pub fn new(from: P, frame: Frame) -> Self {
+        Incoming { from, frame }
+    }
+
+    /// Every CRC-valid frame of a datagram from `from` (what the link does, minus signing).
+    pub fn from_datagram(from: P, datagram: &[u8]) -> Vec<Self>
+    where
+        P: Clone,
+    {
+        decode_datagram(datagram)
+            .frames
+            .into_iter()
+            .map(|frame| Incoming { from: from.clone(), frame })
+            .collect()
+    }
+
+    /// `message` framed as MAVLink 2 from (`system_id`, `component_id`) and decoded again,
+    /// exactly as the shell would receive it: for tests and tools.
+    pub fn from_message(from: P, system_id: u8, component_id: u8, message: &MavMessage) -> Option<Self> {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        let header = MavHeader { system_id: u32::from(system_id), component_id, sequence: 0 };
+        raw.serialize_message(header, message);
+        let mut d = decode_datagram(raw.raw_bytes());
+        (!d.frames.is_empty()).then(|| Incoming { from, frame: d.frames.swap_remove(0) })
+    }
+}
+
+/// Where an [`Outbound`] goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Destination<P> {
+    /// Every peer and push target of every link.
+    All,
+    /// Only the peer a request came from.
+    Peer(P),
+}
+
+/// A message to send: the crate's, or a COMMAND_ACK built raw (its command number may be
+/// one the crate's enum lacks). Mostly telemetry, so mostly the large variant anyway.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum OutMessage {
+    Mav(MavMessage),
+    Ack(CommandAck),
+}
+
+impl OutMessage {
+    pub fn message_id(&self) -> u32 {
+        Outgoing::message_id(self)
+    }
+}
+
+impl Outgoing for OutMessage {
+    fn message_id(&self) -> u32 {
+        match self {
+            OutMessage::Mav(m) => Outgoing::message_id(m),
+            OutMessage::Ack(a) => Outgoing::message_id(a),
+        }
+    }
+
+    fn serialize_v2(
+        &self,
+        header: MavHeader,
+        signed: bool,
+        raw: &mut MAVLinkV2MessageRaw,
+    ) -> Result<(), EncodeError> {
+        match self {
+            OutMessage::Mav(m) => m.serialize_v2(header, signed, raw),
+            OutMessage::Ack(a) => a.serialize_v2(header, signed, raw),
+        }
+    }
+}
+
+/// One message for the shell to send.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outbound<P> {
+    pub to: Destination<P>,
+    pub message: OutMessage,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RecentCommand {
+    sender: (u8, u8),
+    command: u16,
+    params_bits: [u32; 7],
+    result: MavResult,
+    at: SimTime,
+}
+
+fn params_bits(c: &Command) -> [u32; 7] {
+    match c {
+        Command::Long(l) => l.params.map(f32::to_bits),
+        Command::Int(i) => [
+            i.params[0].to_bits(),
+            i.params[1].to_bits(),
+            i.params[2].to_bits(),
+            i.params[3].to_bits(),
+            i.x as u32,
+            i.y as u32,
+            i.z.to_bits(),
+        ],
+    }
+}
+
+/// Commands that only ask for data: a resend does them again (the reply may be what got
+/// lost), where a resend of anything else is only acknowledged.
+fn is_read_only(command: u16) -> bool {
+    matches!(command, cmd::GET_MESSAGE_INTERVAL | cmd::REQUEST_MESSAGE | cmd::REQUEST_AUTOPILOT_CAPABILITIES)
+}
+
+/// A whole, non-negative number from a float command parameter.
+fn param_id(v: f32) -> Option<u32> {
+    (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f32).then_some(v as u32)
+}
+
+/// One simulated vehicle.
+#[derive(Debug, Clone)]
+pub struct Sim {
+    address: Address,
+    origin: GeoOrigin,
+    step: SimDuration,
+    now: SimTime,
+    quad: Quadrotor,
+    base_controller: ControllerConfig,
+    controller: Controller,
+    wind: Wind,
+    params: ParamTable,
+    params_revision: u64,
+    settings: Settings,
+    autopilot: Autopilot,
+    streams: Streams,
+    recent_commands: VecDeque<RecentCommand>,
+    /// Mode and armed state of the last step, to reset the controller on a change.
+    last_mode: (Px4Mode, bool),
+    idle_radps: f64,
+    /// STATUSTEXTs from outside the autopilot (parameters, decoding), sent with the next tick.
+    extra_notices: Vec<Notice>,
+}
+
+impl Sim {
+    pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        let (lo, hi) = PHYSICS_RATE_RANGE_HZ;
+        if !(config.physics_rate_hz.is_finite() && (lo..=hi).contains(&config.physics_rate_hz)) {
+            return Err(SimError::PhysicsRate(config.physics_rate_hz));
+        }
+        if !(config.spawn_position_m.iter().all(|v| v.is_finite()) && config.spawn_yaw_rad.is_finite()) {
+            return Err(SimError::Spawn);
+        }
+        let mut params = ParamTable::new();
+        if params.set_f64("MAV_SYS_ID", f64::from(config.system_id)).is_err() {
+            return Err(SimError::SystemId(config.system_id));
+        }
+        params.apply_overrides(&config.param_overrides)?;
+        let system_id = params.i32(Param::MAV_SYS_ID) as u8;
+        let controller_config = params.controller_config(&config.controller);
+        let controller = Controller::with_config(&config.model, controller_config)?;
+        let wind = Wind::new(config.wind.clone(), config.seed)?;
+        let attitude = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), config.spawn_yaw_rad);
+        let state = State { attitude, ..State::at_rest(config.spawn_position_m) };
+        let idle_radps = IDLE_FRACTION_OF_HOVER * config.model.hover_rotor_speed_radps();
+        let mut quad = Quadrotor::with_state(config.model, state);
+        quad.set_ground_height_m(config.spawn_position_m.z);
+        let home = Home { position_m: config.spawn_position_m, yaw_rad: config.spawn_yaw_rad };
+        let step = SimDuration::from_secs_f64(1.0 / config.physics_rate_hz);
+        Ok(Sim {
+            address: Address::new(system_id, config.component_id),
+            origin: config.origin,
+            step,
+            now: SimTime::ZERO,
+            autopilot: Autopilot::new(home, true),
+            quad,
+            base_controller: config.controller,
+            controller,
+            wind,
+            params_revision: params.revision(),
+            settings: params.settings(),
+            params,
+            streams: Streams::new(),
+            recent_commands: VecDeque::new(),
+            last_mode: (Px4Mode::Posctl, false),
+            idle_radps,
+            extra_notices: Vec::new(),
+        })
+    }
+
+    /// Our MAVLink address (system id from MAV_SYS_ID at start).
+    pub fn address(&self) -> Address {
+        self.address
+    }
+
+    /// Sim time now: the start of the next tick.
+    pub fn now(&self) -> SimTime {
+        self.now
+    }
+
+    /// The fixed physics step.
+    pub fn step(&self) -> SimDuration {
+        self.step
+    }
+
+    pub fn state(&self) -> &State {
+        self.quad.state()
+    }
+
+    /// [m] ENU from the world origin.
+    pub fn position_enu_m(&self) -> Vector3<f64> {
+        self.quad.state().position_m
+    }
+
+    pub fn mode(&self) -> Px4Mode {
+        self.autopilot.mode()
+    }
+
+    pub fn armed(&self) -> bool {
+        self.autopilot.armed()
+    }
+
+    pub fn landed_state(&self) -> LandedState {
+        self.autopilot.landed_state()
+    }
+
+    pub fn autopilot(&self) -> &Autopilot {
+        &self.autopilot
+    }
+
+    pub fn params(&self) -> &ParamTable {
+        &self.params
+    }
+
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    pub fn streams(&self) -> &Streams {
+        &self.streams
+    }
+
+    pub fn origin(&self) -> &GeoOrigin {
+        &self.origin
+    }
+
+    pub fn quadrotor(&self) -> &Quadrotor {
+        &self.quad
+    }
+
+    pub fn battery(&self) -> &Battery {
+        self.quad.battery()
+    }
+
+    /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
+    pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), crate::params::ParamError> {
+        self.params.set_f64(name, value)?;
+        self.refresh_params();
+        Ok(())
+    }
+
+    /// Replaces the battery charge, in [0, 1] (tests, and scenario setups that start low).
+    pub fn set_state_of_charge(&mut self, state_of_charge: f64) {
+        let model = self.quad.battery().model().clone();
+        *self.quad.battery_mut() = Battery::with_state_of_charge(model, state_of_charge);
+    }
+
+    fn observation(&self) -> Observation {
+        let s = self.quad.state();
+        Observation {
+            now: self.now,
+            position_m: s.position_m,
+            velocity_mps: s.velocity_mps,
+            yaw_rad: s.yaw_rad(),
+            on_ground: self.quad.on_ground(),
+            height_above_ground_m: s.position_m.z - self.quad.ground_height_m(),
+            state_finite: s.is_finite(),
+            battery_soc: self.quad.battery().state_of_charge(),
+        }
+    }
+
+    fn refresh_params(&mut self) {
+        if self.params.revision() == self.params_revision {
+            return;
+        }
+        self.params_revision = self.params.revision();
+        self.settings = self.params.settings();
+        let config = self.params.controller_config(&self.base_controller);
+        // Every accepted value maps to a valid configuration (a params test checks the
+        // extremes); should one not, the old controller keeps flying.
+        if let Ok(c) = Controller::with_config(self.quad.model(), config) {
+            self.controller = c;
+        }
+    }
+
+    /// One physics step: handle `inbox`, fly, and return what to send.
+    pub fn tick<P: Clone>(&mut self, inbox: &[Incoming<P>]) -> Vec<Outbound<P>> {
+        let mut out = Vec::new();
+        for incoming in inbox {
+            self.handle(incoming, &mut out);
+        }
+        self.refresh_params();
+
+        let obs = self.observation();
+        let demand = self.autopilot.update(&obs, &self.settings);
+        if (self.autopilot.mode(), self.autopilot.armed()) != self.last_mode {
+            // A new mode, or a new flight, starts from the vehicle's own heading.
+            self.controller.reset();
+            self.last_mode = (self.autopilot.mode(), self.autopilot.armed());
+        }
+        let dt_s = self.step.as_secs_f64();
+        let rotors = match demand {
+            Demand::Off => [0.0; 4],
+            Demand::Idle => [self.idle_radps; 4],
+            Demand::Track(sp) => self.controller.update(self.quad.state(), &sp, dt_s),
+        };
+        let wind = self.wind.advance(dt_s);
+        let before = self.quad.state().clone();
+        self.quad.step(dt_s, rotors, wind);
+        if !self.quad.state().is_finite() {
+            self.recover(before);
+        }
+        self.now += self.step;
+
+        let mut notices = std::mem::take(&mut self.extra_notices);
+        notices.extend(self.autopilot.drain_notices());
+        for Notice { severity, text } in notices {
+            out.push(Outbound {
+                to: Destination::All,
+                message: OutMessage::Mav(statustext(severity, &text)),
+            });
+        }
+        let due = self.streams.due(self.now);
+        if !due.is_empty() {
+            let obs = self.observation();
+            for id in due {
+                if let Some(m) = self.telemetry_message(id, &obs) {
+                    out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
+                }
+            }
+        }
+        out
+    }
+
+    /// The physics produced a non-finite state (it should not): put the vehicle back where
+    /// it was, at rest, disarmed, and say so.
+    fn recover(&mut self, before: State) {
+        let mut s =
+            if before.is_finite() { before } else { State::at_rest(self.autopilot.home().position_m) };
+        s.velocity_mps = Vector3::zeros();
+        s.angular_velocity_radps = Vector3::zeros();
+        s.rotor_speeds_radps = [0.0; 4];
+        self.quad.set_state(s);
+        let obs = self.observation();
+        let _ = self.autopilot.disarm(&obs, true);
+        self.autopilot.drain_notices();
+        self.controller.reset();
+        self.pending_notice(MavSeverity::MAV_SEVERITY_EMERGENCY, "Physics diverged: vehicle reset");
+    }
+
+    fn pending_notice(&mut self, severity: MavSeverity, text: &str) {
+        self.extra_notices.push(Notice { severity, text: text.to_owned() });
+    }
+
+    fn snapshot<'a>(&'a self, obs: &Observation) -> Snapshot<'a> {
+        let max_thrust = self.quad.model().max_thrust_n();
+        Snapshot {
+            now: self.now,
+            state: self.quad.state(),
+            mode: self.autopilot.mode(),
+            armed: self.autopilot.armed(),
+            landed_state: self.autopilot.landed_state(),
+            home: self.autopilot.home(),
+            origin: &self.origin,
+            battery: self.quad.battery(),
+            battery_level: self.autopilot.battery_level(),
+            prearm_ok: self.autopilot.prearm_ok(obs, &self.settings),
+            throttle: if max_thrust > 0.0 {
+                (self.quad.thrust_n() / max_thrust).clamp(0.0, 1.0)
+            } else {
+                0.0
+            },
+        }
+    }
+
+    fn telemetry_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
+        telemetry::build(id, &self.snapshot(obs))
+    }
+
+    fn handle<P: Clone>(&mut self, incoming: &Incoming<P>, out: &mut Vec<Outbound<P>>) {
+        let f = &incoming.frame;
+        // Our own frames looped back (or another vehicle misconfigured with our address).
+        if f.system_id == self.address.system_id && f.component_id == self.address.component_id {
+            return;
+        }
+        let to_sender = || Destination::Peer(incoming.from.clone());
+        if let Some(command) = Command::from_frame(f) {
+            if !self.address.accepts_command(&command) {
+                return;
+            }
+            let mut replies = Vec::new();
+            let result = self.command(f, &command, &mut replies);
+            out.push(Outbound {
+                to: to_sender(),
+                message: OutMessage::Ack(CommandAck::reply(f, &command, result)),
+            });
+            out.extend(
+                replies.into_iter().map(|m| Outbound { to: to_sender(), message: OutMessage::Mav(m) }),
+            );
+            return;
+        }
+        let Some(message) = &f.message else {
+            // A setpoint in a frame the crate's enum lacks: say why it is ignored (MAVLINK.md
+            // item 15). Layout: target_system @50, target_component @51, frame @52.
+            if f.message_id == SET_POSITION_TARGET_LOCAL_NED_ID {
+                let byte = |i: usize| f.payload.get(i).copied().unwrap_or(0);
+                if self.address.accepts(byte(50), byte(51)) {
+                    self.autopilot
+                        .refuse_setpoint(format!("Setpoint refused: frame {} unsupported", byte(52)));
+                }
+            }
+            return;
+        };
+        if !self.address.accepts_message(message) {
+            return;
+        }
+        let reply = |m: MavMessage| Outbound { to: to_sender(), message: OutMessage::Mav(m) };
+        match message {
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                out.extend((0..self.params.count()).filter_map(|i| self.param_value(i)).map(reply));
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let index = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&i| i < self.params.count())
+                } else {
+                    r.param_id.to_str().ok().and_then(|n| self.params.index_of(n))
+                };
+                // Unknown names get no answer, as PX4 does: the requester times out.
+                if let Some(m) = index.and_then(|i| self.param_value(i)) {
+                    out.push(reply(m));
+                }
+            }
+            MavMessage::PARAM_SET(p) => {
+                let name = p.param_id.to_str().unwrap_or("").to_owned();
+                match self.params.set_from_wire(&name, p.param_value, p.param_type as u8) {
+                    Ok(index) => {
+                        self.refresh_params();
+                        if index == Param::MAV_SYS_ID.index() {
+                            self.pending_notice(
+                                MavSeverity::MAV_SEVERITY_INFO,
+                                "MAV_SYS_ID applies at the next start",
+                            );
+                        }
+                        if let Some(m) = self.param_value(index) {
+                            out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
+                        }
+                    }
+                    Err(e) => {
+                        self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                        // The unchanged value tells the sender the set did not take.
+                        if let Some(m) = self.params.index_of(&name).and_then(|i| self.param_value(i)) {
+                            out.push(reply(m));
+                        }
+                    }
+                }
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
+                let obs = self.observation();
+                match LocalSetpoint::from_message(sp) {
+                    Ok(local) => {
+                        let sender = (f.system_id, f.component_id);
+                        let _ =
+                            self.autopilot.on_setpoint(&obs, &self.settings, &local, sender, sp.time_boot_ms);
+                    }
+                    Err(e) => {
+                        self.autopilot.refuse_setpoint(format!("Setpoint refused: {e}"));
+                    }
+                }
+            }
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
+                self.autopilot
+                    .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
+            }
+            // PING is deprecated upstream in favour of TIMESYNC, yet tools still send it.
+            #[allow(deprecated)]
+            MavMessage::PING(p) if p.target_system == 0 && p.target_component == 0 => {
+                out.push(reply(MavMessage::PING(mavlink::dialects::common::PING_DATA {
+                    time_usec: p.time_usec,
+                    seq: p.seq,
+                    target_system: f.system_id,
+                    target_component: f.component_id,
+                })));
+            }
+            MavMessage::MISSION_REQUEST_LIST(r) => {
+                out.push(reply(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: f.system_id,
+                    target_component: f.component_id,
+                    mission_type: r.mission_type,
+                    opaque_id: 0,
+                })));
+            }
+            MavMessage::MISSION_CLEAR_ALL(r) => {
+                out.push(reply(self.mission_ack(f, r.mission_type, MavMissionResult::MAV_MISSION_ACCEPTED)));
+            }
+            MavMessage::MISSION_COUNT(c) => {
+                // An upload: an empty one clears (accepted), anything else we cannot store.
+                let result = if c.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_NO_SPACE
+                };
+                out.push(reply(self.mission_ack(f, c.mission_type, result)));
+            }
+            MavMessage::MISSION_REQUEST_INT(r) => {
+                out.push(reply(self.mission_ack(
+                    f,
+                    r.mission_type,
+                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                )));
+            }
+            #[allow(deprecated)]
+            MavMessage::MISSION_REQUEST(r) => {
+                out.push(reply(self.mission_ack(
+                    f,
+                    r.mission_type,
+                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                )));
+            }
+            // MISSION_ACK (the end of a transfer), HEARTBEAT and the rest: nothing to do.
+            _ => {}
+        }
+    }
+
+    fn mission_ack(&self, f: &Frame, mission_type: MavMissionType, result: MavMissionResult) -> MavMessage {
+        MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: f.system_id,
+            target_component: f.component_id,
+            mavtype: result,
+            mission_type,
+            opaque_id: 0,
+        })
+    }
+
+    /// PARAM_VALUE for parameter `index`.
+    pub fn param_value(&self, index: usize) -> Option<MavMessage> {
+        let spec = self.params.spec(index)?;
+        let value = self.params.get(index)?;
+        Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: value.to_wire(),
+            param_count: self.params.count() as u16,
+            param_index: index as u16,
+            param_id: spec.name.into(),
+            param_type: spec.ty.mav_type(),
+        }))
+    }
+
+    /// Runs a command once, or answers a resend of one already run (MAVLINK.md item 8).
+    fn command(&mut self, f: &Frame, c: &Command, replies: &mut Vec<MavMessage>) -> MavResult {
+        let sender = (f.system_id, f.component_id);
+        let bits = params_bits(c);
+        let now = self.now;
+        self.recent_commands.retain(|r| now.saturating_since(r.at) <= RESEND_WINDOW);
+        if c.confirmation() > 0
+            && !is_read_only(c.command())
+            && let Some(r) = self
+                .recent_commands
+                .iter()
+                .rev()
+                .find(|r| r.sender == sender && r.command == c.command() && r.params_bits == bits)
+        {
+            return r.result;
+        }
+        let result = self.execute(c, replies);
+        if self.recent_commands.len() >= 16 {
+            self.recent_commands.pop_front();
+        }
+        self.recent_commands.push_back(RecentCommand {
+            sender,
+            command: c.command(),
+            params_bits: bits,
+            result,
+            at: now,
+        });
+        result
+    }
+
+    fn execute(&mut self, c: &Command, replies: &mut Vec<MavMessage>) -> MavResult {
+        use MavResult::*;
+        let [p1, p2, p3, _p4] = c.params_1_to_4();
+        let obs = self.observation();
+        let s = self.settings;
+        let done = |r: Result<(), Refusal>| match r {
+            Ok(()) => MAV_RESULT_ACCEPTED,
+            Err(refusal) => refusal.result,
+        };
+        match c.command() {
+            cmd::COMPONENT_ARM_DISARM => {
+                let force = p2 == FORCE_ARM_MAGIC;
+                if p1 == 1.0 {
+                    done(self.autopilot.arm(&obs, &s, force))
+                } else if p1 == 0.0 {
+                    done(self.autopilot.disarm(&obs, force))
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
+            cmd::DO_SET_MODE => match decode_do_set_mode(p1, p2, p3) {
+                Ok(req) => done(self.autopilot.set_mode(&obs, &s, req.mode)),
+                Err(e) => {
+                    self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                    MAV_RESULT_DENIED
+                }
+            },
+            cmd::NAV_TAKEOFF => {
+                let home_amsl_m = self.origin.altitude_m + self.autopilot.home().position_m.z;
+                // param7 / z: AMSL, except in the relative-altitude frames of COMMAND_INT.
+                let altitude_m = match c {
+                    Command::Long(l) => {
+                        Some(l.params[6]).filter(|v| v.is_finite()).map(|a| f64::from(a) - home_amsl_m)
+                    }
+                    Command::Int(i) => Some(i.z).filter(|v| v.is_finite()).map(|z| match i.frame {
+                        3 | 6 => f64::from(z),
+                        _ => f64::from(z) - home_amsl_m,
+                    }),
+                };
+                done(self.autopilot.takeoff(&obs, &s, altitude_m))
+            }
+            cmd::NAV_LAND => done(self.autopilot.land(&obs, &s)),
+            cmd::NAV_LOITER_UNLIM => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoLoiter)),
+            cmd::DO_SET_HOME => self.set_home(c, &obs),
+            cmd::SET_MESSAGE_INTERVAL => {
+                let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };
+                match self.streams.set_interval(id, p2, self.now) {
+                    Ok(()) => MAV_RESULT_ACCEPTED,
+                    Err(IntervalError::UnknownMessage) => MAV_RESULT_UNSUPPORTED,
+                    Err(IntervalError::BadInterval) => MAV_RESULT_DENIED,
+                }
+            }
+            cmd::GET_MESSAGE_INTERVAL => {
+                let Some(id) = param_id(p1).filter(|&id| id <= u32::from(u16::MAX)) else {
+                    return MAV_RESULT_DENIED;
+                };
+                replies.push(MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                    interval_us: self.streams.interval_us(id).unwrap_or(0),
+                    message_id: id as u16,
+                }));
+                MAV_RESULT_ACCEPTED
+            }
+            cmd::REQUEST_MESSAGE => {
+                let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };
+                match self.requested_message(id, &obs) {
+                    Some(m) => {
+                        replies.push(m);
+                        MAV_RESULT_ACCEPTED
+                    }
+                    // ACCEPTED without the message would stall QGC (MAVLINK.md item 9).
+                    None => MAV_RESULT_UNSUPPORTED,
+                }
+            }
+            cmd::REQUEST_AUTOPILOT_CAPABILITIES => {
+                replies.push(telemetry::autopilot_version(self.address.system_id));
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn requested_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
+        match id {
+            ids::AUTOPILOT_VERSION => Some(telemetry::autopilot_version(self.address.system_id)),
+            _ => self.telemetry_message(id, obs),
+        }
+    }
+
+    /// MAV_CMD_DO_SET_HOME: param1 = 1 uses the current position, otherwise latitude,
+    /// longitude [deg] and altitude [m AMSL] in params 5 to 7.
+    fn set_home(&mut self, c: &Command, obs: &Observation) -> MavResult {
+        let [p1, ..] = c.params_1_to_4();
+        let home = if p1 == 1.0 {
+            Home { position_m: obs.position_m, yaw_rad: obs.yaw_rad }
+        } else {
+            let (lat, lon, alt) = match c {
+                Command::Long(l) => (f64::from(l.params[4]), f64::from(l.params[5]), f64::from(l.params[6])),
+                Command::Int(i) => (f64::from(i.x) * 1e-7, f64::from(i.y) * 1e-7, f64::from(i.z)),
+            };
+            if !(lat.is_finite()
+                && lon.is_finite()
+                && alt.is_finite()
+                && lat.abs() <= 90.0
+                && lon.abs() <= 180.0)
+            {
+                return MavResult::MAV_RESULT_DENIED;
+            }
+            Home { position_m: self.origin.to_enu(lat, lon, alt), yaw_rad: self.autopilot.home().yaw_rad }
+        };
+        self.autopilot.set_home(home);
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+}

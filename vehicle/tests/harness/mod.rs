@@ -1,0 +1,276 @@
+//! A ground station in a box for the sim's integration tests: frames built as a GCS sends
+//! them (through the real encoder and decoder), ticks with optional setpoint streams, and a
+//! log of everything the vehicle sent, stamped with sim time.
+
+#![allow(dead_code)]
+
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavSeverity, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use rendezvous_common::proto::{CommandAck, CommandLong, Encoder, Px4Mode, RawMessage, decode_datagram};
+use rendezvous_common::time::SimTime;
+use rendezvous_vehicle::{Destination, Incoming, OutMessage, Outbound, Sim, SimConfig};
+
+pub type Peer = u32;
+/// The peer handle of the test's ground station.
+pub const GCS: Peer = 7;
+pub const GCS_SYS: u8 = 255;
+pub const GCS_COMP: u8 = 190;
+
+pub fn msg(m: &MavMessage) -> Incoming<Peer> {
+    Incoming::from_message(GCS, GCS_SYS, GCS_COMP, m).expect("frames")
+}
+
+pub fn msg_from(peer: Peer, sys: u8, comp: u8, m: &MavMessage) -> Incoming<Peer> {
+    Incoming::from_message(peer, sys, comp, m).expect("frames")
+}
+
+/// A frame with any message id and payload, as a GCS would send it.
+pub fn raw(message_id: u32, payload: Vec<u8>) -> Incoming<Peer> {
+    let bytes =
+        Encoder::new(GCS_SYS, GCS_COMP).encode(0, &RawMessage { message_id, payload }).expect("encodes");
+    let mut d = decode_datagram(&bytes);
+    Incoming::new(GCS, d.frames.swap_remove(0))
+}
+
+/// COMMAND_LONG with any command number, target (1, 1).
+pub fn command(command: u16, params: [f32; 7], confirmation: u8) -> Incoming<Peer> {
+    command_to(1, 1, command, params, confirmation)
+}
+
+pub fn command_to(sys: u8, comp: u8, command: u16, params: [f32; 7], confirmation: u8) -> Incoming<Peer> {
+    let c = CommandLong { target_system: sys, target_component: comp, command, confirmation, params };
+    raw(76, c.to_payload().to_vec())
+}
+
+pub fn arm_cmd() -> Incoming<Peer> {
+    command(400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)
+}
+
+pub fn disarm_cmd(force: bool) -> Incoming<Peer> {
+    command(400, [0.0, if force { 21196.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0], 0)
+}
+
+pub fn mode_cmd(mode: Px4Mode) -> Incoming<Peer> {
+    let p = [1.0, f32::from(mode.main_mode()), f32::from(mode.sub_mode()), 0.0, 0.0, 0.0, 0.0];
+    command(176, p, 0)
+}
+
+pub fn takeoff_cmd() -> Incoming<Peer> {
+    command(22, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
+}
+
+pub fn land_cmd() -> Incoming<Peer> {
+    command(21, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
+}
+
+/// The crate's COMMAND_LONG for a known command (exercises the decoded path too).
+pub fn crate_command(cmd: MavCmd, p1: f32, p2: f32) -> Incoming<Peer> {
+    msg(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command: cmd,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+}
+
+/// A LOCAL_NED setpoint with `mask`.
+pub fn setpoint(
+    time_boot_ms: u32,
+    mask: u16,
+    pos_ned: [f32; 3],
+    vel_ned: [f32; 3],
+    acc_ned: [f32; 3],
+    yaw: f32,
+    yaw_rate: f32,
+) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: pos_ned[0],
+        y: pos_ned[1],
+        z: pos_ned[2],
+        vx: vel_ned[0],
+        vy: vel_ned[1],
+        vz: vel_ned[2],
+        afx: acc_ned[0],
+        afy: acc_ned[1],
+        afz: acc_ned[2],
+        yaw,
+        yaw_rate,
+        type_mask: PositionTargetTypemask::from_bits_retain(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    })
+}
+
+/// Hold a NED position, position + yaw mask (MAVSDK's `set_position_ned`).
+pub fn hold_ned(time_boot_ms: u32, pos_ned: [f32; 3]) -> MavMessage {
+    setpoint(time_boot_ms, 0x09F8, pos_ned, [0.0; 3], [0.0; 3], 0.0, 0.0)
+}
+
+pub type Stream = Box<dyn FnMut(SimTime) -> MavMessage>;
+
+/// A sim, a setpoint stream and the log of what it sent.
+pub struct Harness {
+    pub sim: Sim,
+    pub log: Vec<(SimTime, Outbound<Peer>)>,
+    stream: Option<(u64, Stream)>,
+}
+
+impl Harness {
+    pub fn new(config: SimConfig) -> Self {
+        Harness { sim: Sim::new(config).expect("valid config"), log: Vec::new(), stream: None }
+    }
+
+    /// A harness around a copy of an existing sim (e.g. one already flying).
+    pub fn from_sim(sim: Sim) -> Self {
+        Harness { sim, log: Vec::new(), stream: None }
+    }
+
+    pub fn default_vehicle() -> Self {
+        Self::new(SimConfig::new(1))
+    }
+
+    /// Streams `f(now)` every `1/rate_hz` of sim time, from the next tick on.
+    pub fn stream(&mut self, rate_hz: f64, f: impl FnMut(SimTime) -> MavMessage + 'static) {
+        let period_ns = (1e9 / rate_hz).round() as u64;
+        self.stream = Some((period_ns, Box::new(f)));
+    }
+
+    pub fn stop_stream(&mut self) {
+        self.stream = None;
+    }
+
+    /// One tick with `inbox` (plus the stream's setpoint if one is due); returns this
+    /// tick's output, also appended to the log.
+    pub fn tick(&mut self, mut inbox: Vec<Incoming<Peer>>) -> Vec<Outbound<Peer>> {
+        let now = self.sim.now();
+        if let Some((period, f)) = &mut self.stream
+            && now.as_nanos().is_multiple_of(*period)
+        {
+            inbox.push(msg(&f(now)));
+        }
+        let out = self.sim.tick(&inbox);
+        let t = self.sim.now();
+        self.log.extend(out.iter().cloned().map(|o| (t, o)));
+        out
+    }
+
+    /// Sends `inbox` in one tick and returns the output of that tick.
+    pub fn send(&mut self, inbox: Incoming<Peer>) -> Vec<Outbound<Peer>> {
+        self.tick(vec![inbox])
+    }
+
+    pub fn run_for(&mut self, secs: f64) {
+        let ticks = (secs / self.sim.step().as_secs_f64()).round() as u64;
+        for _ in 0..ticks {
+            self.tick(Vec::new());
+        }
+    }
+
+    /// Runs until `done` holds or `max_secs` pass; true if it held.
+    pub fn run_until(&mut self, max_secs: f64, mut done: impl FnMut(&Sim) -> bool) -> bool {
+        let end = self.sim.now().as_secs_f64() + max_secs;
+        while self.sim.now().as_secs_f64() < end {
+            if done(&self.sim) {
+                return true;
+            }
+            self.tick(Vec::new());
+        }
+        done(&self.sim)
+    }
+
+    /// The COMMAND_ACK sent in reply to `inbox`, sent alone in one tick. Panics unless
+    /// there is exactly one.
+    pub fn ack_of(&mut self, inbox: Incoming<Peer>) -> CommandAck {
+        let out = self.send(inbox);
+        let acks = acks(&out);
+        assert_eq!(acks.len(), 1, "exactly one COMMAND_ACK: {out:?}");
+        acks[0]
+    }
+
+    /// Takes off through the stream and OFFBOARD to hover at `height_m` [m] above the spawn
+    /// (ENU z), spawn at the origin.
+    pub fn hover_offboard(&mut self, height_m: f32) {
+        self.hover_offboard_facing(height_m, 0.0);
+    }
+
+    /// The same, facing `yaw_ned_rad` (0: north).
+    pub fn hover_offboard_facing(&mut self, height_m: f32, yaw_ned_rad: f32) {
+        self.stream(50.0, move |t| {
+            setpoint(t.time_boot_ms(), 0x09F8, [0.0, 0.0, -height_m], [0.0; 3], [0.0; 3], yaw_ned_rad, 0.0)
+        });
+        self.run_for(0.1);
+        assert_eq!(self.ack_of(arm_cmd()).result, 0, "arm");
+        assert_eq!(self.ack_of(mode_cmd(Px4Mode::Offboard)).result, 0, "offboard");
+        let h = f64::from(height_m);
+        assert!(self.run_until(10.0, |s| (s.position_enu_m().z - h).abs() < 0.02
+            && s.state().velocity_mps.norm() < 0.05));
+    }
+
+    /// [s] Sim time of the last setpoint the stream (period `period_s`) sent before now.
+    pub fn last_stream_time_s(&self, period_s: f64) -> f64 {
+        let period = (period_s * 1e9).round() as u64;
+        ((self.sim.now().as_nanos() - 1) / period * period) as f64 * 1e-9
+    }
+
+    /// STATUSTEXTs sent since `since` (sim time), with severities.
+    pub fn statustexts_since(&self, since: SimTime) -> Vec<(MavSeverity, String)> {
+        self.log.iter().filter(|(t, _)| *t > since).filter_map(|(_, o)| statustext(o)).collect()
+    }
+
+    pub fn clear_log(&mut self) {
+        self.log.clear();
+    }
+
+    /// Telemetry messages with `id` in the log.
+    pub fn count(&self, id: u32) -> usize {
+        self.log.iter().filter(|(_, o)| o.message.message_id() == id).count()
+    }
+}
+
+pub fn acks(out: &[Outbound<Peer>]) -> Vec<CommandAck> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            OutMessage::Ack(a) => {
+                assert_eq!(o.to, Destination::Peer(GCS), "acks go to the sender");
+                Some(*a)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+pub fn statustext(o: &Outbound<Peer>) -> Option<(MavSeverity, String)> {
+    match &o.message {
+        OutMessage::Mav(MavMessage::STATUSTEXT(s)) => {
+            Some((s.severity, s.text.to_str().unwrap_or("").to_owned()))
+        }
+        _ => None,
+    }
+}
+
+pub fn statustexts(out: &[Outbound<Peer>]) -> Vec<String> {
+    out.iter().filter_map(statustext).map(|(_, t)| t).collect()
+}
+
+pub fn mav(out: &[Outbound<Peer>]) -> Vec<&MavMessage> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            OutMessage::Mav(m) => Some(m),
+            _ => None,
+        })
+        .collect()
+}
+
+/// MAV_RESULT numbers.
+pub mod result {
+    pub const ACCEPTED: u8 = 0;
+    pub const TEMPORARILY_REJECTED: u8 = 1;
+    pub const DENIED: u8 = 2;
+    pub const UNSUPPORTED: u8 = 3;
+}

@@ -1,0 +1,671 @@
+//! The sim flown through MAVLink as a ground station would: takeoff, landing, OFFBOARD and
+//! its type masks, the failsafes. Expectations come from MAVLINK.md and from the tracking
+//! law itself (a = a_ff + kp·(p_des − p) + kd·(v_des − v)), not from the code under test.
+
+mod harness;
+
+use harness::*;
+use mavlink::dialects::common::{MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA};
+use nalgebra::Vector3;
+use rendezvous_common::frames::wrap_pi;
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_common::time::SimTime;
+use rendezvous_vehicle::autopilot::LandedState;
+use rendezvous_vehicle::params::ParamOverride;
+use rendezvous_vehicle::{Sim, SimConfig};
+use std::f64::consts::FRAC_PI_2;
+
+fn param_set(name: &str, value: f32, ty: MavParamType) -> Incoming {
+    msg(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: ty,
+    }))
+}
+
+type Incoming = rendezvous_vehicle::Incoming<Peer>;
+
+fn with_params(params: &[(&str, f64)]) -> Harness {
+    let mut c = SimConfig::new(1);
+    c.param_overrides = params.iter().map(|(n, v)| ParamOverride::new(n, *v)).collect();
+    Harness::new(c)
+}
+
+/// Heartbeat custom modes in the log, deduplicated in order.
+fn heartbeat_modes(h: &Harness) -> Vec<u32> {
+    let mut v: Vec<u32> = Vec::new();
+    for (_, o) in &h.log {
+        if let rendezvous_vehicle::OutMessage::Mav(MavMessage::HEARTBEAT(hb)) = &o.message
+            && v.last() != Some(&hb.custom_mode)
+        {
+            v.push(hb.custom_mode);
+        }
+    }
+    v
+}
+
+/// EXTENDED_SYS_STATE landed states in the log, deduplicated in order.
+fn landed_states(h: &Harness) -> Vec<u8> {
+    let mut v: Vec<u8> = Vec::new();
+    for (_, o) in &h.log {
+        if let rendezvous_vehicle::OutMessage::Mav(MavMessage::EXTENDED_SYS_STATE(e)) = &o.message
+            && v.last() != Some(&(e.landed_state as u8))
+        {
+            v.push(e.landed_state as u8);
+        }
+    }
+    v
+}
+
+fn take_off(h: &mut Harness) {
+    assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
+    let ack = h.ack_of(takeoff_cmd());
+    assert_eq!((ack.command, ack.result), (22, result::ACCEPTED));
+    assert_eq!(h.sim.mode(), Px4Mode::AutoTakeoff);
+    assert!(h.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter), "takeoff completes");
+}
+
+#[test]
+fn takeoff_climbs_to_mis_takeoff_alt_then_loiters() {
+    let mut h = Harness::default_vehicle();
+    h.run_for(0.5);
+    take_off(&mut h);
+    h.run_for(3.0);
+    let z = h.sim.position_enu_m().z;
+    assert!((z - 2.5).abs() < 0.1, "hover at MIS_TAKEOFF_ALT 2.5 m, got {z}");
+    assert!(h.sim.position_enu_m().xy().norm() < 0.05, "straight up");
+    assert_eq!(h.sim.landed_state(), LandedState::InAir);
+    // MAVLINK.md item 12: ON_GROUND → TAKEOFF → IN_AIR; POSCTL → AUTO.TAKEOFF → AUTO.LOITER.
+    assert_eq!(landed_states(&h), vec![1, 3, 2]);
+    assert_eq!(heartbeat_modes(&h), vec![196_608, 33_816_576, 50_593_792]);
+}
+
+#[test]
+fn a_higher_mis_takeoff_alt_hovers_higher() {
+    let mut h = Harness::default_vehicle();
+    let out = h.send(param_set("MIS_TAKEOFF_ALT", 5.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+    let echo: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.message {
+            rendezvous_vehicle::OutMessage::Mav(MavMessage::PARAM_VALUE(p)) => {
+                Some((o.to.clone(), p.clone()))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(echo.len(), 1);
+    assert_eq!(echo[0].0, rendezvous_vehicle::Destination::All, "a change is broadcast");
+    assert_eq!((echo[0].1.param_id.to_str().unwrap(), echo[0].1.param_value), ("MIS_TAKEOFF_ALT", 5.0));
+    take_off(&mut h);
+    h.run_for(3.0);
+    let z = h.sim.position_enu_m().z;
+    assert!((z - 5.0).abs() < 0.1, "hover at 5 m, got {z}");
+}
+
+#[test]
+fn takeoff_while_disarmed_is_temporarily_rejected() {
+    let mut h = Harness::default_vehicle();
+    let ack = h.ack_of(takeoff_cmd());
+    assert_eq!((ack.command, ack.result), (22, result::TEMPORARILY_REJECTED));
+    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+    h.run_for(1.0);
+    assert_eq!(h.sim.position_enu_m().z, 0.0);
+}
+
+#[test]
+fn takeoff_altitude_from_param7_is_amsl_and_never_below_mis_takeoff_alt() {
+    let mut h = Harness::default_vehicle();
+    h.ack_of(arm_cmd());
+    // Origin 488 m AMSL, home on the ground: 494 m AMSL is 6 m up.
+    let ack = h.ack_of(command(22, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 494.0], 0));
+    assert_eq!(ack.result, result::ACCEPTED);
+    assert!(h.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter));
+    h.run_for(2.0);
+    assert!((h.sim.position_enu_m().z - 6.0).abs() < 0.1);
+    let mut low = Harness::default_vehicle();
+    low.ack_of(arm_cmd());
+    low.ack_of(command(22, [0.0; 7], 0)); // 0 m AMSL: below home
+    assert!(low.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter));
+    low.run_for(2.0);
+    assert!((low.sim.position_enu_m().z - 2.5).abs() < 0.1);
+}
+
+#[test]
+fn land_descends_at_mpc_land_speed_touches_down_and_disarms_after_com_disarm_land() {
+    let mut h = Harness::default_vehicle();
+    take_off(&mut h);
+    h.run_for(1.0);
+    let ack = h.ack_of(land_cmd());
+    assert_eq!((ack.command, ack.result), (21, result::ACCEPTED));
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLand);
+    h.run_for(1.5);
+    assert_eq!(h.sim.landed_state(), LandedState::Landing);
+    let vz = h.sim.state().velocity_mps.z;
+    assert!((vz + 0.7).abs() < 0.05, "descends at MPC_LAND_SPEED 0.7 m/s, got {vz}");
+    assert!(h.run_until(10.0, |s| s.landed_state() == LandedState::OnGround), "touchdown");
+    let touchdown = h.sim.now().as_secs_f64();
+    assert!(h.sim.armed());
+    assert!(h.run_until(5.0, |s| !s.armed()), "auto-disarm");
+    let delay = h.sim.now().as_secs_f64() - touchdown;
+    assert!((delay - 2.0).abs() < 0.05, "COM_DISARM_LAND 2 s, got {delay}");
+    assert_eq!(h.sim.position_enu_m().z, 0.0);
+    assert_eq!(landed_states(&h), vec![1, 3, 2, 4, 1]);
+    // The next HEARTBEAT shows it disarmed (base_mode without SAFETY_ARMED, STANDBY).
+    h.run_for(1.0);
+    let last_hb = h.log.iter().rev().find_map(|(_, o)| match &o.message {
+        rendezvous_vehicle::OutMessage::Mav(MavMessage::HEARTBEAT(hb)) => Some(hb.clone()),
+        _ => None,
+    });
+    let hb = last_hb.unwrap();
+    assert_eq!((hb.base_mode.bits() & 128, hb.system_status as u8), (0, 3));
+}
+
+#[test]
+fn com_disarm_land_is_honoured() {
+    let mut h = with_params(&[("COM_DISARM_LAND", 0.5)]);
+    take_off(&mut h);
+    h.ack_of(land_cmd());
+    assert!(h.run_until(10.0, |s| s.landed_state() == LandedState::OnGround));
+    let t = h.sim.now().as_secs_f64();
+    assert!(h.run_until(2.0, |s| !s.armed()));
+    assert!((h.sim.now().as_secs_f64() - t - 0.5).abs() < 0.01);
+}
+
+#[test]
+fn armed_without_takeoff_disarms_after_com_disarm_prflt() {
+    let mut h = with_params(&[("COM_DISARM_PRFLT", 1.0)]);
+    h.ack_of(arm_cmd());
+    let armed_at = h.sim.now().as_secs_f64();
+    assert!(h.run_until(3.0, |s| !s.armed()));
+    let delay = h.sim.now().as_secs_f64() - armed_at;
+    assert!((delay - 1.0).abs() < 0.01, "{delay}");
+    assert!(h.statustexts_since(SimTime::ZERO).iter().any(|(_, t)| t.contains("no takeoff")));
+    // Idle on the ground never lifted it.
+    assert_eq!(h.sim.position_enu_m().z, 0.0);
+}
+
+#[test]
+fn arming_refusals_come_with_a_reason() {
+    // Battery below BAT_CRIT_THR: DENIED.
+    let mut h = Harness::default_vehicle();
+    h.sim.set_state_of_charge(0.05);
+    let before = h.sim.now();
+    let ack = h.ack_of(arm_cmd());
+    assert_eq!((ack.command, ack.result), (400, result::DENIED));
+    let texts = h.statustexts_since(before);
+    assert!(
+        texts.iter().any(|(sev, t)| *sev == MavSeverity::MAV_SEVERITY_CRITICAL && t.contains("battery")),
+        "{texts:?}"
+    );
+    assert!(!h.sim.armed());
+    // Forced arming bypasses the checks.
+    let ack = h.ack_of(command(400, [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    assert_eq!(ack.result, result::ACCEPTED);
+    assert!(h.sim.armed());
+
+    // Already in the air (falling after a forced disarm): TEMPORARILY_REJECTED.
+    let mut h = Harness::default_vehicle();
+    take_off(&mut h);
+    let ack = h.ack_of(disarm_cmd(false));
+    assert_eq!(ack.result, result::TEMPORARILY_REJECTED, "no disarm in the air without force");
+    assert!(h.sim.armed());
+    assert_eq!(h.ack_of(disarm_cmd(true)).result, result::ACCEPTED);
+    assert!(!h.sim.armed());
+    h.run_for(0.05);
+    let before = h.sim.now();
+    let ack = h.ack_of(arm_cmd());
+    assert_eq!(ack.result, result::TEMPORARILY_REJECTED);
+    assert!(h.statustexts_since(before).iter().any(|(_, t)| t.contains("not landed")));
+    assert!(h.run_until(5.0, |s| s.landed_state() == LandedState::OnGround), "falls and lands");
+    assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
+}
+
+#[test]
+fn offboard_entry_needs_setpoints_at_two_hertz() {
+    // None at all.
+    let mut h = Harness::default_vehicle();
+    let ack = h.ack_of(mode_cmd(Px4Mode::Offboard));
+    assert_eq!((ack.command, ack.result), (176, result::TEMPORARILY_REJECTED));
+    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+    // One setpoint is not a stream.
+    h.send(msg(&hold_ned(10, [0.0, 0.0, -1.0])));
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::TEMPORARILY_REJECTED);
+    // 1 Hz is too slow.
+    let mut slow = Harness::default_vehicle();
+    slow.stream(1.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, -1.0]));
+    slow.run_for(3.0);
+    assert_eq!(slow.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::TEMPORARILY_REJECTED);
+    // 2 Hz is enough; the HEARTBEAT shows OFFBOARD within 1 s.
+    let mut ok = Harness::default_vehicle();
+    ok.stream(2.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, -1.0]));
+    ok.run_for(1.2);
+    assert_eq!(ok.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::ACCEPTED);
+    let t0 = ok.sim.now();
+    ok.run_for(1.0);
+    let shown = ok.log.iter().any(|(t, o)| {
+        *t > t0 && matches!(&o.message, rendezvous_vehicle::OutMessage::Mav(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 393_216)
+    });
+    assert!(shown);
+    // A stream that stopped more than 0.5 s ago no longer qualifies.
+    let mut stale = Harness::default_vehicle();
+    stale.stream(50.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, -1.0]));
+    stale.run_for(1.0);
+    stale.stop_stream();
+    stale.run_for(0.6);
+    assert_eq!(stale.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::TEMPORARILY_REJECTED);
+}
+
+#[test]
+fn offboard_flies_the_stream_and_takes_off_from_the_ground() {
+    let mut h = Harness::default_vehicle();
+    h.hover_offboard(1.5);
+    assert_eq!(h.sim.mode(), Px4Mode::Offboard);
+    assert_eq!(h.sim.landed_state(), LandedState::InAir);
+    // NED (2, 1, -3): 1 m east, 2 m north, 3 m up.
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [2.0, 1.0, -3.0]));
+    h.run_for(4.0);
+    let p = h.sim.position_enu_m();
+    assert!((p - Vector3::new(1.0, 2.0, 3.0)).norm() < 0.02, "{p}");
+}
+
+/// Hovering at 2 m in OFFBOARD, then the stream stops: COM_OBL_RC_ACT decides.
+fn loss_case(action: i32) -> (Harness, f64) {
+    let mut h = with_params(&[("COM_OBL_RC_ACT", f64::from(action))]);
+    h.hover_offboard(2.0);
+    h.stop_stream();
+    let last = h.last_stream_time_s(0.02);
+    let before = h.sim.now();
+    assert!(h.run_until(3.0, |s| s.mode() != Px4Mode::Offboard), "failsafe for {action}");
+    let after = h.sim.now().as_secs_f64() - last;
+    let warnings = h.statustexts_since(before);
+    assert!(
+        warnings
+            .iter()
+            .any(|(sev, t)| *sev == MavSeverity::MAV_SEVERITY_WARNING && t.starts_with("Offboard lost")),
+        "{warnings:?}"
+    );
+    (h, after)
+}
+
+#[test]
+fn setpoint_loss_triggers_com_obl_rc_act_after_com_of_loss_t() {
+    let last_setpoint_tolerance = 0.0025; // the loss shows after the tick that finds it
+    for (action, mode) in
+        [(0, Px4Mode::Posctl), (4, Px4Mode::AutoLand), (5, Px4Mode::AutoLoiter), (7, Px4Mode::AutoLand)]
+    {
+        let (mut h, after) = loss_case(action);
+        assert!(after > 1.0 && after <= 1.0 + last_setpoint_tolerance, "{action}: after {after} s");
+        assert_eq!(h.sim.mode(), mode, "COM_OBL_RC_ACT {action}");
+        match action {
+            0 | 5 => {
+                // Holds where it was.
+                let p = h.sim.position_enu_m();
+                h.run_for(2.0);
+                assert!((h.sim.position_enu_m() - p).norm() < 0.05);
+                assert!((h.sim.position_enu_m().z - 2.0).abs() < 0.05);
+                assert!(h.sim.armed());
+            }
+            _ => {
+                // Lands, then disarms.
+                assert!(h.run_until(10.0, |s| !s.armed()));
+                assert_eq!(h.sim.position_enu_m().z, 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn setpoint_loss_on_the_ground_with_action_7_disarms() {
+    let mut h = with_params(&[("COM_OBL_RC_ACT", 7.0)]);
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, 0.0]));
+    h.run_for(0.1);
+    h.ack_of(arm_cmd());
+    h.ack_of(mode_cmd(Px4Mode::Offboard));
+    h.run_for(0.5);
+    h.stop_stream();
+    assert!(h.run_until(2.0, |s| !s.armed()));
+    assert_ne!(h.sim.mode(), Px4Mode::Offboard);
+}
+
+#[test]
+fn com_of_loss_t_sets_the_timeout() {
+    let mut h = with_params(&[("COM_OF_LOSS_T", 0.3)]);
+    h.hover_offboard(1.0);
+    h.stop_stream();
+    let t0 = h.last_stream_time_s(0.02);
+    assert!(h.run_until(2.0, |s| s.mode() != Px4Mode::Offboard));
+    let dt = h.sim.now().as_secs_f64() - t0;
+    assert!(dt > 0.3 && dt <= 0.3025, "{dt}");
+}
+
+/// What a supported mask means, derived from the bit table of MAVLINK.md item 15:
+/// (position, velocity, acceleration, yaw, yaw rate) or None if refused.
+fn meaning(mask: u16) -> Option<(bool, bool, bool, bool, bool)> {
+    let group = |bits: u16| match mask & bits {
+        0 => Some(true),
+        b if b == bits => Some(false),
+        _ => None,
+    };
+    let (p, v, a) = (group(0x007)?, group(0x038)?, group(0x1C0)?);
+    if mask & 0xF000 != 0 || !(p || v || a) || (a && mask & 0x200 != 0) {
+        return None;
+    }
+    Some((p, v, a, mask & 0x400 == 0, mask & 0x800 == 0))
+}
+
+const SP_POS_NED: [f32; 3] = [1.0, -1.0, -2.5];
+const SP_VEL_NED: [f32; 3] = [0.5, 0.3, -0.2];
+const SP_ACC_NED: [f32; 3] = [1.0, -2.0, 0.5];
+const SP_YAW_NED: f32 = 0.5;
+const SP_YAW_RATE_NED: f32 = 0.3;
+
+fn mask_setpoint(time_boot_ms: u32, mask: u16) -> MavMessage {
+    setpoint(time_boot_ms, mask, SP_POS_NED, SP_VEL_NED, SP_ACC_NED, SP_YAW_NED, SP_YAW_RATE_NED)
+}
+
+fn ned(v: [f32; 3]) -> Vector3<f64> {
+    // NED → ENU by the definition (x_enu = y_ned, y_enu = x_ned, z_enu = −z_ned).
+    Vector3::new(f64::from(v[1]), f64::from(v[0]), -f64::from(v[2]))
+}
+
+fn hovering() -> Harness {
+    let mut h = Harness::default_vehicle();
+    h.hover_offboard(2.0);
+    h.stop_stream();
+    h.clear_log();
+    h
+}
+
+#[test]
+fn every_type_mask_is_applied_whole_or_refused_whole() {
+    let base = hovering();
+    let mut accepted = 0;
+    for mask in 0..=0x0FFFu16 {
+        let mut h = Harness::from_sim(base.sim.clone());
+        let t = h.sim.now().time_boot_ms() + 1;
+        let out = h.send(msg(&mask_setpoint(t, mask)));
+        let last = *h.sim.autopilot().offboard().last_setpoint().unwrap();
+        match meaning(mask) {
+            Some((p, v, a, yaw, rate)) => {
+                accepted += 1;
+                assert!(statustexts(&out).is_empty(), "0x{mask:03X} accepted silently");
+                assert_eq!(last.position_m, p.then(|| ned(SP_POS_NED)), "0x{mask:03X}");
+                assert_eq!(last.velocity_mps, v.then(|| ned(SP_VEL_NED)), "0x{mask:03X}");
+                assert_eq!(last.acceleration_mps2, a.then(|| ned(SP_ACC_NED)), "0x{mask:03X}");
+                assert_eq!(last.yaw_rad.is_some(), yaw, "0x{mask:03X}");
+                if yaw {
+                    let want = wrap_pi(FRAC_PI_2 - f64::from(SP_YAW_NED));
+                    assert!((last.yaw_rad.unwrap() - want).abs() < 1e-6);
+                }
+                assert_eq!(last.yaw_rate_radps.is_some(), rate, "0x{mask:03X}");
+            }
+            None => {
+                // Still the hover setpoint: nothing of it applied.
+                assert_eq!(last.position_m, Some(Vector3::new(0.0, 0.0, 2.0)), "0x{mask:03X} refused");
+                assert_eq!(last.velocity_mps, None);
+                let texts = statustexts(&out);
+                assert_eq!(texts.len(), 1, "0x{mask:03X}: one STATUSTEXT, got {texts:?}");
+                // Sent again: no second STATUSTEXT.
+                let out = h.send(msg(&mask_setpoint(t + 1, mask)));
+                assert!(statustexts(&out).is_empty(), "0x{mask:03X}: repeated refusal is quiet");
+            }
+        }
+    }
+    assert_eq!(accepted, 40);
+}
+
+#[test]
+fn supported_masks_fly_what_they_mean() {
+    let base = hovering();
+    let g = rendezvous_vehicle::control::position::PositionGains::default();
+    let (kp, kd) = (
+        Vector3::new(g.kp_xy_per_s2, g.kp_xy_per_s2, g.kp_z_per_s2),
+        Vector3::new(g.kd_xy_per_s, g.kd_xy_per_s, g.kd_z_per_s),
+    );
+    for mask in (0..=0x0FFFu16).filter(|m| meaning(*m).is_some()) {
+        let (p, v, a, yaw, rate) = meaning(mask).unwrap();
+        let mut h = Harness::from_sim(base.sim.clone());
+        h.stream(50.0, move |t| mask_setpoint(t.time_boot_ms(), mask));
+        let yaw0 = h.sim.state().yaw_rad();
+        h.run_for(3.0);
+        let yaw_before = h.sim.state().yaw_rad();
+        h.run_for(1.0);
+        let s = h.sim.state();
+        let v_ff = if v { ned(SP_VEL_NED) } else { Vector3::zeros() };
+        let a_ff = if a { ned(SP_ACC_NED) } else { Vector3::zeros() };
+        if p {
+            // At rest where a_ff + kp·(p − x) + kd·v_ff = 0 (the setpoint is re-sent, so it
+            // does not run away).
+            let x_eq = ned(SP_POS_NED) + (a_ff + kd.component_mul(&v_ff)).component_div(&kp);
+            assert!((s.position_m - x_eq).norm() < 0.05, "0x{mask:03X}: {} vs {x_eq}", s.position_m);
+        } else {
+            // Steady velocity where a_ff + kd·(v_ff − v) = 0.
+            let v_eq = v_ff + a_ff.component_div(&kd);
+            assert!((s.velocity_mps - v_eq).norm() < 0.05, "0x{mask:03X}: {} vs {v_eq}", s.velocity_mps);
+        }
+        let turned = wrap_pi(s.yaw_rad() - yaw_before);
+        if yaw {
+            // A yaw rate sent with a fixed yaw is a contradiction the attitude loop settles
+            // as a small offset: the target turns between resends, the rate feeds forward.
+            let tolerance = if rate { 0.1 } else { 0.02 };
+            let want = wrap_pi(FRAC_PI_2 - f64::from(SP_YAW_NED));
+            assert!(wrap_pi(s.yaw_rad() - want).abs() < tolerance, "0x{mask:03X} yaw {}", s.yaw_rad());
+        } else if rate {
+            // Clockwise 0.3 rad/s (NED) is −0.3 rad/s ENU.
+            assert!((turned + f64::from(SP_YAW_RATE_NED)).abs() < 0.03, "0x{mask:03X} turned {turned}");
+        } else {
+            assert!(wrap_pi(s.yaw_rad() - yaw0).abs() < 0.02, "0x{mask:03X} heading held");
+        }
+    }
+}
+
+#[test]
+fn between_setpoints_the_last_one_is_extrapolated() {
+    let mut h = hovering();
+    // A straight line at 1 m/s north, sent at 5 Hz only.
+    let start = h.sim.now().as_secs_f64();
+    h.stream(5.0, move |t| {
+        let dt = (t.as_secs_f64() - start) as f32;
+        setpoint(t.time_boot_ms(), 0x0DC0, [dt, 0.0, -2.0], [1.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0)
+    });
+    h.run_for(3.0);
+    // Without extrapolation the vehicle would lag and stop between setpoints; with it, it
+    // tracks the line to millimetres (PD with velocity feedforward).
+    let mut worst: f64 = 0.0;
+    for _ in 0..1000 {
+        h.tick(Vec::new());
+        let t = h.sim.now().as_secs_f64() - start;
+        let want = Vector3::new(0.0, t, 2.0);
+        worst = worst.max((h.sim.position_enu_m() - want).norm());
+    }
+    assert!(worst < 0.03, "tracking error {worst} m");
+}
+
+#[test]
+fn older_setpoints_never_move_the_target_back() {
+    let mut h = hovering();
+    let t = h.sim.now().time_boot_ms();
+    h.send(msg(&hold_ned(t + 2000, [0.0, 2.0, -2.0])));
+    // Duplicates and an overtaken one (older time_boot_ms) arrive afterwards.
+    for _ in 0..100 {
+        h.send(msg(&hold_ned(t + 1000, [0.0, -2.0, -2.0])));
+        h.send(msg(&hold_ned(t + 2000, [0.0, -5.0, -2.0])));
+        h.run_for(0.02);
+    }
+    let p = h.sim.position_enu_m();
+    assert!((p - Vector3::new(2.0, 0.0, 2.0)).norm() < 0.05, "{p}");
+}
+
+#[test]
+fn body_ned_velocity_follows_the_heading() {
+    let mut h = Harness::default_vehicle();
+    h.hover_offboard_facing(2.0, FRAC_PI_2 as f32); // facing east
+    // BODY_NED forward 1 m/s, heading unchanged (yaw ignored): should fly east, where
+    // LOCAL_NED would fly north.
+    h.stream(50.0, |t| {
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(mut d) =
+            setpoint(t.time_boot_ms(), 0x0DC7, [0.0; 3], [1.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0)
+        else {
+            unreachable!()
+        };
+        #[allow(deprecated)]
+        {
+            d.coordinate_frame = mavlink::dialects::common::MavFrame::MAV_FRAME_BODY_NED;
+        }
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)
+    });
+    h.run_for(2.0);
+    let v = h.sim.state().velocity_mps;
+    assert!((v - Vector3::new(1.0, 0.0, 0.0)).norm() < 0.05, "{v}");
+}
+
+#[test]
+fn geofence_refuses_setpoints_outside_and_holds() {
+    let mut h = with_params(&[("GF_MAX_HOR_DIST", 5.0), ("GF_MAX_VER_DIST", 4.0)]);
+    h.hover_offboard(2.0);
+    let before = h.sim.now();
+    // 10 m north: outside the 5 m radius.
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [10.0, 0.0, -2.0]));
+    h.run_for(2.0);
+    let p = h.sim.position_enu_m();
+    assert!((p - Vector3::new(0.0, 0.0, 2.0)).norm() < 0.05, "held at {p}");
+    assert_eq!(h.sim.mode(), Px4Mode::Offboard, "refused setpoints keep the stream alive");
+    let texts = h.statustexts_since(before);
+    assert_eq!(texts.iter().filter(|(_, t)| t.starts_with("Geofence")).count(), 1, "{texts:?}");
+    // Too high: refused as well.
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, -6.0]));
+    h.run_for(1.0);
+    assert!((h.sim.position_enu_m().z - 2.0).abs() < 0.05);
+    // Inside: accepted again.
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [3.0, 0.0, -3.0]));
+    h.run_for(3.0);
+    assert!((h.sim.position_enu_m() - Vector3::new(0.0, 3.0, 3.0)).norm() < 0.05);
+}
+
+#[test]
+fn geofence_breach_applies_gf_action() {
+    for (action, mode) in [(1, Px4Mode::Offboard), (2, Px4Mode::AutoLoiter), (5, Px4Mode::AutoLand)] {
+        let mut h = with_params(&[("GF_ACTION", f64::from(action))]);
+        h.hover_offboard(2.0);
+        h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [4.0, 0.0, -2.0]));
+        h.run_for(3.0);
+        // The fence closes around home with the vehicle 4 m out: a breach.
+        let before = h.sim.now();
+        h.send(param_set("GF_MAX_HOR_DIST", 3.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+        h.run_for(0.01);
+        assert_eq!(h.sim.mode(), mode, "GF_ACTION {action}");
+        let texts = h.statustexts_since(before);
+        assert!(texts.iter().any(|(_, t)| t.starts_with("Geofence breached")), "{texts:?}");
+        if action == 1 {
+            // Warn: OFFBOARD holds where it is and refuses the outside setpoints.
+            assert!(h.sim.autopilot().fence_holding());
+            let p = h.sim.position_enu_m();
+            h.run_for(1.0);
+            assert!((h.sim.position_enu_m() - p).norm() < 0.05);
+        }
+    }
+}
+
+#[test]
+fn low_and_critical_battery() {
+    // COM_LOW_BAT_ACT 2: land at critical.
+    let mut h = with_params(&[("COM_LOW_BAT_ACT", 2.0)]);
+    take_off(&mut h);
+    let t0 = h.sim.now();
+    h.sim.set_state_of_charge(0.14);
+    h.run_for(0.1);
+    let texts = h.statustexts_since(t0);
+    assert!(
+        texts.iter().any(|(s, t)| *s == MavSeverity::MAV_SEVERITY_WARNING && t.contains("Low battery")),
+        "{texts:?}"
+    );
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLoiter, "low only warns");
+    let t1 = h.sim.now();
+    h.sim.set_state_of_charge(0.06);
+    h.run_for(0.1);
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLand);
+    assert!(h.statustexts_since(t1).iter().any(|(s, _)| *s == MavSeverity::MAV_SEVERITY_CRITICAL));
+    assert!(h.run_until(10.0, |s| !s.armed()), "lands and disarms");
+
+    // COM_LOW_BAT_ACT 0 (default): warning only.
+    let mut h = Harness::default_vehicle();
+    take_off(&mut h);
+    let t1 = h.sim.now();
+    h.sim.set_state_of_charge(0.06);
+    h.run_for(0.5);
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLoiter);
+    assert!(
+        h.statustexts_since(t1)
+            .iter()
+            .any(|(s, t)| *s == MavSeverity::MAV_SEVERITY_CRITICAL && t.contains("Critical"))
+    );
+}
+
+#[test]
+fn gains_from_parameters_change_the_flight() {
+    // A softer MPC_XY_P makes a 1 m step slower: compare the distance covered in 0.5 s.
+    let covered = |p: f64| {
+        let mut h = with_params(&[("MPC_XY_P", p)]);
+        h.hover_offboard(2.0);
+        h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [1.0, 0.0, -2.0]));
+        h.run_for(0.5);
+        h.sim.position_enu_m().y
+    };
+    let (stiff, soft) = (covered(2.5), covered(0.5));
+    assert!(stiff > soft + 0.2, "stiff {stiff} soft {soft}");
+    // MPC_XY_VEL_MAX caps the speed of a long step.
+    let mut h = with_params(&[("MPC_XY_VEL_MAX", 1.0)]);
+    h.hover_offboard(2.0);
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [20.0, 0.0, -2.0]));
+    let mut top: f64 = 0.0;
+    for _ in 0..4000 {
+        h.tick(Vec::new());
+        top = top.max(h.sim.state().velocity_mps.xy().norm());
+    }
+    let cruise = h.sim.state().velocity_mps.xy().norm();
+    assert!((cruise - 1.0).abs() < 0.02, "cruise {cruise}");
+    // The attitude loop's lag lets the speed overshoot its limit briefly, never by much.
+    assert!(top < 1.1, "top speed {top}");
+}
+
+#[test]
+fn a_sim_is_deterministic() {
+    let run = || {
+        let mut c = SimConfig::new(1);
+        c.wind = rendezvous_vehicle::WindModel {
+            mean_mps: [1.0, 0.0, 0.0],
+            gust_std_mps: [0.5; 3],
+            gust_time_constant_s: 2.0,
+        };
+        c.seed = 42;
+        let mut h = Harness::new(c);
+        h.hover_offboard(1.0);
+        h.run_for(1.0);
+        (h.sim.state().clone(), h.log.len())
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn construction_errors_are_reported() {
+    let mut c = SimConfig::new(1);
+    c.physics_rate_hz = 5.0;
+    assert!(Sim::new(c).unwrap_err().to_string().contains("physics rate"));
+    assert!(Sim::new(SimConfig::new(0)).unwrap_err().to_string().contains("system id 0"));
+    let mut c = SimConfig::new(1);
+    c.param_overrides =
+        vec![ParamOverride { name: "MIS_TAKEOFF_ALT".into(), value: -3.0, origin: "p.json:4".into() }];
+    let e = Sim::new(c).unwrap_err().to_string();
+    assert!(e.starts_with("p.json:4: parameter MIS_TAKEOFF_ALT"), "{e}");
+    let mut c = SimConfig::new(1);
+    c.param_overrides = vec![ParamOverride::new("MAV_SYS_ID", 9.0)];
+    assert_eq!(Sim::new(c).unwrap().address().system_id, 9, "MAV_SYS_ID override sets the id");
+    // Another physics rate runs too.
+    let mut c = SimConfig::new(1);
+    c.physics_rate_hz = 400.0;
+    let mut h = Harness::new(c);
+    take_off(&mut h);
+    assert!((h.sim.position_enu_m().z - 2.5).abs() < 0.1);
+}
