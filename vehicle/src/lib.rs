@@ -13,6 +13,9 @@
 //!   OFFBOARD setpoint stream.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
+//!
+//! Around it, the thin async shell:
+//! - [`shell`]: the UDP links, pacing sim time against the wall clock, shutdown.
 
 pub mod autopilot;
 pub mod battery;
@@ -20,6 +23,7 @@ pub mod control;
 pub mod dynamics;
 pub mod model;
 pub mod params;
+pub mod shell;
 pub mod sim;
 pub mod telemetry;
 pub mod wind;

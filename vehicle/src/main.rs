@@ -1,0 +1,242 @@
+//! `vehicle`: one simulated quadrotor speaking MAVLink 2 over UDP like a PX4 SITL multicopter.
+
+use anyhow::Context as _;
+use clap::Parser;
+use nalgebra::Vector3;
+use rendezvous_vehicle::VehicleModel;
+use rendezvous_vehicle::params::read_overrides_file;
+use rendezvous_vehicle::shell::{BoundLinks, LinkSpec};
+use rendezvous_vehicle::sim::{Sim, SimConfig};
+use rendezvous_vehicle::telemetry::GeoOrigin;
+use rendezvous_vehicle::wind::WindModel;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::PathBuf;
+use tracing_subscriber::EnvFilter;
+
+/// PX4 SITL's ports for instance 0; instance i adds i.
+const GCS_BIND_PORT: u16 = 18570;
+const API_BIND_PORT: u16 = 14580;
+const GCS_TARGET_PORT: u16 = 14550;
+const API_TARGET_PORT: u16 = 14540;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "vehicle",
+    version,
+    about = "A simulated quadrotor that speaks MAVLink 2 over UDP like a PX4 SITL multicopter",
+    after_help = "Ports follow PX4 SITL: instance i binds UDP 18570+i (GCS link, pushing to 14550) and \
+                  14580+i (API link, pushing to 14540+i), with MAVLink system id i+1."
+)]
+struct Args {
+    /// Instance number i: system id i+1 and PX4's ports for instance i.
+    #[arg(long, default_value_t = 0)]
+    instance: u16,
+    /// MAVLink system id (default: instance + 1).
+    #[arg(long)]
+    sysid: Option<u8>,
+    /// Address both links bind to.
+    #[arg(long, default_value_t = IpAddr::V4(Ipv4Addr::UNSPECIFIED))]
+    bind_ip: IpAddr,
+    /// GCS link port (default 18570 + instance; 0 lets the system choose).
+    #[arg(long)]
+    gcs_port: Option<u16>,
+    /// API link port (default 14580 + instance; 0 lets the system choose).
+    #[arg(long)]
+    api_port: Option<u16>,
+    /// Where the GCS link pushes telemetry before anybody speaks to it (default
+    /// 127.0.0.1:14550, QGroundControl's), or `none`.
+    #[arg(long)]
+    gcs_target: Option<String>,
+    /// Where the API link pushes telemetry (default 127.0.0.1:14540 + instance), or `none`.
+    #[arg(long)]
+    api_target: Option<String>,
+    /// Spawn point, ENU metres in the shared world frame: X,Y,Z.
+    #[arg(long, value_parser = parse_vector, default_value = "0,0,0", allow_hyphen_values = true)]
+    spawn: Vector3<f64>,
+    /// Heading at spawn, ENU degrees (from east, counter-clockwise).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    yaw: f64,
+    /// World origin shared by every vehicle of a run: LAT,LON,ALT (degrees, degrees, metres AMSL).
+    #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
+    origin: Option<GeoOrigin>,
+    /// Vehicle model: a built-in name (crazyflie, quad500) or a model file.
+    #[arg(long, default_value = "crazyflie")]
+    model: String,
+    /// Parameter overrides: JSON {"NAME": value} or a QGroundControl .params file.
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Sim seconds per wall second (PX4_SIM_SPEED_FACTOR).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// Physics rate. [Hz]
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Constant wind, ENU m/s: X,Y,Z.
+    #[arg(long, value_parser = parse_vector, allow_hyphen_values = true)]
+    wind: Option<Vector3<f64>>,
+    /// Standard deviation of the wind gusts along each axis. [m/s]
+    #[arg(long, default_value_t = 0.0)]
+    gust_std: f64,
+    /// Seed of every random source (the gusts).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn parse_numbers<const N: usize>(text: &str) -> Result<[f64; N], String> {
+    let numbers: Vec<f64> = text
+        .split(',')
+        .map(|part| part.trim().parse::<f64>().map_err(|err| format!("{part:?}: {err}")))
+        .collect::<Result<_, _>>()?;
+    let numbers: [f64; N] = numbers
+        .try_into()
+        .map_err(|numbers: Vec<f64>| format!("{} numbers given, {N} expected", numbers.len()))?;
+    if numbers.iter().all(|n| n.is_finite()) { Ok(numbers) } else { Err("numbers must be finite".into()) }
+}
+
+fn parse_vector(text: &str) -> Result<Vector3<f64>, String> {
+    parse_numbers::<3>(text).map(Vector3::from)
+}
+
+fn parse_origin(text: &str) -> Result<GeoOrigin, String> {
+    let [latitude_deg, longitude_deg, altitude_m] = parse_numbers::<3>(text)?;
+    if !(-90.0..=90.0).contains(&latitude_deg) || !(-180.0..=180.0).contains(&longitude_deg) {
+        return Err(format!("latitude {latitude_deg}° or longitude {longitude_deg}° out of range"));
+    }
+    Ok(GeoOrigin { latitude_deg, longitude_deg, altitude_m })
+}
+
+fn parse_target(text: &str, flag: &str) -> anyhow::Result<Option<SocketAddr>> {
+    if text == "none" {
+        return Ok(None);
+    }
+    text.parse()
+        .map(Some)
+        .with_context(|| format!("--{flag} {text:?} is not an address like 127.0.0.1:14550"))
+}
+
+fn port(instance: u16, base: u16, flag: &str) -> anyhow::Result<u16> {
+    base.checked_add(instance).with_context(|| format!("--instance {instance} takes {flag} past 65535"))
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .init();
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let system_id = match args.sysid {
+        Some(id) => id,
+        None => {
+            u8::try_from(u32::from(args.instance) + 1).ok().filter(|id| *id < 255).with_context(|| {
+                format!("--instance {} gives no system id below 255: pass --sysid", args.instance)
+            })?
+        }
+    };
+    let model = VehicleModel::load(&args.model).with_context(|| format!("--model {}", args.model))?;
+    let mut config = SimConfig::new(system_id);
+    config.model = model;
+    config.spawn_position_m = args.spawn;
+    config.spawn_yaw_rad = args.yaw.to_radians();
+    if let Some(origin) = args.origin {
+        config.origin = origin;
+    }
+    config.physics_rate_hz = args.rate_hz;
+    config.seed = args.seed;
+    if let Some(path) = &args.params {
+        config.param_overrides = read_overrides_file(path)?;
+    }
+    if args.wind.is_some() || args.gust_std > 0.0 {
+        config.wind = WindModel {
+            mean_mps: args.wind.unwrap_or_else(Vector3::zeros).into(),
+            gust_std_mps: [args.gust_std; 3],
+            ..WindModel::calm()
+        };
+    }
+    let sim = Sim::new(config).context("vehicle configuration")?;
+
+    let api_target = match &args.api_target {
+        Some(text) => parse_target(text, "api-target")?,
+        None => Some(SocketAddr::new(
+            IpAddr::V4(Ipv4Addr::LOCALHOST),
+            port(args.instance, API_TARGET_PORT, "the API target port")?,
+        )),
+    };
+    let links = vec![
+        LinkSpec {
+            name: "gcs",
+            bind: SocketAddr::new(
+                args.bind_ip,
+                args.gcs_port.map_or_else(|| port(args.instance, GCS_BIND_PORT, "the GCS port"), Ok)?,
+            ),
+            push_target: match &args.gcs_target {
+                Some(text) => parse_target(text, "gcs-target")?,
+                None => Some(SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), GCS_TARGET_PORT)),
+            },
+        },
+        LinkSpec {
+            name: "api",
+            bind: SocketAddr::new(
+                args.bind_ip,
+                args.api_port.map_or_else(|| port(args.instance, API_BIND_PORT, "the API port"), Ok)?,
+            ),
+            push_target: api_target,
+        },
+    ];
+
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    runtime.block_on(async move {
+        let bound = BoundLinks::bind(&links, &sim).await?;
+        let addresses = bound.local_addresses();
+        // One line on stdout that scripts and tests can wait for, with the ports really bound.
+        let ready = serde_json::json!({
+            "event": "ready",
+            "system_id": sim.address().system_id,
+            "links": addresses.iter().map(|(name, addr)| ((*name).to_owned(), addr.to_string().into()))
+                .collect::<serde_json::Map<String, serde_json::Value>>(),
+        });
+        println!("{ready}");
+        tracing::info!(
+            system_id = sim.address().system_id,
+            ?addresses,
+            speed = args.speed,
+            "vehicle running"
+        );
+        let sim = bound.run(sim, args.speed, shutdown_signal()).await?;
+        tracing::info!(sim_time = %sim.now(), "vehicle stopped");
+        anyhow::Ok(())
+    })
+}
+
+/// SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let interrupt = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut terminate = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(signal) => signal,
+            Err(err) => {
+                tracing::warn!("cannot listen for SIGTERM: {err}");
+                let _ = interrupt.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = interrupt => {}
+            _ = terminate.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = interrupt.await;
+    }
+}
