@@ -2,5 +2,10 @@
 //!
 //! - [`flight`]: flies planned trajectories with the vehicle's controller and physics in one
 //!   process, and measures tracking and arrival as the ground does.
+//! - [`process`]: the project's binaries as child processes on free loopback ports, always
+//!   ended.
+//! - [`gcs`]: a minimal ground control station on our MAVLink link, for talking to them.
 
 pub mod flight;
+pub mod gcs;
+pub mod process;

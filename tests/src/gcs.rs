@@ -1,0 +1,109 @@
+//! A minimal ground control station for tests, on our own MAVLink link: it sends to vehicle
+//! addresses and waits for what they send back, as QGroundControl would on one port.
+
+use mavlink::dialects::common::MavMessage;
+use rendezvous_common::link::{LinkConfig, MavLink};
+use rendezvous_common::proto::build::gcs_heartbeat;
+use rendezvous_common::proto::command::CommandAck;
+use rendezvous_common::proto::encode::{Outgoing, RawMessage};
+use rendezvous_common::proto::wire::Frame;
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::time::Instant;
+
+/// The system id QGroundControl uses for itself.
+pub const GCS_SYSTEM_ID: u8 = 255;
+pub const GCS_COMPONENT_ID: u8 = 190;
+
+pub struct TestGcs {
+    link: MavLink,
+}
+
+impl TestGcs {
+    /// Binds a free loopback port.
+    pub async fn bind() -> TestGcs {
+        let bind: SocketAddr = "127.0.0.1:0".parse().unwrap();
+        let link = MavLink::bind(LinkConfig::new(bind, GCS_SYSTEM_ID, GCS_COMPONENT_ID)).await.expect("bind");
+        TestGcs { link }
+    }
+
+    pub fn local_addr(&self) -> SocketAddr {
+        self.link.local_addr()
+    }
+
+    pub async fn send(&self, to: SocketAddr, message: &impl Outgoing) {
+        self.link.send_to(to, message).await.expect("send on loopback");
+    }
+
+    /// Says hello as a GCS does, so the vehicle adds us to its peers.
+    pub async fn hello(&self, to: SocketAddr) {
+        self.send(to, &gcs_heartbeat()).await;
+    }
+
+    /// The first (sender, frame) for which `pick` returns something, within `timeout`.
+    pub async fn wait_for<T>(
+        &self,
+        timeout: Duration,
+        mut pick: impl FnMut(SocketAddr, &Frame) -> Option<T>,
+    ) -> Option<T> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let received = tokio::time::timeout_at(deadline, self.link.recv()).await.ok()?.ok()?;
+            if let Some(found) = received.frames.iter().find_map(|frame| pick(received.from, frame)) {
+                return Some(found);
+            }
+        }
+    }
+
+    /// Every frame received during `duration`, with its sender.
+    pub async fn collect(&self, duration: Duration) -> Vec<(SocketAddr, Frame)> {
+        let mut frames = Vec::new();
+        let deadline = Instant::now() + duration;
+        while let Ok(Ok(received)) = tokio::time::timeout_at(deadline, self.link.recv()).await {
+            frames.extend(received.frames.into_iter().map(|frame| (received.from, frame)));
+        }
+        frames
+    }
+
+    /// The next decoded message from `from` matching `pick`.
+    pub async fn wait_message<T>(
+        &self,
+        from: SocketAddr,
+        timeout: Duration,
+        mut pick: impl FnMut(&MavMessage) -> Option<T>,
+    ) -> Option<T> {
+        self.wait_for(
+            timeout,
+            |sender, frame| {
+                if sender == from { frame.message.as_ref().and_then(&mut pick) } else { None }
+            },
+        )
+        .await
+    }
+
+    /// Sends COMMAND_LONG `command` for system `target` to `to` and waits for its ACK.
+    pub async fn command(
+        &self,
+        to: SocketAddr,
+        target: u8,
+        command: u16,
+        params: [f32; 7],
+    ) -> Option<CommandAck> {
+        self.send(to, &command_long(target, command, params)).await;
+        self.wait_for(Duration::from_secs(2), |sender, frame| {
+            CommandAck::from_frame(frame).filter(|ack| sender == to && ack.command == command)
+        })
+        .await
+    }
+}
+
+/// COMMAND_LONG built from raw bytes, so that commands the dialect lacks can be sent too.
+pub fn command_long(target: u8, command: u16, params: [f32; 7]) -> RawMessage {
+    let mut payload = Vec::with_capacity(33);
+    for param in params {
+        payload.extend_from_slice(&param.to_le_bytes());
+    }
+    payload.extend_from_slice(&command.to_le_bytes());
+    payload.extend_from_slice(&[target, 1, 0]);
+    RawMessage { message_id: 76, payload }
+}

@@ -1,0 +1,136 @@
+//! The project's binaries as child processes: found (or built) beside the test executable,
+//! started on free loopback ports, and always ended, whatever the test does.
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// How long a vehicle may take to bind its links and say so.
+const READY_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// The path of one of the workspace's binaries, built first if this test run did not build
+/// it (running one test crate alone builds no binaries of other packages).
+pub fn binary(name: &str) -> PathBuf {
+    let test_exe = std::env::current_exe().expect("the test knows its own path");
+    // target/<profile>/deps/<test> → target/<profile>/<name>
+    let profile_dir =
+        test_exe.parent().and_then(|deps| deps.parent()).expect("a cargo target layout").to_owned();
+    let path = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if !path.exists() {
+        let package = format!("rendezvous-{name}");
+        let mut build = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+        build.args(["build", "--package", &package, "--bin", name]);
+        if profile_dir.file_name().is_some_and(|profile| profile == "release") {
+            build.arg("--release");
+        }
+        let status = build.status().expect("cargo runs");
+        assert!(status.success(), "cargo build --package {package} --bin {name} failed");
+    }
+    path
+}
+
+/// A running `vehicle` process, killed when dropped.
+pub struct VehicleProcess {
+    child: Child,
+    pub system_id: u8,
+    /// Where its GCS link listens.
+    pub gcs: SocketAddr,
+    /// Where its API link listens.
+    pub api: SocketAddr,
+}
+
+impl VehicleProcess {
+    /// Starts a vehicle on free loopback ports that pushes to nobody; `extra` adds flags or
+    /// replaces those defaults.
+    pub fn spawn(extra: &[&str]) -> VehicleProcess {
+        let mut command = Command::new(binary("vehicle"));
+        for (flag, value) in [
+            ("--bind-ip", "127.0.0.1"),
+            ("--gcs-port", "0"),
+            ("--api-port", "0"),
+            ("--gcs-target", "none"),
+            ("--api-target", "none"),
+        ] {
+            if !extra.contains(&flag) {
+                command.args([flag, value]);
+            }
+        }
+        command.args(extra).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+        let mut child = command.spawn().expect("the vehicle binary starts");
+        let stdout = child.stdout.take().expect("stdout is piped");
+        let ready = match read_ready_line(stdout) {
+            Ok(ready) => ready,
+            Err(why) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("vehicle did not become ready: {why}");
+            }
+        };
+        let address = |link: &str| -> SocketAddr {
+            ready["links"][link]
+                .as_str()
+                .and_then(|a| a.parse().ok())
+                .unwrap_or_else(|| panic!("no {link} link in {ready}"))
+        };
+        VehicleProcess {
+            system_id: ready["system_id"].as_u64().expect("a system id") as u8,
+            gcs: address("gcs"),
+            api: address("api"),
+            child,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Whether the process has exited, and how.
+    pub fn try_wait(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// Sends SIGTERM and waits for the exit status.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while std::time::Instant::now() < deadline {
+            if let Some(status) = self.try_wait() {
+                return status;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("vehicle {} ignored SIGTERM for 10 s", self.child.id());
+    }
+}
+
+impl Drop for VehicleProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The vehicle's first stdout line, `{"event": "ready", ...}`, within [`READY_TIMEOUT`].
+fn read_ready_line(stdout: ChildStdout) -> Result<Value, String> {
+    let (sender, receiver) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        let first = lines.next();
+        let _ = sender.send(first);
+        // Keep draining so the vehicle never blocks on a full pipe.
+        for _ in lines {}
+    });
+    match receiver.recv_timeout(READY_TIMEOUT) {
+        Ok(Some(Ok(line))) => {
+            let value: Value = serde_json::from_str(&line).map_err(|err| format!("{line:?}: {err}"))?;
+            if value["event"] == "ready" { Ok(value) } else { Err(format!("unexpected first line {line:?}")) }
+        }
+        Ok(Some(Err(err))) => Err(format!("reading stdout: {err}")),
+        Ok(None) | Err(mpsc::RecvTimeoutError::Disconnected) => Err("it exited before saying ready".into()),
+        Err(mpsc::RecvTimeoutError::Timeout) => Err(format!("nothing within {READY_TIMEOUT:?}")),
+    }
+}
