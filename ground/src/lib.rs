@@ -6,10 +6,13 @@
 //!   allocation.
 //! - [`coord`]: coordination variables and functions: each vehicle's coordination manager
 //!   (CM) and the central coordination unit (CU).
+//! - [`flight_log`]: what a flight recorded, and the measures taken from it (tracking
+//!   error, arrival, spread).
 //! - [`team`]: the whole scenario planned, coordinated and checked (limits, separation).
 //! - [`report`]: the plan as JSON and as a table.
 
 pub mod coord;
+pub mod flight_log;
 pub mod plan;
 pub mod report;
 pub mod scenario;
