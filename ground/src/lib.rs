@@ -9,10 +9,13 @@
 //! - [`flight_log`]: what a flight recorded, and the measures taken from it (tracking
 //!   error, arrival, spread).
 //! - [`team`]: the whole scenario planned, coordinated and checked (limits, separation).
+//! - [`mission`]: the mission executor: connect, arm, OFFBOARD, fly on the mission clock,
+//!   hold, land; failures make the others hold and land.
 //! - [`report`]: the plan as JSON and as a table.
 
 pub mod coord;
 pub mod flight_log;
+pub mod mission;
 pub mod plan;
 pub mod report;
 pub mod scenario;

@@ -1,0 +1,880 @@
+//! The mission executor: what the ground says to every vehicle, and when, from connection
+//! to landing. Pure: events and the mission clock in, actions out; the shell (`fly`) owns
+//! the sockets, the processes and the clock.
+//!
+//! The team moves through the phases together: connect (a HEARTBEAT and a position from
+//! every vehicle), plan (the shell plans from where the vehicles really are), arm, stream a
+//! hold setpoint at each start, switch to OFFBOARD, count down to a common start, fly the
+//! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
+//! falls silent or dies fails the mission: the others hold where they are, then land.
+
+use crate::plan::{FlatState, Trajectory};
+use nalgebra::Vector3;
+
+/// PX4's custom mode for OFFBOARD (main mode 6).
+pub const OFFBOARD_CUSTOM_MODE: u32 = 6 << 16;
+/// MAV_CMD numbers the executor sends.
+pub const CMD_ARM_DISARM: u16 = 400;
+pub const CMD_SET_MODE: u16 = 176;
+pub const CMD_LAND: u16 = 21;
+/// MAV_RESULT_ACCEPTED.
+const ACCEPTED: u8 = 0;
+
+/// Timings of the executor, in mission-clock seconds (sim seconds).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionConfig {
+    /// [Hz]
+    pub setpoint_rate_hz: f64,
+    /// Every vehicle must have sent a HEARTBEAT and a position by then. [s]
+    pub connect_timeout_s: f64,
+    /// A command unanswered this long is sent again. [s]
+    pub command_timeout_s: f64,
+    /// Sends of one command before the vehicle counts as failed.
+    pub command_attempts: u32,
+    /// A vehicle silent this long is lost. [s]
+    pub heartbeat_timeout_s: f64,
+    /// Hold setpoints streamed before asking for OFFBOARD (PX4 wants a stream first). [s]
+    pub prestream_s: f64,
+    /// From OFFBOARD everywhere to the common start. [s]
+    pub start_lead_s: f64,
+    /// Holding at the targets after the last plan ends. [s]
+    pub hold_after_s: f64,
+    /// After a failure, the others hold this long before landing. [s]
+    pub abort_hold_s: f64,
+    /// Land at the end (or only hold and stop).
+    pub land: bool,
+    /// Landing (to disarmed) may take this long. [s]
+    pub land_timeout_s: f64,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        MissionConfig {
+            setpoint_rate_hz: 50.0,
+            connect_timeout_s: 15.0,
+            command_timeout_s: 1.0,
+            command_attempts: 3,
+            heartbeat_timeout_s: 3.0,
+            prestream_s: 0.6,
+            start_lead_s: 1.0,
+            hold_after_s: 2.0,
+            abort_hold_s: 1.0,
+            land: true,
+            land_timeout_s: 30.0,
+        }
+    }
+}
+
+/// What happened, as the shell saw it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Heartbeat {
+        vehicle: usize,
+        custom_mode: u32,
+        armed: bool,
+    },
+    Ack {
+        vehicle: usize,
+        command: u16,
+        result: u8,
+    },
+    /// ENU. [m], [m/s]
+    Position {
+        vehicle: usize,
+        position_m: Vector3<f64>,
+        velocity_mps: Vector3<f64>,
+    },
+    /// The vehicle's process ended.
+    Exited {
+        vehicle: usize,
+        status: String,
+    },
+    /// The user asked to stop (Ctrl-C).
+    Interrupt,
+}
+
+/// A setpoint to stream: position, velocity, acceleration and yaw in ENU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetpointEnu {
+    /// [m]
+    pub position_m: Vector3<f64>,
+    /// [m/s]
+    pub velocity_mps: Vector3<f64>,
+    /// [m/s²]
+    pub acceleration_mps2: Vector3<f64>,
+    /// [rad]
+    pub yaw_rad: f64,
+}
+
+impl SetpointEnu {
+    pub fn hold(position_m: Vector3<f64>, yaw_rad: f64) -> Self {
+        SetpointEnu {
+            position_m,
+            velocity_mps: Vector3::zeros(),
+            acceleration_mps2: Vector3::zeros(),
+            yaw_rad,
+        }
+    }
+
+    fn from_plan(state: &FlatState) -> Self {
+        SetpointEnu {
+            position_m: state.position_m,
+            velocity_mps: state.velocity_mps,
+            acceleration_mps2: state.acceleration_mps2,
+            yaw_rad: state.yaw_rad,
+        }
+    }
+}
+
+/// What the shell must do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    Command {
+        vehicle: usize,
+        command: u16,
+        params: [f32; 7],
+    },
+    Setpoint {
+        vehicle: usize,
+        setpoint: SetpointEnu,
+    },
+    /// Every vehicle has a HEARTBEAT and a position: plan from these and call
+    /// [`Mission::start`].
+    PlanFrom {
+        positions_m: Vec<Vector3<f64>>,
+    },
+    /// A line for the user.
+    Say(String),
+}
+
+/// Where the team is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Phase {
+    Connecting,
+    AwaitingPlan,
+    Arming,
+    Prestreaming {
+        until_s: f64,
+    },
+    EnteringOffboard,
+    Countdown {
+        start_s: f64,
+    },
+    Flying {
+        start_s: f64,
+    },
+    Landing {
+        since_s: f64,
+    },
+    /// Holding after a failure or an interrupt, then landing.
+    Aborting {
+        since_s: f64,
+    },
+    Done,
+}
+
+/// How the mission ended, once [`Phase::Done`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ending {
+    /// Everyone flew the plan (and landed if asked).
+    Completed,
+    /// The mission stopped early; `failed` names the vehicles at fault (none for Ctrl-C).
+    Aborted { reason: String, failed: Vec<usize> },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PendingCommand {
+    command: u16,
+    params: [f32; 7],
+    sent_s: f64,
+    attempts: u32,
+}
+
+#[derive(Debug, Clone)]
+struct VehicleState {
+    name: String,
+    last_heartbeat_s: Option<f64>,
+    custom_mode: u32,
+    armed: bool,
+    position_m: Option<Vector3<f64>>,
+    pending: Option<PendingCommand>,
+    /// The command the current phase needs from this vehicle has been accepted.
+    done: bool,
+    failure: Option<String>,
+    plan: Option<Trajectory>,
+    /// Where it holds before the start and after an abort.
+    hold_m: Vector3<f64>,
+    hold_yaw_rad: f64,
+    exited: bool,
+}
+
+/// The executor.
+#[derive(Debug, Clone)]
+pub struct Mission {
+    config: MissionConfig,
+    vehicles: Vec<VehicleState>,
+    phase: Phase,
+    started_s: f64,
+    next_setpoint_s: f64,
+    abort_reason: Option<String>,
+    /// When the plans end, on the mission clock (the longest plan). [s]
+    plans_end_s: f64,
+}
+
+impl Mission {
+    /// `names` say which vehicle is which in messages ("vehicle 1 at 127.0.0.1:14541").
+    pub fn new(config: MissionConfig, names: Vec<String>, now_s: f64) -> Mission {
+        let vehicles = names
+            .into_iter()
+            .map(|name| VehicleState {
+                name,
+                last_heartbeat_s: None,
+                custom_mode: 0,
+                armed: false,
+                position_m: None,
+                pending: None,
+                done: false,
+                failure: None,
+                plan: None,
+                hold_m: Vector3::zeros(),
+                hold_yaw_rad: 0.0,
+                exited: false,
+            })
+            .collect();
+        Mission {
+            config,
+            vehicles,
+            phase: Phase::Connecting,
+            started_s: now_s,
+            next_setpoint_s: now_s,
+            abort_reason: None,
+            plans_end_s: 0.0,
+        }
+    }
+
+    pub fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    /// Mission time (since the common start), once flying. [s]
+    pub fn mission_time_s(&self, now_s: f64) -> Option<f64> {
+        match self.phase {
+            Phase::Flying { start_s } | Phase::Countdown { start_s } => Some(now_s - start_s),
+            _ => None,
+        }
+    }
+
+    /// Why each vehicle failed, if it did.
+    pub fn failure(&self, vehicle: usize) -> Option<&str> {
+        self.vehicles.get(vehicle).and_then(|v| v.failure.as_deref())
+    }
+
+    /// The mission's end, once done.
+    pub fn ending(&self) -> Option<Ending> {
+        if self.phase != Phase::Done {
+            return None;
+        }
+        Some(match &self.abort_reason {
+            None => Ending::Completed,
+            Some(reason) => Ending::Aborted {
+                reason: reason.clone(),
+                failed: (0..self.vehicles.len()).filter(|&i| self.vehicles[i].failure.is_some()).collect(),
+            },
+        })
+    }
+
+    /// The plans to fly, one per vehicle, on the mission clock. Called once, after
+    /// [`Action::PlanFrom`]; with `Err` the mission ends without arming anybody.
+    pub fn start(&mut self, plans: Result<Vec<Trajectory>, String>, now_s: f64) -> Vec<Action> {
+        if self.phase != Phase::AwaitingPlan {
+            return Vec::new();
+        }
+        match plans {
+            Ok(plans) => {
+                self.plans_end_s = plans.iter().map(Trajectory::total_time_s).fold(0.0, f64::max);
+                for (vehicle, plan) in self.vehicles.iter_mut().zip(plans) {
+                    let start = plan.eval(0.0);
+                    vehicle.hold_m = start.position_m;
+                    vehicle.hold_yaw_rad = start.yaw_rad;
+                    vehicle.plan = Some(plan);
+                }
+                self.enter(Phase::Arming, now_s);
+                let mut actions = vec![Action::Say("arming".into())];
+                self.issue_to_all(CMD_ARM_DISARM, arm_params(true), now_s, &mut actions);
+                actions
+            }
+            Err(reason) => {
+                self.abort_reason = Some(format!("planning failed: {reason}"));
+                self.phase = Phase::Done;
+                Vec::new()
+            }
+        }
+    }
+
+    /// Feeds what happened since the last call and advances to `now_s`.
+    pub fn update(&mut self, now_s: f64, events: &[Event]) -> Vec<Action> {
+        let mut actions = Vec::new();
+        for event in events {
+            self.handle(event, now_s, &mut actions);
+        }
+        self.check_health(now_s, &mut actions);
+        self.resend_pending(now_s, &mut actions);
+        self.advance(now_s, &mut actions);
+        self.stream(now_s, &mut actions);
+        actions
+    }
+
+    fn handle(&mut self, event: &Event, now_s: f64, actions: &mut Vec<Action>) {
+        match *event {
+            Event::Heartbeat { vehicle, custom_mode, armed } => {
+                if let Some(v) = self.vehicles.get_mut(vehicle) {
+                    v.last_heartbeat_s = Some(now_s);
+                    v.custom_mode = custom_mode;
+                    v.armed = armed;
+                }
+            }
+            Event::Position { vehicle, position_m, .. } => {
+                if let Some(v) = self.vehicles.get_mut(vehicle)
+                    && position_m.iter().all(|c| c.is_finite())
+                {
+                    v.position_m = Some(position_m);
+                }
+            }
+            Event::Ack { vehicle, command, result } => {
+                let Some(v) = self.vehicles.get_mut(vehicle) else { return };
+                let Some(pending) = v.pending.filter(|p| p.command == command) else { return };
+                v.pending = None;
+                if result == ACCEPTED {
+                    v.done = true;
+                } else {
+                    let why =
+                        format!("{} refused {} (MAV_RESULT {result})", v.name, command_name(pending.command));
+                    self.fail(vehicle, why, now_s, actions);
+                }
+            }
+            Event::Exited { vehicle, ref status } => {
+                if let Some(v) = self.vehicles.get_mut(vehicle) {
+                    v.exited = true;
+                    let why = format!("{} exited ({status})", v.name);
+                    self.fail(vehicle, why, now_s, actions);
+                }
+            }
+            Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
+        }
+    }
+
+    fn check_health(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        if matches!(self.phase, Phase::Done) {
+            return;
+        }
+        if self.phase == Phase::Connecting {
+            if now_s - self.started_s > self.config.connect_timeout_s {
+                let missing: Vec<String> = self
+                    .vehicles
+                    .iter()
+                    .filter(|v| v.last_heartbeat_s.is_none() || v.position_m.is_none())
+                    .map(|v| {
+                        let what = if v.last_heartbeat_s.is_none() { "no HEARTBEAT" } else { "no position" };
+                        format!("{} ({what})", v.name)
+                    })
+                    .collect();
+                let reason = format!(
+                    "after {:.0} s still waiting for {}",
+                    self.config.connect_timeout_s,
+                    missing.join(", ")
+                );
+                self.abort_reason = Some(reason);
+                self.phase = Phase::Done;
+            }
+            return;
+        }
+        let timeout = self.config.heartbeat_timeout_s;
+        let silent: Vec<usize> = (0..self.vehicles.len())
+            .filter(|&i| {
+                let v = &self.vehicles[i];
+                v.failure.is_none() && v.last_heartbeat_s.is_some_and(|last| now_s - last > timeout)
+            })
+            .collect();
+        for vehicle in silent {
+            let why = format!("{} sent no HEARTBEAT for {timeout:.0} s", self.vehicles[vehicle].name);
+            self.fail(vehicle, why, now_s, actions);
+        }
+    }
+
+    fn resend_pending(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        for vehicle in 0..self.vehicles.len() {
+            let Some(pending) = self.vehicles[vehicle].pending else { continue };
+            if now_s - pending.sent_s < self.config.command_timeout_s {
+                continue;
+            }
+            if pending.attempts >= self.config.command_attempts {
+                self.vehicles[vehicle].pending = None;
+                let why = format!(
+                    "{} did not acknowledge {} ({} attempts)",
+                    self.vehicles[vehicle].name,
+                    command_name(pending.command),
+                    pending.attempts
+                );
+                self.fail(vehicle, why, now_s, actions);
+            } else {
+                self.vehicles[vehicle].pending =
+                    Some(PendingCommand { sent_s: now_s, attempts: pending.attempts + 1, ..pending });
+                actions.push(Action::Command { vehicle, command: pending.command, params: pending.params });
+            }
+        }
+    }
+
+    fn advance(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        match self.phase.clone() {
+            Phase::Connecting => {
+                if self.vehicles.iter().all(|v| v.last_heartbeat_s.is_some() && v.position_m.is_some()) {
+                    let positions_m =
+                        self.vehicles.iter().map(|v| v.position_m.unwrap_or_default()).collect();
+                    self.enter(Phase::AwaitingPlan, now_s);
+                    actions.push(Action::PlanFrom { positions_m });
+                }
+            }
+            Phase::AwaitingPlan | Phase::Done => {}
+            Phase::Arming => {
+                if self.all_done_and_confirmed(|v| v.armed) {
+                    self.enter(Phase::Prestreaming { until_s: now_s + self.config.prestream_s }, now_s);
+                    self.next_setpoint_s = now_s;
+                }
+            }
+            Phase::Prestreaming { until_s } => {
+                if now_s >= until_s {
+                    self.enter(Phase::EnteringOffboard, now_s);
+                    actions.push(Action::Say("switching to OFFBOARD".into()));
+                    self.issue_to_all(CMD_SET_MODE, offboard_params(), now_s, actions);
+                }
+            }
+            Phase::EnteringOffboard => {
+                if self.all_done_and_confirmed(|v| v.custom_mode == OFFBOARD_CUSTOM_MODE) {
+                    let start_s = now_s + self.config.start_lead_s;
+                    self.enter(Phase::Countdown { start_s }, now_s);
+                }
+            }
+            Phase::Countdown { start_s } => {
+                if now_s >= start_s {
+                    self.enter(Phase::Flying { start_s }, now_s);
+                    actions.push(Action::Say("mission started".into()));
+                }
+            }
+            Phase::Flying { start_s } => {
+                if now_s - start_s >= self.plans_end_s + self.config.hold_after_s {
+                    for v in self.vehicles.iter_mut() {
+                        if let Some(plan) = &v.plan {
+                            let end = plan.eval(plan.total_time_s());
+                            (v.hold_m, v.hold_yaw_rad) = (end.position_m, end.yaw_rad);
+                        }
+                    }
+                    self.land_or_finish(now_s, actions);
+                }
+            }
+            Phase::Aborting { since_s } => {
+                if now_s - since_s >= self.config.abort_hold_s {
+                    self.land_or_finish(now_s, actions);
+                }
+            }
+            Phase::Landing { since_s } => {
+                let landed = self
+                    .vehicles
+                    .iter()
+                    .all(|v| v.failure.is_some() || v.exited || (v.done && !v.armed && v.pending.is_none()));
+                if landed {
+                    self.phase = Phase::Done;
+                } else if now_s - since_s > self.config.land_timeout_s {
+                    let still: Vec<&str> = self
+                        .vehicles
+                        .iter()
+                        .filter(|v| v.armed && v.failure.is_none())
+                        .map(|v| v.name.as_str())
+                        .collect();
+                    let reason = format!(
+                        "{} still armed {:.0} s after LAND",
+                        still.join(", "),
+                        self.config.land_timeout_s
+                    );
+                    self.abort_reason.get_or_insert(reason);
+                    self.phase = Phase::Done;
+                }
+            }
+        }
+    }
+
+    fn land_or_finish(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        if !self.config.land {
+            self.phase = Phase::Done;
+            return;
+        }
+        self.enter(Phase::Landing { since_s: now_s }, now_s);
+        actions.push(Action::Say("landing".into()));
+        for vehicle in 0..self.vehicles.len() {
+            let v = &self.vehicles[vehicle];
+            if v.failure.is_some() || v.exited || !v.armed {
+                self.vehicles[vehicle].done = true;
+                continue;
+            }
+            self.issue(vehicle, CMD_LAND, [f32::NAN; 7], now_s, actions);
+        }
+    }
+
+    /// Setpoints at the configured rate while the vehicles are (or are about to be) in
+    /// OFFBOARD.
+    fn stream(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        let streaming = matches!(
+            self.phase,
+            Phase::Prestreaming { .. }
+                | Phase::EnteringOffboard
+                | Phase::Countdown { .. }
+                | Phase::Flying { .. }
+                | Phase::Aborting { .. }
+        );
+        if !streaming || now_s < self.next_setpoint_s {
+            return;
+        }
+        let period_s = 1.0 / self.config.setpoint_rate_hz;
+        // Stay on the grid, but never send a burst to catch up after a stall.
+        self.next_setpoint_s = (self.next_setpoint_s + period_s).max(now_s);
+        for (vehicle, v) in self.vehicles.iter().enumerate() {
+            if v.failure.is_some() || v.exited {
+                continue;
+            }
+            let setpoint = match (&self.phase, &v.plan) {
+                (Phase::Flying { start_s }, Some(plan)) => {
+                    SetpointEnu::from_plan(&plan.eval((now_s - start_s).clamp(0.0, plan.total_time_s())))
+                }
+                _ => SetpointEnu::hold(v.hold_m, v.hold_yaw_rad),
+            };
+            actions.push(Action::Setpoint { vehicle, setpoint });
+        }
+    }
+
+    fn fail(&mut self, vehicle: usize, why: String, now_s: f64, actions: &mut Vec<Action>) {
+        if self.vehicles[vehicle].failure.is_some() || self.phase == Phase::Done {
+            return;
+        }
+        self.vehicles[vehicle].failure = Some(why.clone());
+        self.vehicles[vehicle].pending = None;
+        self.abort(why, now_s, actions);
+    }
+
+    /// Everybody still flying holds where it is now, then lands.
+    fn abort(&mut self, reason: String, now_s: f64, actions: &mut Vec<Action>) {
+        if matches!(self.phase, Phase::Aborting { .. } | Phase::Done) {
+            return;
+        }
+        actions.push(Action::Say(format!("aborting: {reason}")));
+        self.abort_reason.get_or_insert(reason);
+        match self.phase {
+            Phase::Connecting | Phase::AwaitingPlan => self.phase = Phase::Done,
+            Phase::Landing { .. } => {}
+            _ => {
+                for v in self.vehicles.iter_mut() {
+                    v.pending = None;
+                    if let Some(position) = v.position_m {
+                        v.hold_m = position;
+                    }
+                }
+                self.enter(Phase::Aborting { since_s: now_s }, now_s);
+            }
+        }
+    }
+
+    fn enter(&mut self, phase: Phase, _now_s: f64) {
+        for v in self.vehicles.iter_mut() {
+            v.done = false;
+        }
+        self.phase = phase;
+    }
+
+    fn issue_to_all(&mut self, command: u16, params: [f32; 7], now_s: f64, actions: &mut Vec<Action>) {
+        for vehicle in 0..self.vehicles.len() {
+            self.issue(vehicle, command, params, now_s, actions);
+        }
+    }
+
+    fn issue(
+        &mut self,
+        vehicle: usize,
+        command: u16,
+        params: [f32; 7],
+        now_s: f64,
+        actions: &mut Vec<Action>,
+    ) {
+        self.vehicles[vehicle].pending = Some(PendingCommand { command, params, sent_s: now_s, attempts: 1 });
+        actions.push(Action::Command { vehicle, command, params });
+    }
+
+    /// Every vehicle acknowledged the phase's command and its HEARTBEAT shows the effect.
+    fn all_done_and_confirmed(&self, shows: impl Fn(&VehicleState) -> bool) -> bool {
+        self.vehicles.iter().all(|v| v.done && shows(v))
+    }
+}
+
+fn arm_params(arm: bool) -> [f32; 7] {
+    [if arm { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+}
+
+/// DO_SET_MODE: custom mode enabled, main mode OFFBOARD.
+fn offboard_params() -> [f32; 7] {
+    [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+}
+
+fn command_name(command: u16) -> String {
+    match command {
+        CMD_ARM_DISARM => "ARM".into(),
+        CMD_SET_MODE => "DO_SET_MODE OFFBOARD".into(),
+        CMD_LAND => "NAV_LAND".into(),
+        other => format!("command {other}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::{PlanRequest, plan};
+
+    const DT: f64 = 0.01;
+
+    /// A fake team of vehicles that obey: the tests drive the mission through them.
+    struct Team {
+        mission: Mission,
+        now_s: f64,
+        armed: Vec<bool>,
+        mode: Vec<u32>,
+        /// Refuse this command with this result.
+        refuse: Option<(usize, u16, u8)>,
+        /// Silent vehicles send nothing.
+        silent: Vec<bool>,
+        /// Deaf vehicles send telemetry but answer no command.
+        deaf: Vec<bool>,
+        setpoints: Vec<Vec<(f64, SetpointEnu)>>,
+        commands: Vec<(f64, usize, u16)>,
+        said: Vec<String>,
+    }
+
+    fn line(from: [f64; 3], to: [f64; 3], time_s: f64) -> Trajectory {
+        plan(&PlanRequest::new(vec![Vector3::from(from), Vector3::from(to)], vec![time_s])).unwrap()
+    }
+
+    impl Team {
+        fn new(n: usize) -> Team {
+            let names = (0..n).map(|i| format!("vehicle {}", i + 1)).collect();
+            Team {
+                mission: Mission::new(MissionConfig::default(), names, 0.0),
+                now_s: 0.0,
+                armed: vec![false; n],
+                mode: vec![196_608; n],
+                refuse: None,
+                silent: vec![false; n],
+                deaf: vec![false; n],
+                setpoints: vec![Vec::new(); n],
+                commands: Vec::new(),
+                said: Vec::new(),
+            }
+        }
+
+        /// Steps the clock by DT, delivering telemetry and the vehicles' reactions.
+        fn step(&mut self, mut extra: Vec<Event>) {
+            self.now_s += DT;
+            let n = self.armed.len();
+            let mut events = Vec::new();
+            for vehicle in 0..n {
+                if self.silent[vehicle] {
+                    continue;
+                }
+                events.push(Event::Heartbeat {
+                    vehicle,
+                    custom_mode: self.mode[vehicle],
+                    armed: self.armed[vehicle],
+                });
+                events.push(Event::Position {
+                    vehicle,
+                    position_m: Vector3::new(vehicle as f64, 0.0, 0.0),
+                    velocity_mps: Vector3::zeros(),
+                });
+            }
+            events.append(&mut extra);
+            let actions = self.mission.update(self.now_s, &events);
+            self.react(actions);
+        }
+
+        fn react(&mut self, actions: Vec<Action>) {
+            let mut replies = Vec::new();
+            for action in actions {
+                match action {
+                    Action::Command { vehicle, command, params } => {
+                        self.commands.push((self.now_s, vehicle, command));
+                        if self.silent[vehicle] || self.deaf[vehicle] {
+                            continue;
+                        }
+                        let result = match self.refuse {
+                            Some((v, c, result)) if v == vehicle && c == command => result,
+                            _ => 0,
+                        };
+                        if result == 0 {
+                            match command {
+                                CMD_ARM_DISARM => self.armed[vehicle] = params[0] == 1.0,
+                                CMD_SET_MODE => self.mode[vehicle] = OFFBOARD_CUSTOM_MODE,
+                                CMD_LAND => self.armed[vehicle] = false,
+                                _ => {}
+                            }
+                        }
+                        replies.push(Event::Ack { vehicle, command, result });
+                    }
+                    Action::Setpoint { vehicle, setpoint } => {
+                        self.setpoints[vehicle].push((self.now_s, setpoint))
+                    }
+                    Action::PlanFrom { positions_m } => {
+                        let plans = positions_m
+                            .iter()
+                            .map(|p| line([p.x, p.y, p.z], [p.x, p.y, p.z + 1.0], 2.0))
+                            .collect();
+                        let actions = self.mission.start(Ok(plans), self.now_s);
+                        self.react(actions);
+                    }
+                    Action::Say(text) => self.said.push(text),
+                }
+            }
+            if !replies.is_empty() {
+                let actions = self.mission.update(self.now_s, &replies);
+                self.react(actions);
+            }
+        }
+
+        fn run_until_done(&mut self, limit_s: f64) {
+            while self.mission.phase() != &Phase::Done && self.now_s < limit_s {
+                self.step(Vec::new());
+            }
+        }
+    }
+
+    #[test]
+    fn a_mission_arms_streams_flies_holds_and_lands() {
+        let mut team = Team::new(2);
+        team.run_until_done(60.0);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        let order: Vec<u16> = team.commands.iter().filter(|c| c.1 == 0).map(|c| c.2).collect();
+        assert_eq!(order, vec![CMD_ARM_DISARM, CMD_SET_MODE, CMD_LAND]);
+        // OFFBOARD was requested only after setpoints had streamed for the pre-stream time.
+        let offboard_at = team.commands.iter().find(|c| c.2 == CMD_SET_MODE).unwrap().0;
+        let first_setpoint = team.setpoints[0][0].0;
+        assert!(offboard_at - first_setpoint >= 0.6 - 1e-9, "{first_setpoint} → {offboard_at}");
+        // The setpoints follow the 2 s plan from z = 0 to z = 1, at 50 Hz.
+        let flown: Vec<_> = team.setpoints[0].iter().filter(|(_, s)| s.velocity_mps.norm() > 1e-6).collect();
+        let span_s = flown.last().unwrap().0 - flown[0].0;
+        assert!((span_s - 2.0).abs() < 0.05, "moving setpoints for {span_s} s");
+        let rate_hz = flown.len() as f64 / span_s;
+        assert!((rate_hz - 50.0).abs() < 2.0, "{rate_hz} Hz");
+        let last = team.setpoints[0].last().unwrap().1;
+        assert!((last.position_m - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-9, "holds at the target");
+        // Both vehicles start together: their first moving setpoints share one instant.
+        let first_moving =
+            |v: usize| team.setpoints[v].iter().find(|(_, s)| s.velocity_mps.norm() > 0.0).unwrap().0;
+        assert_eq!(first_moving(0), first_moving(1));
+    }
+
+    #[test]
+    fn a_refused_command_makes_the_others_hold_and_land() {
+        let mut team = Team::new(2);
+        team.refuse = Some((1, CMD_SET_MODE, 1));
+        team.run_until_done(60.0);
+        match team.mission.ending() {
+            Some(Ending::Aborted { reason, failed }) => {
+                assert_eq!(failed, vec![1]);
+                assert!(reason.contains("vehicle 2 refused DO_SET_MODE OFFBOARD (MAV_RESULT 1)"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // Vehicle 1 landed; vehicle 2, the failed one, is left alone.
+        assert!(team.commands.iter().any(|c| c.1 == 0 && c.2 == CMD_LAND));
+        assert!(!team.commands.iter().any(|c| c.1 == 1 && c.2 == CMD_LAND));
+    }
+
+    #[test]
+    fn a_silent_vehicle_is_lost_after_the_heartbeat_timeout() {
+        let mut team = Team::new(2);
+        // Fly until the mission has started, then silence vehicle 2.
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        team.silent[1] = true;
+        let silenced_s = team.now_s;
+        while team.mission.failure(1).is_none() {
+            team.step(Vec::new());
+            assert!(team.now_s < silenced_s + 10.0);
+        }
+        let detected_after = team.now_s - silenced_s;
+        assert!((3.0..3.1).contains(&detected_after), "lost after {detected_after} s");
+        team.run_until_done(120.0);
+        assert!(matches!(team.mission.ending(), Some(Ending::Aborted { failed, .. }) if failed == vec![1]));
+    }
+
+    #[test]
+    fn unanswered_commands_are_resent_then_fail() {
+        let mut team = Team::new(1);
+        team.deaf[0] = true;
+        team.run_until_done(60.0);
+        let arms: Vec<f64> = team.commands.iter().filter(|c| c.2 == CMD_ARM_DISARM).map(|c| c.0).collect();
+        assert_eq!(arms.len(), 3, "the first ARM and two resends");
+        assert!((arms[1] - arms[0] - 1.0).abs() < 0.02 && (arms[2] - arms[1] - 1.0).abs() < 0.02, "{arms:?}");
+        assert!(team.mission.failure(0).unwrap().contains("did not acknowledge ARM (3 attempts)"));
+        // Nobody armed: nothing to land.
+        assert!(!team.commands.iter().any(|c| c.2 == CMD_LAND));
+    }
+
+    #[test]
+    fn a_vehicle_that_never_connects_is_named() {
+        let mut mission =
+            Mission::new(MissionConfig::default(), vec!["vehicle 1".into(), "vehicle 2".into()], 0.0);
+        let mut now = 0.0;
+        while mission.phase() != &Phase::Done {
+            now += 0.1;
+            mission.update(now, &[Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false }]);
+        }
+        let Some(Ending::Aborted { reason, .. }) = mission.ending() else { panic!() };
+        assert!(
+            reason.contains("vehicle 1 (no position)") && reason.contains("vehicle 2 (no HEARTBEAT)"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn an_interrupt_in_flight_holds_then_lands_everyone() {
+        let mut team = Team::new(2);
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        team.step(vec![Event::Interrupt]);
+        let interrupted_s = team.now_s;
+        assert!(matches!(team.mission.phase(), Phase::Aborting { .. }));
+        team.run_until_done(60.0);
+        let lands: Vec<_> = team.commands.iter().filter(|c| c.2 == CMD_LAND).collect();
+        assert_eq!(lands.len(), 2);
+        assert!(lands[0].0 - interrupted_s >= 1.0 - 1e-9, "held for the abort hold first");
+        // While holding, the setpoints stay at the positions the vehicles had.
+        let held = team.setpoints[1].iter().rev().find(|(t, _)| *t < lands[0].0).unwrap().1;
+        assert_eq!(held.position_m, Vector3::new(1.0, 0.0, 0.0));
+        assert_eq!(
+            team.mission.ending(),
+            Some(Ending::Aborted { reason: "interrupted".into(), failed: vec![] })
+        );
+    }
+
+    #[test]
+    fn a_failed_plan_ends_the_mission_before_arming() {
+        let mut mission = Mission::new(MissionConfig::default(), vec!["vehicle 1".into()], 0.0);
+        let events = [
+            Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false },
+            Event::Position { vehicle: 0, position_m: Vector3::zeros(), velocity_mps: Vector3::zeros() },
+        ];
+        let actions = mission.update(0.1, &events);
+        assert!(matches!(actions[0], Action::PlanFrom { .. }));
+        assert!(mission.start(Err("too close".into()), 0.1).is_empty());
+        assert_eq!(
+            mission.ending(),
+            Some(Ending::Aborted { reason: "planning failed: too close".into(), failed: vec![] })
+        );
+    }
+}
