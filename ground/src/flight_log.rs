@@ -56,6 +56,9 @@ pub struct VehicleLog {
     pub plan: Trajectory,
     /// In increasing mission time.
     pub samples: Vec<TrackSample>,
+    /// Mission time at which the vehicles were told to land: later samples are kept (the
+    /// descent) but arrival and final error are measured before it. [s]
+    pub measured_until_s: f64,
     pub outcome: VehicleOutcome,
 }
 
@@ -91,17 +94,24 @@ impl VehicleLog {
     /// stays within it; `None` if the last sample is outside (or there is none). [s]
     pub fn arrival_time_s(&self, radius_m: f64) -> Option<f64> {
         let target = self.target_m();
+        let measured = self.measured_samples();
         let inside = |s: &TrackSample| (s.position_m - target).norm() <= radius_m;
-        if !self.samples.last().is_some_and(inside) {
+        if !measured.last().is_some_and(inside) {
             return None;
         }
-        let first_of_last_run = self.samples.iter().rposition(|s| !inside(s)).map_or(0, |k| k + 1);
-        Some(self.samples[first_of_last_run].mission_time_s)
+        let first_of_last_run = measured.iter().rposition(|s| !inside(s)).map_or(0, |k| k + 1);
+        Some(measured[first_of_last_run].mission_time_s)
     }
 
-    /// Distance from the target at the last sample. [m]
+    /// Distance from the target at the last measured sample. [m]
     pub fn final_error_m(&self) -> Option<f64> {
-        self.samples.last().map(|s| (s.position_m - self.target_m()).norm())
+        self.measured_samples().last().map(|s| (s.position_m - self.target_m()).norm())
+    }
+
+    /// The samples before landing.
+    fn measured_samples(&self) -> &[TrackSample] {
+        let end = self.samples.partition_point(|s| s.mission_time_s <= self.measured_until_s);
+        &self.samples[..end]
     }
 }
 
@@ -147,6 +157,7 @@ mod tests {
                     attitude: None,
                 })
                 .collect(),
+            measured_until_s: f64::INFINITY,
             outcome: VehicleOutcome::InProgress,
         }
     }
@@ -167,6 +178,11 @@ mod tests {
         assert!((flight.final_error_m().unwrap() - 0.01).abs() < 1e-12);
         // Ending outside the radius is no arrival.
         assert_eq!(log(&[(1.0, 1.0), (2.0, 0.5)]).arrival_time_s(0.05), None);
+        // ... unless that was after the landing began.
+        let mut landed = log(&[(1.0, 1.0), (2.0, 1.0), (3.0, 0.5)]);
+        landed.measured_until_s = 2.5;
+        assert_eq!(landed.arrival_time_s(0.05), Some(1.0));
+        assert!(landed.final_error_m().unwrap() < 1e-12);
     }
 
     #[test]

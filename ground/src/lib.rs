@@ -9,12 +9,15 @@
 //! - [`flight_log`]: what a flight recorded, and the measures taken from it (tracking
 //!   error, arrival, spread).
 //! - [`team`]: the whole scenario planned, coordinated and checked (limits, separation).
+//! - [`fly`]: the flight's async shell: vehicle processes, one link per vehicle, telemetry
+//!   recorded on the vehicles' clocks.
 //! - [`mission`]: the mission executor: connect, arm, OFFBOARD, fly on the mission clock,
 //!   hold, land; failures make the others hold and land.
 //! - [`report`]: the plan as JSON and as a table.
 
 pub mod coord;
 pub mod flight_log;
+pub mod fly;
 pub mod mission;
 pub mod plan;
 pub mod report;

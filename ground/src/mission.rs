@@ -129,10 +129,12 @@ impl SetpointEnu {
 /// What the shell must do.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Action {
+    /// `confirmation` counts resends (0 first), so the vehicle acts once.
     Command {
         vehicle: usize,
         command: u16,
         params: [f32; 7],
+        confirmation: u8,
     },
     Setpoint {
         vehicle: usize,
@@ -219,6 +221,10 @@ pub struct Mission {
     abort_reason: Option<String>,
     /// When the plans end, on the mission clock (the longest plan). [s]
     plans_end_s: f64,
+    /// The common start, on the ground clock, once counted down to. [s]
+    flight_start_s: Option<f64>,
+    /// When the landing (or the end without landing) began, on the ground clock. [s]
+    landing_start_s: Option<f64>,
 }
 
 impl Mission {
@@ -249,6 +255,8 @@ impl Mission {
             next_setpoint_s: now_s,
             abort_reason: None,
             plans_end_s: 0.0,
+            flight_start_s: None,
+            landing_start_s: None,
         }
     }
 
@@ -262,6 +270,18 @@ impl Mission {
             Phase::Flying { start_s } | Phase::Countdown { start_s } => Some(now_s - start_s),
             _ => None,
         }
+    }
+
+    /// The common start on the ground clock, once the countdown to it began: mission time
+    /// is ground time minus this. [s]
+    pub fn flight_start_s(&self) -> Option<f64> {
+        self.flight_start_s
+    }
+
+    /// When the vehicles were told to land (or the flight ended without landing), on the
+    /// ground clock. [s]
+    pub fn landing_start_s(&self) -> Option<f64> {
+        self.landing_start_s
     }
 
     /// Why each vehicle failed, if it did.
@@ -419,7 +439,12 @@ impl Mission {
             } else {
                 self.vehicles[vehicle].pending =
                     Some(PendingCommand { sent_s: now_s, attempts: pending.attempts + 1, ..pending });
-                actions.push(Action::Command { vehicle, command: pending.command, params: pending.params });
+                actions.push(Action::Command {
+                    vehicle,
+                    command: pending.command,
+                    params: pending.params,
+                    confirmation: u8::try_from(pending.attempts).unwrap_or(u8::MAX),
+                });
             }
         }
     }
@@ -451,6 +476,7 @@ impl Mission {
             Phase::EnteringOffboard => {
                 if self.all_done_and_confirmed(|v| v.custom_mode == OFFBOARD_CUSTOM_MODE) {
                     let start_s = now_s + self.config.start_lead_s;
+                    self.flight_start_s = Some(start_s);
                     self.enter(Phase::Countdown { start_s }, now_s);
                 }
             }
@@ -503,6 +529,7 @@ impl Mission {
     }
 
     fn land_or_finish(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        self.landing_start_s = Some(now_s);
         if !self.config.land {
             self.phase = Phase::Done;
             return;
@@ -603,7 +630,7 @@ impl Mission {
         actions: &mut Vec<Action>,
     ) {
         self.vehicles[vehicle].pending = Some(PendingCommand { command, params, sent_s: now_s, attempts: 1 });
-        actions.push(Action::Command { vehicle, command, params });
+        actions.push(Action::Command { vehicle, command, params, confirmation: 0 });
     }
 
     /// Every vehicle acknowledged the phase's command and its HEARTBEAT shows the effect.
@@ -704,7 +731,7 @@ mod tests {
             let mut replies = Vec::new();
             for action in actions {
                 match action {
-                    Action::Command { vehicle, command, params } => {
+                    Action::Command { vehicle, command, params, .. } => {
                         self.commands.push((self.now_s, vehicle, command));
                         if self.silent[vehicle] || self.deaf[vehicle] {
                             continue;

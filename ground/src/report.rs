@@ -212,3 +212,137 @@ mod tests {
         assert_eq!(significant(0.0), "0");
     }
 }
+
+/// `ground fly --report`: what the flight measured, on the vehicles' own timestamps.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlightReport {
+    pub scenario: String,
+    /// `completed` or `aborted`.
+    pub ending: String,
+    /// Why the flight stopped early.
+    pub reason: Option<String>,
+    /// [s]
+    pub theta_star_s: Option<f64>,
+    /// Latest minus earliest arrival, arrival offsets subtracted; null unless all arrived. [s]
+    pub arrival_spread_s: Option<f64>,
+    /// [m]
+    pub arrival_radius_m: f64,
+    /// Sim seconds per wall second.
+    pub speed: f64,
+    /// From the command to the first mission setpoint, planning included (wall). [s]
+    pub time_to_first_setpoint_s: Option<f64>,
+    /// The whole `ground fly` (wall). [s]
+    pub wall_time_s: f64,
+    pub vehicles: Vec<VehicleFlightSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VehicleFlightSummary {
+    pub id: u8,
+    /// [s]
+    pub theta_s: f64,
+    /// Mission time of arrival; null if it never settled at its target. [s]
+    pub arrival_time_s: Option<f64>,
+    /// While the plan runs. [m]
+    pub tracking_rms_m: Option<f64>,
+    /// [m]
+    pub tracking_max_m: Option<f64>,
+    /// Distance from the target at the last sample. [m]
+    pub final_error_m: Option<f64>,
+    /// `completed`, `aborted`, `failed`.
+    pub status: String,
+    /// Why it did not complete.
+    pub reason: Option<String>,
+    /// Telemetry samples recorded.
+    pub samples: usize,
+}
+
+impl FlightReport {
+    pub fn of(
+        log: &crate::flight_log::FlightLog,
+        ending: &crate::mission::Ending,
+        arrival_radius_m: f64,
+        speed: f64,
+        time_to_first_setpoint_s: Option<f64>,
+        wall_time_s: f64,
+    ) -> FlightReport {
+        use crate::flight_log::VehicleOutcome;
+        let (ending_label, reason) = match ending {
+            crate::mission::Ending::Completed => ("completed", None),
+            crate::mission::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
+        };
+        FlightReport {
+            scenario: log.scenario.clone(),
+            ending: ending_label.to_owned(),
+            reason,
+            theta_star_s: log.theta_star_s,
+            arrival_spread_s: log.arrival_spread_s(arrival_radius_m),
+            arrival_radius_m,
+            speed,
+            time_to_first_setpoint_s,
+            wall_time_s,
+            vehicles: log
+                .vehicles
+                .iter()
+                .map(|vehicle| {
+                    let tracking = vehicle.tracking_error_m();
+                    VehicleFlightSummary {
+                        id: vehicle.vehicle_id,
+                        theta_s: vehicle.theta_s,
+                        arrival_time_s: vehicle.arrival_time_s(arrival_radius_m),
+                        tracking_rms_m: tracking.map(|(rms, _)| rms),
+                        tracking_max_m: tracking.map(|(_, max)| max),
+                        final_error_m: vehicle.final_error_m(),
+                        status: vehicle.outcome.label().to_owned(),
+                        reason: match &vehicle.outcome {
+                            VehicleOutcome::Aborted { reason } | VehicleOutcome::Failed { reason } => {
+                                Some(reason.clone())
+                            }
+                            VehicleOutcome::InProgress | VehicleOutcome::Completed => None,
+                        },
+                        samples: vehicle.samples.len(),
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// A table for people.
+    pub fn to_table(&self) -> String {
+        let mut out = String::new();
+        let opt = |v: Option<f64>, scale: f64, decimals: usize| {
+            v.map_or("-".to_owned(), |v| format!("{:.decimals$}", v * scale))
+        };
+        let _ = writeln!(out, "scenario {}: {}", self.scenario, self.ending);
+        if let Some(reason) = &self.reason {
+            let _ = writeln!(out, "  reason: {reason}");
+        }
+        let _ = writeln!(
+            out,
+            "  {:>7} {:>9} {:>11} {:>10} {:>10} {:>11}  status",
+            "vehicle", "θ_i [s]", "arrival [s]", "RMS [cm]", "max [cm]", "final [cm]"
+        );
+        for v in &self.vehicles {
+            let _ = writeln!(
+                out,
+                "  {:>7} {:>9.3} {:>11} {:>10} {:>10} {:>11}  {}",
+                v.id,
+                v.theta_s,
+                opt(v.arrival_time_s, 1.0, 3),
+                opt(v.tracking_rms_m, 100.0, 2),
+                opt(v.tracking_max_m, 100.0, 2),
+                opt(v.final_error_m, 100.0, 2),
+                v.status
+            );
+        }
+        let _ = writeln!(
+            out,
+            "  θ* {} s, arrival spread {} ms, first setpoint after {} s, wall time {:.1} s",
+            opt(self.theta_star_s, 1.0, 3),
+            opt(self.arrival_spread_s, 1000.0, 1),
+            opt(self.time_to_first_setpoint_s, 1.0, 3),
+            self.wall_time_s
+        );
+        out
+    }
+}
