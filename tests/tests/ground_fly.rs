@@ -1,0 +1,194 @@
+//! `ground fly` end to end: the ground and real vehicle processes over loopback UDP.
+
+use rendezvous_tests::process::binary;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rendezvous-fly-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn repo_file(relative: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)
+}
+
+/// A copy of the vehicle binary under a unique name, so that the test can find exactly the
+/// vehicle processes its ground started.
+fn private_vehicle_binary(dir: &Path) -> PathBuf {
+    let path = dir.join("vehicle-under-test");
+    std::fs::copy(binary("vehicle"), &path).unwrap();
+    path
+}
+
+fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
+    let mut command = Command::new(binary("ground"));
+    command.arg("fly");
+    if let Some(scenario) = scenario {
+        command.arg(scenario);
+    }
+    let vehicle = private_vehicle_binary(dir);
+    command
+        .args(["--free-ports", "--gcs-target", "none"])
+        .arg("--vehicle-bin")
+        .arg(&vehicle)
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .args(extra)
+        .stdin(Stdio::null());
+    command
+}
+
+/// PIDs of running processes whose command line starts with `binary`.
+fn processes_of(binary: &Path) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else { continue };
+        let first = cmdline.split(|b| *b == 0).next().unwrap_or_default();
+        if first == binary.as_os_str().as_encoded_bytes() {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+fn report(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("the report is written");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn assert_ran(output: &Output) {
+    assert!(
+        output.status.success(),
+        "ground fly failed ({}):\n{}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+fn f(value: &Value) -> f64 {
+    value.as_f64().unwrap_or_else(|| panic!("{value} is not a number"))
+}
+
+#[test]
+fn the_papers_vehicles_arrive_together_at_real_time() {
+    let dir = scratch_dir("paper");
+    let output = ground_fly(&dir, None, &[]).output().unwrap();
+    assert_ran(&output);
+    let report = report(&dir);
+    assert_eq!(report["ending"], "completed");
+    let spread = f(&report["arrival_spread_s"]);
+    assert!(spread <= 0.1, "arrival spread {spread} s");
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert_eq!(vehicle["status"], "completed");
+        assert!(f(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
+        assert!(f(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+        // Arrival happens near θ*: within the last second of the plan.
+        let arrival = f(&vehicle["arrival_time_s"]);
+        let theta_star = f(&report["theta_star_s"]);
+        assert!(
+            arrival <= theta_star + 0.1 && arrival >= theta_star - 1.0,
+            "arrival {arrival} s, θ* {theta_star}"
+        );
+    }
+    // The plan table and the summary reach stdout.
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("θ* = 9.301 s") && stdout.contains("completed"), "{stdout}");
+    assert!(processes_of(&dir.join("vehicle-under-test")).is_empty(), "vehicles left running");
+}
+
+#[test]
+fn without_coordination_the_arrivals_are_over_a_second_apart() {
+    let dir = scratch_dir("uncoordinated");
+    let scenario = repo_file("scenarios/paper-two-uav-uncoordinated.json");
+    let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
+    assert_ran(&output);
+    let spread = f(&report(&dir)["arrival_spread_s"]);
+    assert!(spread > 1.0, "arrival spread {spread} s");
+}
+
+#[test]
+fn five_vehicles_at_twice_real_time_arrive_together() {
+    let dir = scratch_dir("five");
+    let scenario = repo_file("scenarios/five-vehicles.json");
+    let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
+    assert_ran(&output);
+    let report = report(&dir);
+    assert_eq!(report["vehicles"].as_array().unwrap().len(), 5);
+    let spread = f(&report["arrival_spread_s"]);
+    assert!(spread <= 0.1, "arrival spread {spread} s");
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert!(f(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
+        assert!(f(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+    }
+}
+
+#[test]
+fn a_bad_scenario_exits_2_and_starts_no_vehicle() {
+    let dir = scratch_dir("bad");
+    let scenario = dir.join("bad.json");
+    std::fs::write(&scenario, r#"{"name": "bad", "time_allocation": {"method": "uniform"}, "vehicles": []}"#)
+        .unwrap();
+    let output = ground_fly(&dir, Some(&scenario), &[]).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("bad.json") && stderr.contains("time_allocation"), "{stderr}");
+    assert!(processes_of(&dir.join("vehicle-under-test")).is_empty());
+}
+
+#[test]
+fn a_missing_vehicle_binary_says_how_to_build_it() {
+    let dir = scratch_dir("nobinary");
+    let output = Command::new(binary("ground"))
+        .args(["fly", "--free-ports", "--gcs-target", "none", "--vehicle-bin"])
+        .arg(dir.join("no-such-vehicle"))
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("cargo build -p rendezvous-vehicle"), "{stderr}");
+}
+
+#[test]
+fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
+    let dir = scratch_dir("killed");
+    let vehicle_binary = dir.join("vehicle-under-test");
+    let mut ground: Child = ground_fly(&dir, None, &["--hold-s", "1"]).stdout(Stdio::null()).spawn().unwrap();
+    // Wait for both vehicles, then for the flight to be under way.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let vehicles = loop {
+        let pids = processes_of(&vehicle_binary);
+        if pids.len() == 2 {
+            break pids;
+        }
+        assert!(Instant::now() < deadline, "the vehicles never started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_secs(6));
+    let victim = *vehicles.iter().min().unwrap();
+    Command::new("kill").args(["-KILL", &victim.to_string()]).status().unwrap();
+
+    let status = loop {
+        if let Some(status) = ground.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline + Duration::from_secs(40), "the ground never finished");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(!status.success(), "the ground must fail when a vehicle dies");
+    let report = report(&dir);
+    assert_eq!(report["ending"], "aborted");
+    let statuses: Vec<&str> =
+        report["vehicles"].as_array().unwrap().iter().map(|v| v["status"].as_str().unwrap()).collect();
+    assert!(statuses.contains(&"failed") && statuses.contains(&"aborted"), "{statuses:?}");
+    // Everything recorded up to the failure is kept.
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert!(vehicle["samples"].as_u64().unwrap() > 100, "{vehicle}");
+    }
+    assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running");
+}
