@@ -4,7 +4,7 @@
 use mavlink::dialects::common::MavMessage;
 use rendezvous_common::link::{LinkConfig, MavLink};
 use rendezvous_common::proto::build::gcs_heartbeat;
-use rendezvous_common::proto::command::CommandAck;
+use rendezvous_common::proto::command::{CommandAck, CommandLong};
 use rendezvous_common::proto::encode::{Outgoing, RawMessage};
 use rendezvous_common::proto::wire::Frame;
 use std::net::SocketAddr;
@@ -97,13 +97,9 @@ impl TestGcs {
     }
 }
 
-/// COMMAND_LONG built from raw bytes, so that commands the dialect lacks can be sent too.
+/// COMMAND_LONG as raw bytes, so that commands the dialect lacks can be sent too.
 pub fn command_long(target: u8, command: u16, params: [f32; 7]) -> RawMessage {
-    let mut payload = Vec::with_capacity(33);
-    for param in params {
-        payload.extend_from_slice(&param.to_le_bytes());
-    }
-    payload.extend_from_slice(&command.to_le_bytes());
-    payload.extend_from_slice(&[target, 1, 0]);
-    RawMessage { message_id: 76, payload }
+    let message =
+        CommandLong { target_system: target, target_component: 1, command, confirmation: 0, params };
+    RawMessage { message_id: 76, payload: message.to_payload().to_vec() }
 }
