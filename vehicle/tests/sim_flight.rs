@@ -429,8 +429,12 @@ fn supported_masks_fly_what_they_mean() {
         let mut h = Harness::from_sim(base.sim.clone());
         h.stream(50.0, move |t| mask_setpoint(t.time_boot_ms(), mask));
         let yaw0 = h.sim.state().yaw_rad();
-        h.run_for(3.0);
+        // Acceleration alone keeps accelerating (downwards too, here): look at it in the
+        // 1.3 s before it reaches the ground; the others settle in 3 s.
+        let accelerating = !p && !v;
+        h.run_for(if accelerating { 0.3 } else { 3.0 });
         let yaw_before = h.sim.state().yaw_rad();
+        let velocity_before = h.sim.state().velocity_mps;
         h.run_for(1.0);
         let s = h.sim.state();
         let v_ff = if v { ned(SP_VEL_NED) } else { Vector3::zeros() };
@@ -440,10 +444,19 @@ fn supported_masks_fly_what_they_mean() {
             // does not run away).
             let x_eq = ned(SP_POS_NED) + (a_ff + kd.component_mul(&v_ff)).component_div(&kp);
             assert!((s.position_m - x_eq).norm() < 0.05, "0x{mask:03X}: {} vs {x_eq}", s.position_m);
-        } else {
+        } else if v {
             // Steady velocity where a_ff + kd·(v_ff − v) = 0.
             let v_eq = v_ff + a_ff.component_div(&kd);
             assert!((s.velocity_mps - v_eq).norm() < 0.05, "0x{mask:03X}: {} vs {v_eq}", s.velocity_mps);
+        } else {
+            // Acceleration alone is applied as it is: the velocity grows by it each second,
+            // less what body drag takes at up to 2.5 m/s (about a tenth on the Crazyflie).
+            // Damping it as a velocity hold would gain only a/kd.
+            let gained = s.velocity_mps - velocity_before;
+            assert!(
+                (gained - a_ff).norm() < 0.15 * a_ff.norm(),
+                "0x{mask:03X}: gained {gained} in 1 s, sent {a_ff}"
+            );
         }
         let turned = wrap_pi(s.yaw_rad() - yaw_before);
         if yaw {

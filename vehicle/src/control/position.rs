@@ -176,7 +176,16 @@ impl PositionController {
         }
         v_dem.z = v_dem.z.clamp(-l.max_speed_down_mps, l.max_speed_up_mps);
 
-        let mut a_cmd = a_ff + kd.component_mul(&(v_dem - state.velocity_mps)) + self.integral_mps2;
+        // Velocity feedback only where a position or a velocity is asked for: an
+        // acceleration-only axis gets exactly its acceleration, as PX4 applies it.
+        let mut damping = kd.component_mul(&(v_dem - state.velocity_mps));
+        for i in 0..3 {
+            let axis = setpoint.axis(i);
+            if axis.position_m.is_none() && axis.velocity_mps.is_none() {
+                damping[i] = 0.0;
+            }
+        }
+        let mut a_cmd = a_ff + damping + self.integral_mps2;
         if self.drag_n_per_mps != Vector3::zeros() && v_ff != Vector3::zeros() {
             let q = &state.attitude;
             let drag_body = self.drag_n_per_mps.component_mul(&q.inverse_transform_vector(&v_ff));
