@@ -18,8 +18,9 @@ use rendezvous_common::time::{SimDuration, SimTime};
 
 use crate::control::Setpoint;
 
-/// [ms] A `time_boot_ms` this much older than the last one means the sender restarted.
-pub const SENDER_RESTART_MS: u32 = 10_000;
+/// [ms] A `time_boot_ms` this much older than the last one means the sender restarted:
+/// a packet overtaken on the way arrives a few milliseconds late, never a second.
+pub const SENDER_RESTART_MS: u32 = 1_000;
 /// The stream must have been at least this fast for OFFBOARD entry (MAVLINK.md item 14).
 pub const ENTRY_WINDOW: SimDuration = SimDuration::from_millis(500);
 
@@ -340,6 +341,17 @@ mod tests {
         assert_eq!(s.offer(t(70), hold(6.0), me, 900_000), Arrival::Applied);
         assert_eq!(s.offer(t(80), hold(7.0), me, 100), Arrival::Applied);
         assert_eq!(x_at(&s, t(80)), 7.0);
+    }
+
+    #[test]
+    fn a_sender_restarted_seconds_later_is_followed() {
+        let mut s = OffboardStream::new();
+        let me = (255, 190);
+        assert_eq!(s.offer(t(0), hold(1.0), me, 8000), Arrival::Applied);
+        // A new script, same ids, its clock from its own start: 6.4 s behind, 2 s later.
+        assert_eq!(s.offer(t(2000), hold(2.0), me, 1640), Arrival::Applied);
+        assert_eq!(s.offer(t(2020), hold(3.0), me, 1660), Arrival::Applied);
+        assert_eq!(x_at(&s, t(2020)), 3.0);
     }
 
     #[test]
