@@ -13,6 +13,7 @@
 //!   recorded on the vehicles' clocks.
 //! - [`mission`]: the mission executor: connect, arm, OFFBOARD, fly on the mission clock,
 //!   hold, land; failures make the others hold and land.
+//! - [`plots`]: the paper's Figures 4 to 6 as PNG: 3-D paths, position and velocity vs time.
 //! - [`report`]: the plan as JSON and as a table.
 
 pub mod coord;
@@ -20,6 +21,7 @@ pub mod flight_log;
 pub mod fly;
 pub mod mission;
 pub mod plan;
+pub mod plots;
 pub mod report;
 pub mod scenario;
 pub mod team;

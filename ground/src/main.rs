@@ -4,6 +4,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use rendezvous_ground::fly::{API_TARGET_BASE_PORT, FlyOptions, VehicleSource, fly};
 use rendezvous_ground::mission::{Ending, MissionConfig};
+use rendezvous_ground::plots::planned_log;
 use rendezvous_ground::report::{FlightReport, PlanSummary};
 use rendezvous_ground::scenario::{Scenario, ScenarioError};
 use rendezvous_ground::team::{TeamPlanError, plan_team};
@@ -31,6 +32,9 @@ enum Command {
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
+        /// Write the planned paths, positions and velocities as PNG figures here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
     },
     /// Fly a scenario: start the vehicles (or attach to running ones), plan, coordinate,
     /// stream the setpoints, land, and report.
@@ -74,6 +78,10 @@ struct FlyArgs {
     /// The JSON report (default: beside the recording, `.json`).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Write the paper's figures (paths, positions, velocities, planned against flown) as
+    /// PNG files here.
+    #[arg(long)]
+    plots: Option<PathBuf>,
 }
 
 /// Exit status for input the user has to fix (a bad scenario, an infeasible plan), as for
@@ -106,7 +114,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Plan { scenario, json } => {
+        Command::Plan { scenario, json, plots } => {
             let scenario = load(scenario.as_deref())?;
             let team =
                 plan_team(&scenario).with_context(|| format!("planning scenario {}", scenario.name))?;
@@ -115,6 +123,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&summary)?);
             } else {
                 print!("{}", summary.to_table());
+            }
+            if let Some(dir) = &plots {
+                write_figures(&planned_log(&team, &scenario), dir)?;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -183,10 +194,20 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());
+    if let Some(dir) = &args.plots {
+        write_figures(&outcome.log, dir)?;
+    }
     Ok(match outcome.ending {
         Ending::Completed => ExitCode::SUCCESS,
         Ending::Aborted { .. } => ExitCode::from(EXIT_FLIGHT_FAILED),
     })
+}
+
+/// Writes the figures and names them on stdout.
+fn write_figures(log: &rendezvous_ground::flight_log::FlightLog, dir: &Path) -> anyhow::Result<()> {
+    let written = rendezvous_ground::plots::write_figures(log, dir)?;
+    eprintln!("figures: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    Ok(())
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
