@@ -15,6 +15,7 @@
 //!   hold, land; failures make the others hold and land.
 //! - [`plots`]: the paper's Figures 4 to 6 as PNG: 3-D paths, position and velocity vs time.
 //! - [`report`]: the plan as JSON and as a table.
+//! - [`viz`]: the Rerun recording of a flight (3D scene and time series on `sim_time`).
 
 pub mod coord;
 pub mod flight_log;
@@ -25,3 +26,4 @@ pub mod plots;
 pub mod report;
 pub mod scenario;
 pub mod team;
+pub mod viz;

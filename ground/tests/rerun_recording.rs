@@ -1,0 +1,429 @@
+//! The Rerun recording of the paper's flight, read back by the Rerun CLI of the crate's version.
+//!
+//! The CLI comes from PyPI (`rerun-sdk`, the same version as the `rerun` crate pinned in the
+//! workspace Cargo.toml), installed once into a venv under `target/py/` and reused; without
+//! python3 or PyPI this test fails and says why. The flight is synthetic: the coordinated plans
+//! of `Scenario::paper()` flown with a known offset, sampled at 50 Hz.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rendezvous_ground::flight_log::{FlightLog, TrackSample, VehicleLog, VehicleOutcome};
+use rendezvous_ground::plan::FlatState;
+use rendezvous_ground::scenario::Scenario;
+use rendezvous_ground::team::{TeamPlan, plan_team};
+use rendezvous_ground::viz::{FLUSH_TIMEOUT, LiveViewer, Recorder, TRACK_PERIOD_S, entity_paths};
+use std::collections::BTreeSet;
+use std::fs::File;
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The flown position is the plan's plus this. [m]
+const OFFSET_M: [f64; 3] = [0.05, -0.02, 0.03];
+const SAMPLE_RATE_HZ: f64 = 50.0;
+/// Samples continue this long after the plan ends (hovering at the target). [s]
+const HOVER_S: f64 = 1.0;
+const CLI_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// `X.Y.Z` from `rerun = { version = "=X.Y.Z", … }` in the workspace Cargo.toml.
+fn rerun_crate_version() -> String {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("rerun ") || l.trim_start().starts_with("rerun="))
+        .unwrap_or_else(|| panic!("no `rerun` dependency in {}", manifest.display()));
+    let after = &line[line.find("version").expect("rerun has a version") + "version".len()..];
+    let quoted: Vec<&str> = after.split('"').collect();
+    quoted[1].trim_start_matches('=').to_owned()
+}
+
+/// Runs a command with a deadline; the output, or a panic that says what and why.
+fn run(command: &mut Command, what: &str) -> Output {
+    let mut child = command
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|err| panic!("cannot run {what} ({command:?}): {err}"));
+    // Read both pipes on threads so a chatty child cannot block on a full pipe.
+    let mut stdout = child.stdout.take().unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let out = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        stdout.read_to_end(&mut buf).ok();
+        buf
+    });
+    let err = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        stderr.read_to_end(&mut buf).ok();
+        buf
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if start.elapsed() > CLI_TIMEOUT * 5 {
+            child.kill().ok();
+            child.wait().ok();
+            panic!("{what} did not finish within {:?} ({command:?})", CLI_TIMEOUT * 5);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Output { status, stdout: out.join().unwrap(), stderr: err.join().unwrap() }
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// The `rerun` CLI of `version`, installed from PyPI into `target/py/rerun-sdk-{version}` the
+/// first time (under a lock, so parallel test binaries install it once).
+fn rerun_cli(version: &str) -> PathBuf {
+    let py = Path::new(env!("CARGO_TARGET_TMPDIR")).parent().unwrap().join("py");
+    std::fs::create_dir_all(&py).unwrap();
+    let venv = py.join(format!("rerun-sdk-{version}"));
+    let cli = venv.join("bin").join("rerun");
+    let ready = venv.join(".ready");
+    let lock = File::create(py.join(format!("rerun-sdk-{version}.lock"))).unwrap();
+    lock.lock().unwrap();
+    if ready.exists() {
+        return cli;
+    }
+    eprintln!("installing the Rerun CLI (PyPI rerun-sdk=={version}) into {}", venv.display());
+    if venv.exists() {
+        std::fs::remove_dir_all(&venv).unwrap();
+    }
+    let made = run(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv");
+    assert!(
+        made.status.success(),
+        "cannot create a Python venv at {} (python3 with the venv module is needed to verify Rerun \
+         recordings): {}",
+        venv.display(),
+        text(&made.stderr)
+    );
+    // The CLI is a self-contained executable: its Python dependencies (numpy, pyarrow) are not
+    // needed for `rerun rrd …`.
+    let installed = run(
+        Command::new(venv.join("bin").join("python")).args([
+            "-m",
+            "pip",
+            "install",
+            "--disable-pip-version-check",
+            "--no-input",
+            "--timeout",
+            "30",
+            "--retries",
+            "2",
+            "--no-deps",
+            &format!("rerun-sdk=={version}"),
+        ]),
+        "pip install rerun-sdk",
+    );
+    assert!(
+        installed.status.success(),
+        "cannot install rerun-sdk=={version} from PyPI into {} (needed to verify the Rerun \
+         recording; is PyPI reachable?):\n{}{}",
+        venv.display(),
+        text(&installed.stdout),
+        text(&installed.stderr)
+    );
+    let reported = run(Command::new(&cli).arg("--version"), "rerun --version");
+    let reported = text(&reported.stdout);
+    assert!(
+        reported.starts_with(&format!("rerun-cli {version} ")),
+        "{} reports {reported:?}, not version {version}",
+        cli.display()
+    );
+    let analytics = run(Command::new(&cli).args(["analytics", "disable"]), "rerun analytics disable");
+    assert!(analytics.status.success(), "rerun analytics disable: {}", text(&analytics.stderr));
+    std::fs::write(&ready, reported).unwrap();
+    cli
+}
+
+/// The paper's coordinated plans flown with `OFFSET_M`, 50 Hz, attitude on every other sample.
+fn synthetic_flight(team: &TeamPlan) -> FlightLog {
+    let offset = Vector3::from(OFFSET_M);
+    let vehicles = team
+        .vehicles
+        .iter()
+        .map(|v| {
+            let plan = v.coordinated.clone();
+            let n = ((plan.total_time_s() + HOVER_S) * SAMPLE_RATE_HZ).floor() as usize;
+            let samples = (0..=n)
+                .map(|k| {
+                    let t = k as f64 / SAMPLE_RATE_HZ;
+                    let planned = plan.eval(t);
+                    TrackSample {
+                        mission_time_s: t,
+                        position_m: planned.position_m + offset,
+                        velocity_mps: planned.velocity_mps,
+                        attitude: (k % 2 == 0)
+                            .then(|| UnitQuaternion::from_euler_angles(0.0, 0.0, planned.yaw_rad)),
+                    }
+                })
+                .collect();
+            VehicleLog {
+                vehicle_id: v.vehicle_id,
+                theta_s: v.report.theta_s,
+                arrival_offset_s: v.report.arrival_offset_s,
+                waypoints_m: plan.waypoints_m().to_vec(),
+                plan,
+                samples,
+                measured_until_s: f64::INFINITY,
+                outcome: VehicleOutcome::Completed,
+            }
+        })
+        .collect();
+    FlightLog { scenario: "paper-two-uav".into(), theta_star_s: team.theta_star_s, vehicles }
+}
+
+/// One chunk as `rerun rrd print -v` summarises it.
+#[derive(Debug)]
+struct ChunkSummary {
+    /// Without the leading `/`.
+    entity: String,
+    rows: usize,
+    /// `Archetype:component`.
+    columns: Vec<String>,
+}
+
+/// Every chunk of a recording: lines like `Chunk(…) with 516 rows (9.8 KiB) - /plots/1/…
+/// - data columns: [/plots/1/…@Scalars:scalars]`.
+fn chunks(cli: &Path, rrd: &Path) -> Vec<ChunkSummary> {
+    let printed = run(Command::new(cli).args(["rrd", "print", "-v"]).arg(rrd), "rerun rrd print -v");
+    assert!(printed.status.success(), "rerun rrd print {}: {}", rrd.display(), text(&printed.stderr));
+    text(&printed.stdout)
+        .lines()
+        .filter(|l| l.starts_with("Chunk("))
+        .map(|line| {
+            let parts: Vec<&str> = line.split(" - ").collect();
+            assert!(parts.len() >= 3, "unexpected `rrd print -v` line: {line}");
+            let rows = parts[0].split_whitespace().nth(2).and_then(|n| n.parse().ok());
+            let columns = parts[2].trim_start_matches("data columns: [").trim_end_matches(']');
+            ChunkSummary {
+                entity: parts[1].trim().trim_start_matches('/').to_owned(),
+                rows: rows.unwrap_or_else(|| panic!("no row count in: {line}")),
+                columns: columns
+                    .split_whitespace()
+                    .filter_map(|c| c.split('@').nth(1))
+                    .map(str::to_owned)
+                    .collect(),
+            }
+        })
+        .collect()
+}
+
+/// Rows of `entity` that hold `component`, over all its chunks.
+fn rows_with(chunks: &[ChunkSummary], entity: &str, component: &str) -> usize {
+    chunks
+        .iter()
+        .filter(|c| c.entity == entity && c.columns.iter().any(|k| k == component))
+        .map(|c| c.rows)
+        .sum()
+}
+
+/// An ISO 8601 duration as rerun prints `sim_time` (`P0D`, `PT9.30056308S`, `PT1M2.5S`). [s]
+fn iso_duration_s(text: &str) -> Option<f64> {
+    let (sign, rest) = match text.strip_prefix('-') {
+        Some(rest) => (-1.0, rest),
+        None => (1.0, text),
+    };
+    if rest == "P0D" {
+        return Some(0.0);
+    }
+    let mut rest = rest.strip_prefix("PT")?;
+    let mut total = 0.0;
+    for (unit, scale) in [('H', 3600.0), ('M', 60.0), ('S', 1.0)] {
+        if let Some(k) = rest.find(unit) {
+            total += rest[..k].parse::<f64>().ok()? * scale;
+            rest = &rest[k + 1..];
+        }
+    }
+    rest.is_empty().then_some(sign * total)
+}
+
+/// The temporal scalar rows of `entity`: (mission time, values), from `rerun rrd print -vvv`.
+fn scalar_rows(cli: &Path, rrd: &Path, entity: &str) -> Vec<(f64, Vec<f64>)> {
+    let printed = run(
+        Command::new(cli).args(["rrd", "print", "-vvv", "--entity", &format!("/{entity}")]).arg(rrd),
+        "rerun rrd print -vvv",
+    );
+    assert!(printed.status.success(), "rerun rrd print {}: {}", rrd.display(), text(&printed.stderr));
+    let mut rows: Vec<(f64, Vec<f64>)> = text(&printed.stdout)
+        .lines()
+        .filter(|l| l.contains(" row_"))
+        .filter_map(|line| {
+            let fields: Vec<&str> =
+                line.split('┆').map(|f| f.trim_matches(|c: char| c == '│' || c.is_whitespace())).collect();
+            let [_, time, values] = fields.as_slice() else { return None };
+            let time = iso_duration_s(time)?;
+            let values = values.strip_prefix('[')?.strip_suffix(']')?;
+            let values: Option<Vec<f64>> = values.split(", ").map(|v| v.parse().ok()).collect();
+            Some((time, values?))
+        })
+        .collect();
+    rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+    rows
+}
+
+/// `rerun rrd verify`, then the layout, the row counts and some values.
+fn check(cli: &Path, rrd: &Path, expected: &[String], flight: &FlightLog) {
+    let verified = run(Command::new(cli).args(["rrd", "verify"]).arg(rrd), "rerun rrd verify");
+    assert!(
+        verified.status.success(),
+        "rerun rrd verify {} failed:\n{}{}",
+        rrd.display(),
+        text(&verified.stdout),
+        text(&verified.stderr)
+    );
+    let chunks = chunks(cli, rrd);
+    let found: BTreeSet<&str> = chunks.iter().map(|c| c.entity.as_str()).collect();
+    let missing: Vec<&String> = expected.iter().filter(|p| !found.contains(p.as_str())).collect();
+    assert!(missing.is_empty(), "{} lacks {missing:?}; it has {found:?}", rrd.display());
+    let rd = rrd.display();
+    assert_eq!(rows_with(&chunks, "world", "ViewCoordinates:xyz"), 1, "{rd}");
+    assert_eq!(rows_with(&chunks, "world/target", "Points3D:positions"), 1, "{rd}");
+
+    let offset = Vector3::from(OFFSET_M);
+    for v in &flight.vehicles {
+        let id = v.vehicle_id;
+        let n = v.samples.len();
+        for quantity in ["position", "velocity"] {
+            for axis in ["x", "y", "z"] {
+                for kind in ["planned", "flown"] {
+                    let entity = format!("plots/{id}/{quantity}/{axis}/{kind}");
+                    assert_eq!(rows_with(&chunks, &entity, "Scalars:scalars"), n, "{rd}: {entity}");
+                    assert_eq!(rows_with(&chunks, &entity, "SeriesLines:names"), 1, "{rd}: {entity}");
+                }
+            }
+        }
+        assert_eq!(rows_with(&chunks, &format!("plots/{id}/tracking_error"), "Scalars:scalars"), n, "{rd}");
+        // Every sample and the start pose at mission time 0.
+        assert_eq!(
+            rows_with(&chunks, &format!("world/vehicle/{id}"), "Transform3D:translation"),
+            n + 1,
+            "{rd}"
+        );
+        assert_eq!(rows_with(&chunks, &format!("world/vehicle/{id}"), "Boxes3D:half_sizes"), 1, "{rd}");
+        assert_eq!(rows_with(&chunks, &format!("world/plan/{id}"), "LineStrips3D:strips"), 1, "{rd}");
+        assert_eq!(rows_with(&chunks, &format!("world/waypoints/{id}"), "Points3D:positions"), 1, "{rd}");
+        // The flown path every 0.5 s and at the last sample.
+        let span_s = v.samples[n - 1].mission_time_s - v.samples[0].mission_time_s;
+        let strips = rows_with(&chunks, &format!("world/track/{id}"), "LineStrips3D:strips");
+        let periods = (span_s / TRACK_PERIOD_S + 1e-9).floor() as usize;
+        assert!((periods + 1..=periods + 2).contains(&strips), "{rd}: {strips} strips over {span_s} s");
+
+        let errors = scalar_rows(cli, rrd, &format!("plots/{id}/tracking_error"));
+        assert_eq!(errors.len(), n, "{rd}");
+        assert!(
+            errors.iter().all(|(_, e)| e.len() == 1 && (e[0] - offset.norm()).abs() < 1e-9),
+            "{rd}: {errors:?}"
+        );
+        assert!((errors[0].0 - v.samples[0].mission_time_s).abs() < 1e-9, "{rd}");
+        assert!((errors[n - 1].0 - v.samples[n - 1].mission_time_s).abs() < 1e-9, "{rd}");
+        let planned = scalar_rows(cli, rrd, &format!("plots/{id}/position/z/planned"));
+        let flown = scalar_rows(cli, rrd, &format!("plots/{id}/position/z/flown"));
+        for ((tp, p), (tf, f)) in planned.iter().zip(&flown) {
+            assert!(tp == tf && (f[0] - p[0] - OFFSET_M[2]).abs() < 1e-9, "{rd}: z at {tp} s");
+        }
+    }
+    let theta_i = scalar_rows(cli, rrd, "plots/coordination/theta_i");
+    let thetas: Vec<f64> = flight.vehicles.iter().map(|v| v.theta_s).collect();
+    assert_eq!(theta_i.len(), 2, "{rd}: {theta_i:?}");
+    assert!(theta_i.iter().all(|(_, values)| values == &thetas), "{rd}: {theta_i:?} vs {thetas:?}");
+    let theta_star = scalar_rows(cli, rrd, "plots/coordination/theta_star");
+    let expected_star = flight.theta_star_s.unwrap();
+    assert!(
+        theta_star.len() == 2 && theta_star.iter().all(|(_, v)| v == &[expected_star]),
+        "{rd}: {theta_star:?}"
+    );
+}
+
+#[test]
+fn paper_flight_recording_verifies_with_the_rerun_cli_and_has_every_entity() {
+    let version = rerun_crate_version();
+    let cli = rerun_cli(&version);
+    let started = Instant::now();
+
+    let team = plan_team(&Scenario::paper()).unwrap();
+    let flight = synthetic_flight(&team);
+    let ids: Vec<u8> = flight.vehicles.iter().map(|v| v.vehicle_id).collect();
+    assert_eq!(ids, [1, 2]);
+    let expected = entity_paths(&ids, true);
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("rerun_recording");
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // After the fact: the whole log at once (a folder that does not exist yet).
+    let batch = dir.join("batch").join("paper.rrd");
+    let t = Instant::now();
+    let mut recorder = Recorder::to_file(&batch).unwrap();
+    recorder.log_flight(&flight).unwrap();
+    let batch_log_time = t.elapsed();
+    recorder.finish().unwrap();
+    let batch_time = t.elapsed();
+
+    // Live: the plan first, then the samples as they would come, interleaved by time.
+    let live = dir.join("live.rrd");
+    let mut recorder = Recorder::to_file(&live).unwrap();
+    recorder.log_scenario(&team).unwrap();
+    let mut samples: Vec<(u8, &TrackSample, FlatState)> = flight
+        .vehicles
+        .iter()
+        .flat_map(|v| v.samples.iter().map(move |s| (v.vehicle_id, s, v.planned(s.mission_time_s))))
+        .collect();
+    samples.sort_by(|a, b| a.1.mission_time_s.total_cmp(&b.1.mission_time_s));
+    let t = Instant::now();
+    for (vehicle_id, sample, planned) in &samples {
+        recorder.log_sample(*vehicle_id, sample, planned).unwrap();
+    }
+    let per_sample = t.elapsed() / samples.len() as u32;
+    let t = Instant::now();
+    recorder.finish().unwrap();
+    let live_finish = t.elapsed();
+
+    // Dropped without finish (an early return, a panic unwinding): still a complete file.
+    let dropped = dir.join("dropped.rrd");
+    {
+        let mut recorder = Recorder::to_file(&dropped).unwrap();
+        recorder.log_flight(&flight).unwrap();
+    }
+
+    let write_time = started.elapsed();
+    for rrd in [&batch, &live, &dropped] {
+        check(&cli, rrd, &expected, &flight);
+    }
+    // The same data both ways; live has more, smaller chunks.
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len();
+    let (batch_size, live_size) = (size(&batch), size(&live));
+    assert!(batch_size < 1_000_000 && live_size < 2 * batch_size, "batch {batch_size} B, live {live_size} B");
+    eprintln!(
+        "paper recording: {} samples, batch {batch_size} B written in {batch_time:?} ({batch_log_time:?} logging), live {live_size} \
+         B at {per_sample:?} per sample + {live_finish:?} finish; writing {write_time:?}, with verification {:?}",
+        samples.len(),
+        started.elapsed()
+    );
+}
+
+#[test]
+fn a_viewer_that_is_not_there_does_not_spoil_the_file() {
+    let version = rerun_crate_version();
+    let cli = rerun_cli(&version);
+    let team = plan_team(&Scenario::paper()).unwrap();
+    let flight = synthetic_flight(&team);
+    let ids: Vec<u8> = flight.vehicles.iter().map(|v| v.vehicle_id).collect();
+    let rrd = Path::new(env!("CARGO_TARGET_TMPDIR")).join("rerun_recording_no_viewer").join("paper.rrd");
+    // A port nothing listens on.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let mut recorder = Recorder::open(Some(&rrd), Some(&LiveViewer::Connect(url.clone()))).unwrap();
+    recorder.log_flight(&flight).unwrap();
+    let start = Instant::now();
+    let err = recorder.finish().unwrap_err().to_string();
+    let waited = start.elapsed();
+    assert!(err.contains(&url) && err.contains(&*rrd.to_string_lossy()), "{err}");
+    assert!(waited < FLUSH_TIMEOUT + Duration::from_secs(3), "finish took {waited:?}");
+    check(&cli, &rrd, &entity_paths(&ids, true), &flight);
+    eprintln!("no viewer: {err} (after {waited:?})");
+}
