@@ -9,6 +9,7 @@ use crate::plan::Trajectory;
 use crate::report::PlanSummary;
 use crate::scenario::Scenario;
 use crate::team::{TeamPlan, plan_team};
+use crate::viz::{LiveViewer, Recorder};
 use mavlink::dialects::common::{
     MavFrame, MavMessage, MavModeFlag, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
@@ -60,6 +61,9 @@ pub struct FlyOptions {
     pub mission: MissionConfig,
     /// Print the plan table once planned.
     pub print_plan: bool,
+    /// The Rerun recording: always a file, and a viewer to stream to if asked.
+    pub rrd: PathBuf,
+    pub viewer: Option<LiveViewer>,
 }
 
 /// What a flight produced, whatever its ending.
@@ -92,6 +96,8 @@ pub enum FlyError {
     },
     #[error("--attach needs one listen address per vehicle: {given} given for {needed} vehicles")]
     AttachAddresses { given: usize, needed: usize },
+    #[error("Rerun recording: {0}")]
+    Recording(#[from] crate::viz::VizError),
 }
 
 /// One vehicle as the shell sees it.
@@ -101,13 +107,40 @@ struct Peer {
     /// Learned from its first frame (or given, when attaching).
     address: Option<SocketAddr>,
     child: Option<Child>,
-    /// Raw samples on the vehicle's clock: (vehicle time [s], position, velocity, attitude).
-    raw: Vec<(f64, Vector3<f64>, Vector3<f64>, Option<UnitQuaternion<f64>>)>,
+    /// Samples on the vehicle's clock.
+    raw: Vec<RawSample>,
     attitude: Option<UnitQuaternion<f64>>,
     /// Smallest (ground clock − vehicle clock) seen: the offset with the least delay. [s]
     clock_offset_s: Option<f64>,
     /// Latest tracking error, for the progress line. [m]
     tracking_error_m: Option<f64>,
+    /// Raw samples already sent to the recording.
+    recorded: usize,
+}
+
+/// A flown state as received, stamped by the vehicle.
+#[derive(Debug, Clone, Copy)]
+struct RawSample {
+    /// The vehicle's `time_boot_ms`. [s]
+    vehicle_time_s: f64,
+    /// ENU. [m]
+    position_m: Vector3<f64>,
+    /// ENU. [m/s]
+    velocity_mps: Vector3<f64>,
+    attitude: Option<UnitQuaternion<f64>>,
+}
+
+impl RawSample {
+    /// On the mission clock, given the vehicle's clock offset and the mission start on the
+    /// ground clock: vehicle time t is ground time t + offset.
+    fn on_mission_clock(&self, offset_s: f64, start_s: f64) -> TrackSample {
+        TrackSample {
+            mission_time_s: self.vehicle_time_s + offset_s - start_s,
+            position_m: self.position_m,
+            velocity_mps: self.velocity_mps,
+            attitude: self.attitude,
+        }
+    }
 }
 
 /// Flies a scenario. Returns once every vehicle has landed (or the mission was abandoned)
@@ -115,6 +148,7 @@ struct Peer {
 pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Result<FlyOutcome, FlyError> {
     let command_started = Instant::now();
     let scenario = &options.scenario;
+    let mut recorder = Some(Recorder::open(Some(&options.rrd), options.viewer.as_ref())?);
     let mut peers = connect(&options).await?;
     let start = Instant::now();
     let clock_s = |at: Instant| at.duration_since(start).as_secs_f64() * options.speed;
@@ -169,6 +203,11 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                                 let result = plan_from(scenario, &positions_m);
                                 match &result {
                                     Ok(planned) => {
+                                        if let Some(recorder) = recorder.as_mut()
+                                            && let Err(err) = recorder.log_scenario(planned)
+                                        {
+                                            tracing::warn!("Rerun recording: {err}");
+                                        }
                                         if options.print_plan {
                                             print!("{}", PlanSummary::of(&scenario.name, planned).to_table());
                                         }
@@ -205,6 +244,9 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     }
                     pending = next;
                 }
+                if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
+                    record_new_samples(recorder, &mut peers, &plans, start_s);
+                }
                 if last_progress.elapsed() >= Duration::from_millis(500) {
                     last_progress = Instant::now();
                     progress_line(&mission, now_s, &mut peers, &plans);
@@ -218,6 +260,14 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
     for peer in peers.iter_mut() {
         stop_child(peer).await;
+    }
+    if let Some(recorder) = recorder.take() {
+        // Flushing blocks (file footer, then any viewer): off the async threads.
+        match tokio::task::spawn_blocking(move || recorder.finish()).await {
+            Ok(Ok(())) => {}
+            Ok(Err(err)) => tracing::warn!("Rerun recording: {err}"),
+            Err(err) => tracing::warn!("Rerun recording: {err}"),
+        }
     }
     let log = flight_log(scenario, &team, &peers, &mission, &ending, start_s, &plans);
     Ok(FlyOutcome { log, ending, team, time_to_first_setpoint_s: first_setpoint })
@@ -294,6 +344,7 @@ fn peer(id: u8, link: MavLink, address: Option<SocketAddr>, child: Option<Child>
         attitude: None,
         clock_offset_s: None,
         tracking_error_m: None,
+        recorded: 0,
     }
 }
 
@@ -334,7 +385,12 @@ fn take_frames(peer: &mut Peer, index: usize, received: Received, now_s: f64, ev
                 let vehicle_time_s = f64::from(p.time_boot_ms) / 1000.0;
                 let offset_s = now_s - vehicle_time_s;
                 peer.clock_offset_s = Some(peer.clock_offset_s.map_or(offset_s, |o: f64| o.min(offset_s)));
-                peer.raw.push((vehicle_time_s, position_m, velocity_mps, peer.attitude));
+                peer.raw.push(RawSample {
+                    vehicle_time_s,
+                    position_m,
+                    velocity_mps,
+                    attitude: peer.attitude,
+                });
                 events.push(Event::Position { vehicle: index, position_m, velocity_mps });
             }
             Some(MavMessage::ATTITUDE_QUATERNION(q)) => {
@@ -394,16 +450,37 @@ fn progress_line(mission: &Mission, now_s: f64, peers: &mut [Peer], plans: &[Opt
     let end_s = plans.iter().flatten().map(Trajectory::total_time_s).fold(0.0, f64::max);
     let mut line = format!("t = {t:6.2} / {end_s:.2} s");
     for (peer, plan) in peers.iter_mut().zip(plans) {
-        if let (Some(plan), Some(&(vehicle_time_s, position_m, ..)), Some(offset_s)) =
-            (plan, peer.raw.last(), peer.clock_offset_s)
-        {
-            let mission_time_s = vehicle_time_s + offset_s - (now_s - t);
-            let error_m = (position_m - plan.eval(mission_time_s.max(0.0)).position_m).norm();
+        if let (Some(plan), Some(raw), Some(offset_s)) = (plan, peer.raw.last(), peer.clock_offset_s) {
+            let sample = raw.on_mission_clock(offset_s, now_s - t);
+            let error_m = (sample.position_m - plan.eval(sample.mission_time_s.max(0.0)).position_m).norm();
             peer.tracking_error_m = Some(error_m);
             line.push_str(&format!("  vehicle {}: {:5.1} cm", peer.id, error_m * 100.0));
         }
     }
     tracing::info!("{line}");
+}
+
+/// Sends every sample recorded since the last call to the Rerun recording, on the mission
+/// clock as the vehicles' clock offsets are known now.
+fn record_new_samples(
+    recorder: &mut Recorder,
+    peers: &mut [Peer],
+    plans: &[Option<Trajectory>],
+    start_s: f64,
+) {
+    for (peer, plan) in peers.iter_mut().zip(plans) {
+        let (Some(plan), Some(offset_s)) = (plan, peer.clock_offset_s) else { continue };
+        for raw in &peer.raw[peer.recorded..] {
+            let sample = raw.on_mission_clock(offset_s, start_s);
+            if let Err(err) =
+                recorder.log_sample(peer.id, &sample, &plan.eval(sample.mission_time_s.max(0.0)))
+            {
+                tracing::warn!("Rerun recording: {err}");
+                break;
+            }
+        }
+        peer.recorded = peer.raw.len();
+    }
 }
 
 /// Ends a vehicle process: SIGTERM, a grace period, then SIGKILL.
@@ -434,17 +511,10 @@ fn flight_log(
             let plan = plans.get(index)?.clone()?;
             let planned = team.as_ref()?.vehicles.get(index)?;
             let offset_s = peer.clock_offset_s.unwrap_or(0.0);
-            // Vehicle time t maps to ground time t + offset, and to mission time
-            // t + offset − start.
             let samples = peer
                 .raw
                 .iter()
-                .map(|&(vehicle_time_s, position_m, velocity_mps, attitude)| TrackSample {
-                    mission_time_s: vehicle_time_s + offset_s - start_s,
-                    position_m,
-                    velocity_mps,
-                    attitude,
-                })
+                .map(|raw| raw.on_mission_clock(offset_s, start_s))
                 .filter(|s| s.mission_time_s.is_finite())
                 .collect();
             let outcome = match (mission.failure(index), ending) {

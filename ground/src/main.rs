@@ -8,6 +8,7 @@ use rendezvous_ground::plots::planned_log;
 use rendezvous_ground::report::{FlightReport, PlanSummary};
 use rendezvous_ground::scenario::{Scenario, ScenarioError};
 use rendezvous_ground::team::{TeamPlanError, plan_team};
+use rendezvous_ground::viz::{LiveViewer, ViewerSpawn};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -82,6 +83,15 @@ struct FlyArgs {
     /// PNG files here.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// The Rerun recording (default: runs/<scenario>-<time>.rrd).
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+    /// Also start a Rerun viewer and stream to it (needs `rerun` on PATH and a display).
+    #[arg(long, conflicts_with = "connect")]
+    spawn: bool,
+    /// Also stream to a running Rerun viewer at this URL (e.g. rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long)]
+    connect: Option<String>,
 }
 
 /// Exit status for input the user has to fix (a bad scenario, an infeasible plan), as for
@@ -169,16 +179,26 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         land: !args.no_land,
         ..MissionConfig::default()
     };
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or_default();
-    let report_path = args
-        .report
-        .clone()
-        .unwrap_or_else(|| Path::new("runs").join(format!("{}-{stamp}.json", scenario.name)));
+    // A UTC stamp that sorts and is a valid file name everywhere: 2026-12-13T06-28-00Z.
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string().replace(':', "-");
+    let rrd =
+        args.rrd.clone().unwrap_or_else(|| Path::new("runs").join(format!("{}-{stamp}.rrd", scenario.name)));
+    let report_path = args.report.clone().unwrap_or_else(|| rrd.with_extension("json"));
+    let viewer = match (&args.connect, args.spawn) {
+        (Some(url), _) => Some(LiveViewer::Connect(url.clone())),
+        (None, true) => Some(LiveViewer::Spawn(ViewerSpawn::from_env())),
+        (None, false) => None,
+    };
     let arrival_radius_m = scenario.arrival_radius_m;
-    let options = FlyOptions { scenario, source, speed: args.speed, mission, print_plan: true };
+    let options = FlyOptions {
+        scenario,
+        source,
+        speed: args.speed,
+        mission,
+        print_plan: true,
+        rrd: rrd.clone(),
+        viewer,
+    };
 
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     let outcome = runtime.block_on(fly(options, interrupt()))?;
@@ -194,6 +214,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());
+    println!("recording: {}", rrd.display());
     if let Some(dir) = &args.plots {
         write_figures(&outcome.log, dir)?;
     }

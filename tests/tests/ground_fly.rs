@@ -37,6 +37,8 @@ fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
         .arg(&vehicle)
         .arg("--report")
         .arg(dir.join("report.json"))
+        .arg("--rrd")
+        .arg(dir.join("flight.rrd"))
         .args(extra)
         .stdin(Stdio::null());
     command
@@ -96,6 +98,9 @@ fn the_papers_vehicles_arrive_together_at_real_time() {
             "arrival {arrival} s, θ* {theta_star}"
         );
     }
+    // A recording is written (its contents are checked by the ground's recording test).
+    let recording = std::fs::metadata(dir.join("flight.rrd")).expect("the recording is written");
+    assert!(recording.len() > 100_000, "{} bytes", recording.len());
     // The plan table and the summary reach stdout.
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("θ* = 9.301 s") && stdout.contains("completed"), "{stdout}");
@@ -186,7 +191,8 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
     let statuses: Vec<&str> =
         report["vehicles"].as_array().unwrap().iter().map(|v| v["status"].as_str().unwrap()).collect();
     assert!(statuses.contains(&"failed") && statuses.contains(&"aborted"), "{statuses:?}");
-    // Everything recorded up to the failure is kept.
+    // Everything recorded up to the failure is kept, in the report and the recording.
+    assert!(std::fs::metadata(dir.join("flight.rrd")).unwrap().len() > 10_000);
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert!(vehicle["samples"].as_u64().unwrap() > 100, "{vehicle}");
     }
