@@ -297,6 +297,10 @@ async fn connect(options: &FlyOptions) -> Result<Vec<Peer>, FlyError> {
                     .stdin(std::process::Stdio::null())
                     .stdout(std::process::Stdio::null())
                     .kill_on_drop(true);
+                // Their own process group: a Ctrl-C in the terminal reaches the ground alone,
+                // which then holds and lands them before ending them.
+                #[cfg(unix)]
+                command.process_group(0);
                 if *free_ports {
                     command.args(["--bind-ip", "127.0.0.1", "--gcs-port", "0", "--api-port", "0"]);
                 }
