@@ -103,6 +103,16 @@ impl VehicleLog {
         Some(measured[first_of_last_run].mission_time_s)
     }
 
+    /// When the plan itself enters the arrival radius for good, sampled every millisecond:
+    /// the flown arrival can be no better. [s]
+    pub fn planned_arrival_time_s(&self, radius_m: f64) -> f64 {
+        const STEP_S: f64 = 1e-3;
+        let target = self.target_m();
+        let steps = (self.plan.total_time_s() / STEP_S).ceil() as usize;
+        let outside = |k: usize| (self.plan.eval(k as f64 * STEP_S).position_m - target).norm() > radius_m;
+        (0..=steps).rev().find(|&k| outside(k)).map_or(0.0, |k| (k + 1) as f64 * STEP_S)
+    }
+
     /// Distance from the target at the last measured sample. [m]
     pub fn final_error_m(&self) -> Option<f64> {
         self.measured_samples().last().map(|s| (s.position_m - self.target_m()).norm())
@@ -116,6 +126,16 @@ impl VehicleLog {
 }
 
 impl FlightLog {
+    /// The spread the plans themselves give: latest minus earliest planned arrival, offsets
+    /// subtracted. [s]
+    pub fn planned_arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
+        let arrivals: Vec<f64> =
+            self.vehicles.iter().map(|v| v.planned_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
+        let latest = arrivals.iter().copied().reduce(f64::max)?;
+        let earliest = arrivals.iter().copied().reduce(f64::min)?;
+        Some(latest - earliest)
+    }
+
     /// Latest minus earliest arrival, each less its arrival offset; `None` unless every
     /// vehicle arrived. [s]
     pub fn arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
@@ -183,6 +203,17 @@ mod tests {
         landed.measured_until_s = 2.5;
         assert_eq!(landed.arrival_time_s(0.05), Some(1.0));
         assert!(landed.final_error_m().unwrap() < 1e-12);
+    }
+
+    #[test]
+    fn the_planned_arrival_is_where_the_plan_enters_the_radius() {
+        // The 2 s rest-to-rest move is symmetric about t = 1 s, so it is within 5 cm of its
+        // end exactly as long after 1 s as it is within 5 cm of its start before 1 s.
+        let flight = log(&[]);
+        let planned = flight.planned_arrival_time_s(0.05);
+        let leaves_start =
+            (0..=2000).map(|k| k as f64 * 1e-3).find(|&t| flight.plan.eval(t).position_m.x > 0.05).unwrap();
+        assert!((planned - (2.0 - leaves_start)).abs() <= 2e-3, "{planned} vs {leaves_start}");
     }
 
     #[test]

@@ -225,6 +225,8 @@ pub struct FlightReport {
     pub theta_star_s: Option<f64>,
     /// Latest minus earliest arrival, arrival offsets subtracted; null unless all arrived. [s]
     pub arrival_spread_s: Option<f64>,
+    /// The same for the plans themselves: the least spread perfect tracking could show. [s]
+    pub planned_arrival_spread_s: Option<f64>,
     /// [m]
     pub arrival_radius_m: f64,
     /// Sim seconds per wall second.
@@ -243,6 +245,8 @@ pub struct VehicleFlightSummary {
     pub theta_s: f64,
     /// Mission time of arrival; null if it never settled at its target. [s]
     pub arrival_time_s: Option<f64>,
+    /// When its plan enters the arrival radius for good. [s]
+    pub planned_arrival_time_s: f64,
     /// While the plan runs. [m]
     pub tracking_rms_m: Option<f64>,
     /// [m]
@@ -277,6 +281,7 @@ impl FlightReport {
             reason,
             theta_star_s: log.theta_star_s,
             arrival_spread_s: log.arrival_spread_s(arrival_radius_m),
+            planned_arrival_spread_s: log.planned_arrival_spread_s(arrival_radius_m),
             arrival_radius_m,
             speed,
             time_to_first_setpoint_s,
@@ -290,6 +295,7 @@ impl FlightReport {
                         id: vehicle.vehicle_id,
                         theta_s: vehicle.theta_s,
                         arrival_time_s: vehicle.arrival_time_s(arrival_radius_m),
+                        planned_arrival_time_s: vehicle.planned_arrival_time_s(arrival_radius_m),
                         tracking_rms_m: tracking.map(|(rms, _)| rms),
                         tracking_max_m: tracking.map(|(_, max)| max),
                         final_error_m: vehicle.final_error_m(),
@@ -337,9 +343,10 @@ impl FlightReport {
         }
         let _ = writeln!(
             out,
-            "  θ* {} s, arrival spread {} ms, first setpoint after {} s, wall time {:.1} s",
+            "  θ* {} s, arrival spread {} ms (planned {} ms), first setpoint after {} s, wall time {:.1} s",
             opt(self.theta_star_s, 1.0, 3),
             opt(self.arrival_spread_s, 1000.0, 1),
+            opt(self.planned_arrival_spread_s, 1000.0, 1),
             opt(self.time_to_first_setpoint_s, 1.0, 3),
             self.wall_time_s
         );
