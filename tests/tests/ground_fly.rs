@@ -198,3 +198,80 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
     }
     assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running");
 }
+
+/// A free loopback UDP port: bound, read and released (the vehicle or ground binds it next).
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+#[test]
+fn the_ground_attaches_to_vehicles_that_are_already_running() {
+    use rendezvous_tests::process::VehicleProcess;
+    let dir = scratch_dir("attach");
+    // The paper's vehicles, started by hand at their first waypoints, pushing their API
+    // telemetry where the ground will listen.
+    let ports = [free_port(), free_port()];
+    let _first = VehicleProcess::spawn(&[
+        "--instance",
+        "0",
+        "--spawn",
+        "0,1,0",
+        "--api-target",
+        &format!("127.0.0.1:{}", ports[0]),
+    ]);
+    let _second = VehicleProcess::spawn(&[
+        "--instance",
+        "1",
+        "--spawn",
+        "-1,1,0",
+        "--api-target",
+        &format!("127.0.0.1:{}", ports[1]),
+    ]);
+    let output = Command::new(binary("ground"))
+        .args(["fly", "--attach", "--hold-s", "0.5"])
+        .args([
+            "--listen",
+            &format!("127.0.0.1:{}", ports[0]),
+            "--listen",
+            &format!("127.0.0.1:{}", ports[1]),
+        ])
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .arg("--rrd")
+        .arg(dir.join("flight.rrd"))
+        .args(["--speed", "1"])
+        .output()
+        .unwrap();
+    assert_ran(&output);
+    let report = report(&dir);
+    assert_eq!(report["ending"], "completed");
+    assert!(f(&report["arrival_spread_s"]) <= 0.1);
+}
+
+#[test]
+fn ctrl_c_mid_flight_lands_everyone_and_keeps_the_record() {
+    let dir = scratch_dir("interrupt");
+    let vehicle_binary = dir.join("vehicle-under-test");
+    let mut ground = ground_fly(&dir, None, &[]).stdout(Stdio::null()).spawn().unwrap();
+    // Well into the flight (vehicles up, plans running), then Ctrl-C.
+    std::thread::sleep(Duration::from_secs(8));
+    Command::new("kill").args(["-INT", &ground.id().to_string()]).status().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(40);
+    let status = loop {
+        if let Some(status) = ground.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "the ground never finished after Ctrl-C");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(!status.success(), "an interrupted flight is not a success");
+    let report = report(&dir);
+    assert_eq!(report["ending"], "aborted");
+    assert_eq!(report["reason"], "interrupted");
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert_eq!(vehicle["status"], "aborted", "{vehicle}");
+        assert!(vehicle["samples"].as_u64().unwrap() > 100, "{vehicle}");
+    }
+    assert!(std::fs::metadata(dir.join("flight.rrd")).unwrap().len() > 10_000);
+    assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running");
+}
