@@ -104,7 +104,7 @@ impl VehicleLog {
     }
 
     /// When the plan itself enters the arrival radius for good, sampled every millisecond:
-    /// the flown arrival can be no better. [s]
+    /// what perfect tracking would measure. [s]
     pub fn planned_arrival_time_s(&self, radius_m: f64) -> f64 {
         const STEP_S: f64 = 1e-3;
         let target = self.target_m();

@@ -225,7 +225,7 @@ pub struct FlightReport {
     pub theta_star_s: Option<f64>,
     /// Latest minus earliest arrival, arrival offsets subtracted; null unless all arrived. [s]
     pub arrival_spread_s: Option<f64>,
-    /// The same for the plans themselves: the least spread perfect tracking could show. [s]
+    /// The same for the plans themselves: what perfect tracking would show. [s]
     pub planned_arrival_spread_s: Option<f64>,
     /// [m]
     pub arrival_radius_m: f64,
