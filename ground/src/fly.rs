@@ -112,8 +112,6 @@ struct Peer {
     attitude: Option<UnitQuaternion<f64>>,
     /// Smallest (ground clock − vehicle clock) seen: the offset with the least delay. [s]
     clock_offset_s: Option<f64>,
-    /// Latest tracking error, for the progress line. [m]
-    tracking_error_m: Option<f64>,
     /// Raw samples already sent to the recording.
     recorded: usize,
 }
@@ -163,7 +161,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut team: Option<TeamPlan> = None;
     let mut plans: Vec<Option<Trajectory>> = vec![None; peers.len()];
     let mut first_setpoint: Option<f64> = None;
-    let mut last_progress = Instant::now();
+    let mut progress = Progress::new();
     let mut events = Vec::new();
     let mut interrupted = false;
     tokio::pin!(interrupt);
@@ -247,14 +245,12 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
                     record_new_samples(recorder, &mut peers, &plans, start_s);
                 }
-                if last_progress.elapsed() >= Duration::from_millis(500) {
-                    last_progress = Instant::now();
-                    progress_line(&mission, now_s, &mut peers, &plans);
-                }
+                progress.update(&mission, now_s, &peers, &plans);
             }
         }
     }
 
+    progress.finish();
     let ending = mission.ending().unwrap_or(Ending::Aborted { reason: "unknown".into(), failed: Vec::new() });
     // Without a start there is no mission time: no samples are kept.
     let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
@@ -339,17 +335,7 @@ async fn connect(options: &FlyOptions) -> Result<Vec<Peer>, FlyError> {
 }
 
 fn peer(id: u8, link: MavLink, address: Option<SocketAddr>, child: Option<Child>) -> Peer {
-    Peer {
-        id,
-        link,
-        address,
-        child,
-        raw: Vec::new(),
-        attitude: None,
-        clock_offset_s: None,
-        tracking_error_m: None,
-        recorded: 0,
-    }
+    Peer { id, link, address, child, raw: Vec::new(), attitude: None, clock_offset_s: None, recorded: 0 }
 }
 
 /// The scenario planned from where the vehicles really are: each first waypoint replaced
@@ -449,19 +435,64 @@ async fn recv_any(peers: &[Peer]) -> Result<(usize, Received), LinkError> {
     futures::future::select_all(receives).await.0
 }
 
-fn progress_line(mission: &Mission, now_s: f64, peers: &mut [Peer], plans: &[Option<Trajectory>]) {
-    let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
-    let end_s = plans.iter().flatten().map(Trajectory::total_time_s).fold(0.0, f64::max);
-    let mut line = format!("t = {t:6.2} / {end_s:.2} s");
-    for (peer, plan) in peers.iter_mut().zip(plans) {
-        if let (Some(plan), Some(raw), Some(offset_s)) = (plan, peer.raw.last(), peer.clock_offset_s) {
-            let sample = raw.on_mission_clock(offset_s, now_s - t);
-            let error_m = (sample.position_m - plan.eval(sample.mission_time_s.max(0.0)).position_m).norm();
-            peer.tracking_error_m = Some(error_m);
-            line.push_str(&format!("  vehicle {}: {:5.1} cm", peer.id, error_m * 100.0));
+/// Mission time against the plans' end and each vehicle's tracking error now: a bar on a
+/// terminal, a log line every half second elsewhere (logs, CI).
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    last_update: Instant,
+}
+
+impl Progress {
+    fn new() -> Progress {
+        let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+            let bar = indicatif::ProgressBar::hidden();
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            bar
+        });
+        Progress { bar, last_update: Instant::now() }
+    }
+
+    fn update(&mut self, mission: &Mission, now_s: f64, peers: &[Peer], plans: &[Option<Trajectory>]) {
+        let period = if self.bar.is_some() { Duration::from_millis(100) } else { Duration::from_millis(500) };
+        if self.last_update.elapsed() < period {
+            return;
+        }
+        self.last_update = Instant::now();
+        let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
+        let end_s = plans.iter().flatten().map(Trajectory::total_time_s).fold(0.0, f64::max);
+        let mut errors = String::new();
+        for (peer, plan) in peers.iter().zip(plans) {
+            if let (Some(plan), Some(raw), Some(offset_s)) = (plan, peer.raw.last(), peer.clock_offset_s) {
+                let sample = raw.on_mission_clock(offset_s, now_s - t);
+                let error_m =
+                    (sample.position_m - plan.eval(sample.mission_time_s.max(0.0)).position_m).norm();
+                errors.push_str(&format!("  vehicle {}: {:5.1} cm", peer.id, error_m * 100.0));
+            }
+        }
+        let clock = format!("t = {t:6.2} / {end_s:.2} s");
+        match &self.bar {
+            Some(bar) => {
+                if bar.is_hidden() {
+                    bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+                    bar.set_length((end_s * 1000.0) as u64);
+                }
+                bar.set_prefix(clock);
+                bar.set_position((t.min(end_s) * 1000.0) as u64);
+                bar.set_message(errors);
+            }
+            None => tracing::info!("{clock}{errors}"),
         }
     }
-    tracing::info!("{line}");
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }
 
 /// Sends every sample recorded since the last call to the Rerun recording, on the mission
