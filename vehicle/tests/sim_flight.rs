@@ -229,9 +229,14 @@ fn offboard_entry_needs_setpoints_at_two_hertz() {
     let ack = h.ack_of(mode_cmd(Px4Mode::Offboard));
     assert_eq!((ack.command, ack.result), (176, result::TEMPORARILY_REJECTED));
     assert_eq!(h.sim.mode(), Px4Mode::Posctl);
-    // One setpoint is not a stream.
+    // One setpoint 0.6 s ago is not a stream ...
     h.send(msg(&hold_ned(10, [0.0, 0.0, -1.0])));
+    h.run_for(0.6);
     assert_eq!(h.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::TEMPORARILY_REJECTED);
+    // ... but one just sent starts one (MAVSDK's flow: set a setpoint, start offboard).
+    let mut first = Harness::default_vehicle();
+    first.send(msg(&hold_ned(10, [0.0, 0.0, -1.0])));
+    assert_eq!(first.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::ACCEPTED);
     // 1 Hz is too slow.
     let mut slow = Harness::default_vehicle();
     slow.stream(1.0, |t| hold_ned(t.time_boot_ms(), [0.0, 0.0, -1.0]));

@@ -216,15 +216,16 @@ impl OffboardStream {
         self.last.as_ref().map(|l| &l.setpoint)
     }
 
-    /// ≥ 2 Hz over the last 0.5 s: the two latest applied setpoints at most 0.5 s apart,
-    /// the latest at most 0.5 s old.
+    /// ≥ 2 Hz over the last 0.5 s: the latest applied setpoint at most 0.5 s old, and the one
+    /// before it (if any) at most 0.5 s before that. A first setpoint just sent counts, as on
+    /// PX4: MAVSDK sets one and starts offboard at once, streaming from then on.
     pub fn ready_for_entry(&self, now: SimTime) -> bool {
         match (self.last, self.previous_arrival) {
-            (Some(last), Some(prev)) => {
+            (Some(last), previous) => {
                 now.saturating_since(last.arrived) <= ENTRY_WINDOW
-                    && last.arrived.saturating_since(prev) <= ENTRY_WINDOW
+                    && previous.is_none_or(|prev| last.arrived.saturating_since(prev) <= ENTRY_WINDOW)
             }
-            _ => false,
+            (None, _) => false,
         }
     }
 
@@ -360,7 +361,8 @@ mod tests {
         let mut s = OffboardStream::new();
         assert!(!s.ready_for_entry(t(0)));
         s.offer(t(0), hold(0.0), me, 0);
-        assert!(!s.ready_for_entry(t(0)), "one setpoint is no stream");
+        assert!(s.ready_for_entry(t(0)), "a fresh first setpoint starts a stream");
+        assert!(!s.ready_for_entry(t(501)), "one old setpoint is no stream");
         s.offer(t(500), hold(0.0), me, 0);
         assert!(s.ready_for_entry(t(500)), "exactly 2 Hz");
         assert!(s.ready_for_entry(t(1000)));
