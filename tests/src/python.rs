@@ -1,7 +1,8 @@
-//! Python interop runners: a virtual environment with pinned third-party MAVLink tools from
-//! PyPI (pymavlink now; MAVProxy and MAVSDK's bindings are listed for later), created once
-//! beside the build (`target/interop-venv`) and shared by every test binary, and the scripts
-//! of `tests/interop/` run with it.
+//! Python interop runners: virtual environments with pinned third-party MAVLink tools from
+//! PyPI, created once beside the build and shared by every test binary: `target/interop-venv`
+//! (pymavlink), and named ones beside it for tools that keep to themselves
+//! (`interop-venv-mavsdk`, `-mavsdk-grpc`, `-mavproxy`, see [`PythonEnv::named`]); and the
+//! scripts of `tests/interop/` run with them.
 //!
 //! Creation is guarded by an OS file lock (so parallel tests and test binaries wait for one
 //! another, and a killed creator releases it), and a marker file written last says which
@@ -19,11 +20,12 @@ use std::time::{Duration, Instant};
 
 /// pymavlink, the MAVLink library of ArduPilot's and PX4's Python tooling.
 pub const PYMAVLINK: &str = "pymavlink==2.4.50";
-/// MAVProxy (needs pymavlink); not installed by any test yet.
+/// MAVProxy (needs pymavlink); in its own venv ([`mavproxy`]) so its pymavlink pin cannot
+/// move the shared one.
 pub const MAVPROXY: &str = "MAVProxy==1.8.75";
-/// MAVSDK's native Python binding; not installed by any test yet.
+/// MAVSDK's native Python binding (module `mavsdk`, ctypes over libcmavsdk); see [`mavsdk`].
 pub const MAVSDK: &str = "mavsdk==4.1.0";
-/// MAVSDK's classic gRPC binding with `mavsdk_server`; not installed by any test yet.
+/// MAVSDK's classic gRPC binding with `mavsdk_server` (module `mavsdk_grpc`).
 pub const MAVSDK_GRPC: &str = "mavsdk-grpc==4.0.5";
 
 /// The marker: one requirement a line, written after pip succeeded.
@@ -70,6 +72,21 @@ pub fn pymavlink() -> PythonEnv {
     PythonEnv::with(&[PYMAVLINK])
 }
 
+/// `target/interop-venv-mavsdk` with MAVSDK's native binding.
+pub fn mavsdk() -> PythonEnv {
+    PythonEnv::named("mavsdk", &[MAVSDK])
+}
+
+/// `target/interop-venv-mavsdk-grpc` with MAVSDK's gRPC binding and its `mavsdk_server`.
+pub fn mavsdk_grpc() -> PythonEnv {
+    PythonEnv::named("mavsdk-grpc", &[MAVSDK_GRPC])
+}
+
+/// `target/interop-venv-mavproxy` with MAVProxy and the pinned pymavlink.
+pub fn mavproxy() -> PythonEnv {
+    PythonEnv::named("mavproxy", &[PYMAVLINK, MAVPROXY])
+}
+
 /// Where the interop scripts live (`tests/interop/`).
 pub fn interop_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("interop")
@@ -95,7 +112,24 @@ impl PythonEnv {
     /// creates it or installs what is missing, under the lock. Panics with pip's output if
     /// that fails.
     pub fn with(requirements: &[&str]) -> PythonEnv {
-        let root = venv_dir();
+        PythonEnv::at(venv_dir(), requirements)
+    }
+
+    /// A venv of its own beside the shared one, `<venv_dir>-<name>` (for tools whose
+    /// dependencies must not mix with the shared venv's), with at least `requirements`;
+    /// made, locked and marked as [`PythonEnv::with`]'s is.
+    pub fn named(name: &str, requirements: &[&str]) -> PythonEnv {
+        assert!(
+            !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'),
+            "a venv name is a plain word: {name:?}"
+        );
+        let shared = venv_dir();
+        let mut file_name = shared.file_name().expect("the venv folder has a name").to_owned();
+        file_name.push(format!("-{name}"));
+        PythonEnv::at(shared.with_file_name(file_name), requirements)
+    }
+
+    fn at(root: PathBuf, requirements: &[&str]) -> PythonEnv {
         match ensure(&root, requirements) {
             Ok(()) => PythonEnv { root },
             Err(why) => panic!(

@@ -1,0 +1,378 @@
+#!/usr/bin/env python3
+"""MAVLINK.md's user-visible behaviour checked with MAVSDK's own client code: the native
+Python binding of PyPI `mavsdk` 4.x (`mavsdk.asyncio`, ctypes over libcmavsdk), with its
+Action, Telemetry, Param and Offboard plugins, as a MAVSDK application would fly a PX4.
+
+    python mavsdk_checks.py --port 14640 --sysid 1 --speed 2 --group flight
+
+MAVSDK listens (`udpin://127.0.0.1:PORT`); the vehicles push to it (`--api-target`).
+Prints one JSON line per check, `{"name": s, "ok": bool, "detail": ...}` (items are
+MAVLINK.md's numbers), and exits 0 only if every check passed. `--speed` must be the
+vehicles' `--speed`: their timeouts are sim time, this script waits in wall time.
+"""
+
+import argparse
+import asyncio
+import json
+import math
+import sys
+import time
+import traceback
+
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
+from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.offboard import (
+    AccelerationNed,
+    OffboardAsync,
+    OffboardError,
+    PositionNedYaw,
+    VelocityNedYaw,
+)
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+
+
+def parse_args():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--port", type=int, required=True, help="the UDP port MAVSDK listens on")
+    parser.add_argument("--sysid", type=int, action="append", required=True, help="a vehicle's system id (repeatable)")
+    parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
+    parser.add_argument("--group", choices=["flight", "several"], required=True)
+    return parser.parse_args()
+
+
+ARGS = parse_args()
+
+
+class CheckFailed(Exception):
+    pass
+
+
+def expect(condition, message):
+    if not condition:
+        raise CheckFailed(message)
+
+
+def wall(sim_seconds):
+    return sim_seconds / ARGS.speed
+
+
+class Drone:
+    """One discovered system with the plugins a MAVSDK application uses, and a background
+    record of what Telemetry reported (flight modes, landed states, latest NED position)."""
+
+    def __init__(self, system, sysid):
+        self.system = system
+        self.sysid = sysid
+        self.action = ActionAsync(system)
+        self.telemetry = TelemetryAsync(system)
+        self.param = ParamAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.modes = []
+        self.landed = []
+        self.ned = None
+        self.armed = None
+        self.tasks = []
+
+    def start_recording(self):
+        async def modes():
+            async for mode in self.telemetry.subscribe_flight_mode():
+                if not self.modes or self.modes[-1] != mode:
+                    self.modes.append(mode)
+
+        async def landed():
+            async for state in self.telemetry.subscribe_landed_state():
+                if not self.landed or self.landed[-1] != state:
+                    self.landed.append(state)
+
+        async def ned():
+            async for pv in self.telemetry.subscribe_position_velocity_ned():
+                self.ned = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+
+        async def armed():
+            async for a in self.telemetry.subscribe_armed():
+                self.armed = a
+
+        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed)]
+
+    def stop_recording(self):
+        for t in self.tasks:
+            t.cancel()
+
+    async def wait_for(self, what, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            await asyncio.sleep(0.02)
+        raise CheckFailed(f"sysid {self.sysid}: {what} not within {timeout:.1f} s (modes {names(self.modes)}, "
+                          f"landed {names(self.landed)}, ned {self.ned}, armed {self.armed})")
+
+
+def names(enums):
+    return [e.name for e in enums]
+
+
+async def discover(mavsdk, sysids, timeout):
+    """Every expected system id appears among MAVSDK's systems, each an autopilot."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = {}
+        for system in await mavsdk.get_systems():
+            sid = await system.get_system_id()
+            if await system.has_autopilot() and await system.is_connected():
+                found[sid] = system
+        if set(sysids) <= set(found):
+            return found
+        await asyncio.sleep(0.1)
+    raise CheckFailed(f"systems {sorted(found)} within {timeout} s, wanted {sorted(sysids)}")
+
+
+# -- checks -------------------------------------------------------------------------------
+
+async def check_discovered(ctx):
+    systems = ctx["systems"]
+    detail = {}
+    for sid, system in systems.items():
+        detail[sid] = {"autopilot": Autopilot(await system.autopilot_type()).name,
+                       "vehicle": Vehicle(await system.vehicle_type()).name}
+        expect(detail[sid] == {"autopilot": "PX4", "vehicle": "MULTICOPTER"}, f"sysid {sid}: {detail[sid]}")
+    return detail
+
+
+async def check_health_all_ok(ctx):
+    """Telemetry.health_all_ok (gyro/accel/mag calibrated, local and global position ok,
+    home position ok, armable) within 5 s of discovery."""
+    out = {}
+    for d in ctx["drones"]:
+        started = time.monotonic()
+
+        async def first_all_ok():
+            async for ok in d.telemetry.subscribe_health_all_ok():
+                if ok:
+                    return True
+
+        try:
+            ok = await asyncio.wait_for(first_all_ok(), 5.0)
+        except asyncio.TimeoutError:
+            ok = False
+        health = await d.telemetry.health()
+        expect(ok, f"sysid {d.sysid}: health_all_ok false after 5 s: {vars(health)}")
+        out[d.sysid] = round(time.monotonic() - started, 2)
+    return {"seconds_to_all_ok": out}
+
+
+async def check_takeoff_altitude_param(ctx):
+    out = {}
+    for d in ctx["drones"]:
+        alt = await d.param.get_param_float("MIS_TAKEOFF_ALT")
+        via_action = await d.action.get_takeoff_altitude()
+        expect(alt > 0.5 and abs(alt - via_action) < 1e-3, f"MIS_TAKEOFF_ALT {alt}, action says {via_action}")
+        d.takeoff_alt = alt
+        out[d.sysid] = alt
+    return {"MIS_TAKEOFF_ALT": out}
+
+
+async def check_arm_takeoff_hold_land(ctx):
+    """Action.arm, Action.takeoff → TAKEOFF then HOLD at MIS_TAKEOFF_ALT; Action.land → LAND,
+    on the ground, disarmed (MAVLINK.md items 10 to 12 as MAVSDK sees them)."""
+    out = {}
+    for d in ctx["drones"]:
+        await d.action.arm()
+        await d.wait_for("armed", lambda: d.armed is True, 3.0)
+        await d.action.takeoff()
+        alt = d.takeoff_alt
+        await d.wait_for("TAKEOFF mode", lambda: FlightMode.TAKEOFF in d.modes, 3.0)
+        await d.wait_for("HOLD at altitude", lambda: d.modes[-1] == FlightMode.HOLD and d.ned is not None
+                         and abs(-d.ned[2] - alt) < 0.3, wall(30.0))
+        # EXTENDED_SYS_STATE comes at 5 Hz: IN_AIR may follow HOLD by a frame.
+        await d.wait_for("IN_AIR", lambda: LandedState.IN_AIR in d.landed, 1.0)
+        at_hold = d.ned
+        await d.action.land()
+        await d.wait_for("LAND mode", lambda: FlightMode.LAND in d.modes, 3.0)
+        await d.wait_for("on the ground and disarmed", lambda: d.landed[-1] == LandedState.ON_GROUND
+                         and d.armed is False, wall(40.0))
+        modes = names(d.modes)
+        order = [modes.index(m) for m in ("TAKEOFF", "HOLD", "LAND")]
+        expect(order == sorted(order), f"modes out of order: {modes}")
+        out[d.sysid] = {"modes": modes, "landed_states": names(d.landed), "hold_ned": [round(x, 2) for x in at_hold]}
+    return out
+
+
+async def check_offboard_pattern(ctx):
+    """Offboard with position+velocity+acceleration setpoints (MAVSDK's type mask 0x0800 or
+    its variant): arm, an initial setpoint, Offboard.start → OFFBOARD; climb, then a square
+    flown with velocity and acceleration feed-forward; position telemetry follows."""
+    out = {}
+    for d in ctx["drones"]:
+        # Start from where it stands, so the pattern is relative to its own spawn point.
+        await d.wait_for("a position", lambda: d.ned is not None, 3.0)
+        n0, e0, _ = d.ned
+        try:
+            await d.offboard.start()
+            raise CheckFailed("Offboard.start without a setpoint was not refused by MAVSDK")
+        except OffboardError as err:
+            refused = str(err)
+        await d.action.arm()
+        await d.wait_for("armed", lambda: d.armed is True, 3.0)
+
+        async def fly_to(n, e, dn, de, an, ae, down, settle):
+            await d.offboard.set_position_velocity_acceleration_ned(
+                PositionNedYaw(n0 + n, e0 + e, down, 0.0), VelocityNedYaw(dn, de, 0.0, 0.0),
+                AccelerationNed(an, ae, 0.0))
+            target = (n0 + n, e0 + e, down)
+            await d.wait_for(f"reach {target}", lambda: dist(d.ned, target) < 0.1, wall(settle))
+            return time.monotonic()
+
+        await d.offboard.set_position_velocity_acceleration_ned(
+            PositionNedYaw(n0, e0, 0.0, 0.0), VelocityNedYaw(0, 0, 0, 0), AccelerationNed(0, 0, 0))
+        t_first = time.monotonic()
+        # MAVSDK's documented flow: one setpoint, then start() at once (MAVSDK resends the
+        # setpoint at 20 Hz from then on), as PX4 accepts it.
+        try:
+            await d.offboard.start()
+            immediate = (True, "started right after the first setpoint")
+        except OffboardError as err:
+            immediate = (False, f"Offboard.start() {1000 * (time.monotonic() - t_first):.1f} ms after the first "
+                                f"setpoint: {err}")
+        report("offboard_start_right_after_first_setpoint", immediate[0], immediate[1], t_first)
+        expect(immediate[0], immediate[1])
+        await d.wait_for("OFFBOARD mode", lambda: d.modes and d.modes[-1] == FlightMode.OFFBOARD, wall(2.0) + 1.0)
+        expect(await d.offboard.is_active(), "Offboard.is_active false after start")
+        leg_started = time.monotonic()
+        legs = [await fly_to(0, 0, 0, 0, 0, 0, -1.5, 20.0)]
+        # A 1.5 m square of held corners (zero feed-forward at a corner that MAVSDK resends at
+        # 20 Hz), then a moving target with real feed-forward.
+        corners = [(1.5, 0), (1.5, 1.5), (0, 1.5), (0, 0)]
+        for (n, e) in corners:
+            legs.append(await fly_to(n, e, 0.0, 0.0, 0.0, 0.0, -1.5, 15.0))
+        # Sim seconds each leg took to come within 0.1 m.
+        legs = [round((b - a) * ARGS.speed, 2) for a, b in zip([leg_started] + legs, legs)]
+        # A moving target: position, velocity and acceleration of a circle, streamed at 20 Hz,
+        # as our ground does; telemetry must stay close to it.
+        radius, omega = 1.0, 0.6  # rad per sim second
+        worst = 0.0
+        started = time.monotonic()
+        t = 0.0
+        while t < 2 * math.pi / omega:
+            t = (time.monotonic() - started) * ARGS.speed
+            c, s = math.cos(omega * t), math.sin(omega * t)
+            # Centre (0, radius): starts at (0, 0) moving north.
+            pn, pe = radius * s, radius - radius * c
+            vn, ve = radius * omega * c, radius * omega * s
+            an, ae = -radius * omega**2 * s, radius * omega**2 * c
+            await d.offboard.set_position_velocity_acceleration_ned(
+                PositionNedYaw(n0 + pn, e0 + pe, -1.5, 0.0), VelocityNedYaw(vn, ve, 0.0, 0.0),
+                AccelerationNed(an, ae, 0.0))
+            await asyncio.sleep(0.05)
+            if t > 1.0:
+                worst = max(worst, dist(d.ned, (n0 + pn, e0 + pe, -1.5)))
+        expect(worst < 0.5, f"circle tracking error up to {worst:.2f} m")
+        expect(all(m == FlightMode.OFFBOARD for m in d.modes[d.modes.index(FlightMode.OFFBOARD):]),
+               f"left OFFBOARD: {names(d.modes)}")
+        await d.offboard.stop()
+        await d.action.land()
+        await d.wait_for("on the ground and disarmed", lambda: d.landed[-1] == LandedState.ON_GROUND
+                         and d.armed is False, wall(40.0))
+        out[d.sysid] = {"refused_without_setpoint": refused, "climb_and_square_legs_sim_s": legs,
+                        "circle_worst_error_m": round(worst, 3), "modes": names(d.modes)}
+    return out
+
+
+async def check_several_fly_at_once(ctx):
+    """Every vehicle on one MAVSDK instance under its own system id: arm all, take off all,
+    each holds at its own altitude reading; land all (each command reaches only its target)."""
+    drones = ctx["drones"]
+    for d in drones:
+        await d.action.arm()
+    for d in drones:
+        await d.wait_for("armed", lambda d=d: d.armed is True, 3.0)
+    # Only the first takes off: the others must stay on the ground, armed (item 6).
+    await drones[0].action.takeoff()
+    await drones[0].wait_for("HOLD at altitude", lambda: drones[0].modes[-1] == FlightMode.HOLD
+                             and abs(-drones[0].ned[2] - drones[0].takeoff_alt) < 0.3, wall(30.0))
+    for d in drones[1:]:
+        expect(d.landed[-1] == LandedState.ON_GROUND and abs(d.ned[2]) < 0.2,
+               f"sysid {d.sysid} moved when {drones[0].sysid} took off: {d.ned}, {names(d.landed)}")
+    for d in drones[1:]:
+        await d.action.takeoff()
+    for d in drones[1:]:
+        await d.wait_for("HOLD at altitude", lambda d=d: d.modes[-1] == FlightMode.HOLD
+                         and abs(-d.ned[2] - d.takeoff_alt) < 0.3, wall(30.0))
+    for d in drones:
+        await d.action.land()
+    for d in drones:
+        await d.wait_for("landed and disarmed", lambda d=d: d.landed[-1] == LandedState.ON_GROUND
+                         and d.armed is False, wall(40.0))
+    return {d.sysid: names(d.modes) for d in drones}
+
+
+def dist(a, b):
+    if a is None:
+        return math.inf
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))
+
+
+GROUPS = {
+    "flight": [
+        ("discovered", check_discovered),
+        ("health_all_ok_within_5s", check_health_all_ok),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("arm_takeoff_hold_land", check_arm_takeoff_hold_land),
+        ("offboard_pos_vel_acc_pattern", check_offboard_pattern),
+    ],
+    "several": [
+        ("discovered_each_under_its_sysid", check_discovered),
+        ("health_all_ok_within_5s", check_health_all_ok),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("several_fly_independently", check_several_fly_at_once),
+    ],
+}
+
+
+def report(name, ok, detail, started, xfail=None):
+    """One result line; an `xfail` result is a known vehicle deviation, reported, not failed."""
+    result = {"name": name, "ok": ok, "seconds": round(time.monotonic() - started, 2), "detail": detail}
+    if xfail:
+        result["xfail"] = xfail
+    print(json.dumps(result, default=str), flush=True)
+    if not ok:
+        print(f"{'XFAIL' if xfail else 'FAILED'} {name}: {detail}", file=sys.stderr, flush=True)
+
+
+async def main():
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as mavsdk:
+        print(json.dumps({"mavsdk_version": await mavsdk.version()}), flush=True)
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{ARGS.port}")
+        started = time.monotonic()
+        try:
+            systems = await discover(mavsdk, ARGS.sysid, 10.0)
+        except CheckFailed as err:
+            report("discover", False, str(err), started)
+            return 1
+        ctx = {"systems": systems, "drones": [Drone(systems[s], s) for s in ARGS.sysid]}
+        for d in ctx["drones"]:
+            d.start_recording()
+        all_ok = True
+        for name, check in GROUPS[ARGS.group]:
+            started = time.monotonic()
+            try:
+                detail, ok = await check(ctx), True
+            except CheckFailed as err:
+                detail, ok = str(err), False
+            except (ActionError, OffboardError) as err:
+                detail, ok = f"{type(err).__name__}: {err}", False
+            except Exception:
+                detail, ok = traceback.format_exc(), False
+            report(name, ok, detail, started)
+            all_ok &= ok
+            if not ok:
+                break  # later checks build on earlier ones
+        for d in ctx["drones"]:
+            d.stop_recording()
+        return 0 if all_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(asyncio.run(main()))

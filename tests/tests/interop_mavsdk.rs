@@ -1,0 +1,167 @@
+//! Interoperability with MAVSDK's own client code: `tests/interop/mavsdk_checks.py` flies
+//! `vehicle` processes with PyPI `mavsdk` (the native binding over libcmavsdk), as a MAVSDK
+//! application flies PX4 SITL: MAVSDK listens on `udpin://127.0.0.1:PORT` and each vehicle
+//! pushes its API link there (`--api-target`).
+//!
+//! `mavsdk_grpc_checks.py` flies one with the classic gRPC API (PyPI `mavsdk-grpc`, module
+//! `mavsdk_grpc`) through its bundled `mavsdk_server`.
+//!
+//! The venvs (`target/interop-venv-mavsdk`, `target/interop-venv-mavsdk-grpc`, pinned) are
+//! made once; without PyPI these tests fail with pip's output rather than skip.
+
+use rendezvous_tests::process::VehicleProcess;
+use rendezvous_tests::python::{self, ScriptRun};
+use serde_json::Value;
+use std::net::{TcpListener, UdpSocket};
+use std::time::Duration;
+
+/// The longest one run may take (they take 8 to 20 s).
+const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
+/// Sim seconds per wall second for the vehicles (and the script's waits).
+const SPEED: &str = "2";
+
+/// A loopback UDP port free a moment ago, for MAVSDK to listen on.
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).expect("a free loopback port").port()
+}
+
+/// Runs the script's `group` against `vehicles`, all pushing to one MAVSDK port; asserts
+/// every check but the known deviations passed and returns the results.
+fn run_group(group: &str, instances: &[u8]) -> Vec<Value> {
+    let env = python::mavsdk();
+    let port = free_udp_port();
+    let target = format!("127.0.0.1:{port}");
+    let vehicles: Vec<VehicleProcess> = instances
+        .iter()
+        .map(|&i| {
+            let instance = i.to_string();
+            let spawn = format!("{},0,0", 3 * u32::from(i));
+            VehicleProcess::spawn(&[
+                "--instance",
+                &instance,
+                "--spawn",
+                &spawn,
+                "--speed",
+                SPEED,
+                "--api-target",
+                &target,
+            ])
+        })
+        .collect();
+    let mut args = vec!["--port".to_string(), port.to_string(), "--speed".into(), SPEED.into()];
+    args.extend(["--group".into(), group.into()]);
+    for v in &vehicles {
+        args.extend(["--sysid".into(), v.system_id.to_string()]);
+    }
+    let run: ScriptRun = env.run_script("mavsdk_checks.py", &args, SCRIPT_TIMEOUT);
+    drop(vehicles);
+    let lines = run.json_lines();
+    let version = lines.iter().find_map(|l| l["mavsdk_version"].as_str().map(str::to_owned));
+    let results: Vec<&Value> = lines.iter().filter(|l| l.get("name").is_some()).collect();
+    let failed: Vec<&&Value> =
+        results.iter().filter(|r| r["ok"] != true && r.get("xfail").is_none()).collect();
+    assert!(
+        failed.is_empty() && !results.is_empty(),
+        "MAVSDK group {group}: {} of {} checks failed:\n{}\n--- stderr ---\n{}",
+        failed.len(),
+        results.len(),
+        failed.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("\n"),
+        run.stderr
+    );
+    run.assert_success(&format!("mavsdk_checks.py --group {group}"));
+    let known: Vec<&&Value> = results.iter().filter(|r| r.get("xfail").is_some()).collect();
+    eprintln!(
+        "MAVSDK {} group {group} with {} vehicle(s) at speed {SPEED}: {} checks passed in {:.1} s",
+        version.as_deref().unwrap_or("?"),
+        instances.len(),
+        results.len() - known.len(),
+        run.elapsed.as_secs_f64()
+    );
+    for r in &results {
+        eprintln!("  {r}");
+    }
+    for r in &known {
+        let state = if r["ok"] == true { "XPASS (drop its xfail)" } else { "xfail" };
+        eprintln!("  {state}: {}: {}\n    {}", r["name"], r["xfail"], r["detail"]);
+    }
+    results.into_iter().cloned().collect()
+}
+
+fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
+    results.iter().find(|r| r["name"] == name).unwrap_or_else(|| panic!("no check {name}"))
+}
+
+/// One vehicle: discovered as a PX4 multicopter, `health_all_ok` within 5 s, MIS_TAKEOFF_ALT
+/// by Param and Action, arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
+/// (LAND, on the ground, disarmed); then offboard: start() refused without a setpoint, an
+/// initial pos+vel+acc setpoint, OFFBOARD, a climb and a 1.5 m square of held corners, and a
+/// circle streamed with velocity and acceleration feed-forward, followed within 0.5 m.
+#[test]
+fn mavsdk_flies_takeoff_land_and_offboard() {
+    let results = run_group("flight", &[0]);
+    let flight = &check(&results, "arm_takeoff_hold_land")["detail"]["1"];
+    let modes: Vec<&str> = flight["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["TAKEOFF", "HOLD", "LAND"]), "{flight}");
+    let offboard = &check(&results, "offboard_pos_vel_acc_pattern")["detail"]["1"];
+    assert!(offboard["circle_worst_error_m"].as_f64().unwrap() < 0.5, "{offboard}");
+    assert!(offboard["modes"].as_array().unwrap().iter().any(|m| m == "OFFBOARD"), "{offboard}");
+}
+
+/// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and
+/// takes commands meant for it alone (one takes off while the others stay on the ground).
+#[test]
+fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
+    let results = run_group("several", &[0, 1, 2]);
+    let found = check(&results, "discovered_each_under_its_sysid")["detail"].as_object().unwrap();
+    let mut ids: Vec<&String> = found.keys().collect();
+    ids.sort();
+    assert_eq!(ids, ["1", "2", "3"]);
+}
+
+/// The classic gRPC API and `mavsdk_server`, on a free port (it serves gRPC on every
+/// interface, `*:PORT`, with no option to bind loopback only; it sends MAVLink only to the
+/// loopback vehicle): connection state, `health_all_ok` within 5 s,
+/// arm → takeoff → HOLD at the takeoff altitude → land and disarm; offboard with
+/// pos+vel+acc setpoints to two points (within 0.1 m), land.
+#[test]
+fn mavsdk_grpc_and_mavsdk_server_fly_one_vehicle() {
+    let env = python::mavsdk_grpc();
+    let port = free_udp_port();
+    let grpc_port = TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free loopback TCP port")
+        .port();
+    let target = format!("127.0.0.1:{port}");
+    let vehicle = VehicleProcess::spawn(&["--speed", SPEED, "--api-target", &target]);
+    let args: Vec<String> = [
+        "--port",
+        &port.to_string(),
+        "--grpc-port",
+        &grpc_port.to_string(),
+        "--sysid",
+        &vehicle.system_id.to_string(),
+        "--speed",
+        SPEED,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let run = env.run_script("mavsdk_grpc_checks.py", &args, SCRIPT_TIMEOUT);
+    drop(vehicle);
+    let results: Vec<Value> = run.json_lines().into_iter().filter(|l| l.get("name").is_some()).collect();
+    let passed = results.iter().filter(|r| r["ok"] == true).count();
+    assert!(
+        passed == 4 && results.len() == 4,
+        "mavsdk-grpc: {passed} of 4 checks passed\n{}\n--- stderr ---\n{}",
+        results.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("\n"),
+        run.stderr
+    );
+    run.assert_success("mavsdk_grpc_checks.py");
+    eprintln!(
+        "mavsdk-grpc (mavsdk_server) at speed {SPEED}: {passed} checks passed in {:.1} s",
+        run.elapsed.as_secs_f64()
+    );
+    for r in &results {
+        eprintln!("  {r}");
+    }
+}
