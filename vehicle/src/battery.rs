@@ -71,7 +71,11 @@ impl Battery {
     /// draw nothing. An empty battery supplies no current.
     pub fn step(&mut self, dt_s: f64, electrical_power_w: f64) {
         let power_w = if electrical_power_w.is_finite() { electrical_power_w.max(0.0) } else { 0.0 };
-        let ocv_v = self.open_circuit_voltage_v();
+        // This runs every physics step, and the charge drawn feeds the next step's voltage:
+        // the divisions are by constants (reciprocals the processor works out ahead), so
+        // none of them waits on the charge.
+        let state_of_charge = 1.0 - self.consumed_mah * (1.0 / self.model.capacity_mah);
+        let ocv_v = self.model.cell_count as f64 * cell_open_circuit_voltage_v(state_of_charge);
         let r_ohm = self.model.internal_resistance_ohm;
         // P = (V_oc − I·R)·I; take the smaller root. Beyond the pack's maximum power
         // (V_oc²/4R) it delivers what it can, at half its open-circuit voltage.
@@ -80,18 +84,19 @@ impl Battery {
         } else if r_ohm <= 0.0 {
             power_w / ocv_v
         } else {
+            let half_conductance = 0.5 / r_ohm;
             let discriminant = ocv_v * ocv_v - 4.0 * r_ohm * power_w;
             if discriminant > 0.0 {
-                (ocv_v - discriminant.sqrt()) / (2.0 * r_ohm)
+                (ocv_v - discriminant.sqrt()) * half_conductance
             } else {
-                ocv_v / (2.0 * r_ohm)
+                ocv_v * half_conductance
             }
         };
         self.current_a = current_a;
         self.voltage_v = ocv_v - current_a * r_ohm;
         if dt_s.is_finite() && dt_s > 0.0 {
             // 1 A for 1 s is 1000/3600 mAh.
-            self.consumed_mah = (self.consumed_mah + current_a * dt_s / 3.6).min(self.model.capacity_mah);
+            self.consumed_mah = (self.consumed_mah + current_a * (dt_s / 3.6)).min(self.model.capacity_mah);
         }
     }
 

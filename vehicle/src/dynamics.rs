@@ -10,9 +10,9 @@
 //! never bounces off it. Resting on it with less thrust than weight zeroes all motion and
 //! levels the attitude (keeping the heading), which is what a landed vehicle does.
 
-use crate::battery::{Battery, electrical_power_w};
+use crate::battery::Battery;
 use crate::model::{GRAVITY_MPS2, ROTOR_COUNT, VehicleModel};
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector4};
 
 /// The vehicle's kinematic state.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,108 +66,156 @@ impl State {
     }
 }
 
-/// The model's numbers in the form the derivative needs, computed once.
+/// The model's numbers in the form the derivative needs, computed once: everything the
+/// derivative multiplies by is folded into as few constants as possible (mass and inertia
+/// inverses into the force and torque coefficients), since it runs four times a step.
 #[derive(Debug, Clone)]
 struct Plant {
-    /// [1/kg]
-    mass_inv: f64,
-    /// [kg·m²]
-    inertia: Vector3<f64>,
-    /// [1/(kg·m²)]
-    inertia_inv: Vector3<f64>,
     k_thrust: f64,
-    k_drag: f64,
-    /// [m] Rotor x and y in the body frame.
-    rotor_x_m: Vector4<f64>,
-    rotor_y_m: Vector4<f64>,
-    rotor_yaw_sign: Vector4<f64>,
+    /// [N/(rad/s)² / kg] k_thrust / m: acceleration along body z per unit ω².
+    k_thrust_per_kg: f64,
+    /// Angular acceleration about body x, y, z per unit ω² of each rotor [1/(rad/s)² · rad/s²]:
+    /// (y·k_thrust, −x·k_thrust, sign·k_drag) over the principal moment.
+    roll_per_sq: Vector4<f64>,
+    pitch_per_sq: Vector4<f64>,
+    yaw_per_sq: Vector4<f64>,
+    /// The gyroscopic term −J⁻¹·(ω × Jω) per axis is gyro·(ω_y·ω_z, ω_z·ω_x, ω_x·ω_y), with
+    /// gyro = ((J_y − J_z)/J_x, (J_z − J_x)/J_y, (J_x − J_y)/J_z).
+    gyro: Vector3<f64>,
     /// [1/s]
     motor_rate: f64,
     rotor_min_radps: f64,
     rotor_max_radps: f64,
-    /// [N/(m/s)] Body axes.
-    drag: Vector3<f64>,
+    /// [1/s] Airframe drag over mass, body axes.
+    drag_per_kg: Vector3<f64>,
+    /// The same drag about x and y (every built-in model): the drag is then
+    /// d_xy·v_air + (d_z − d_xy)·(z_b·v_air)·z_b in the world frame, which needs only body z.
+    drag_axisymmetric: bool,
+    /// [W/(rad/s)³] k_drag / propulsion efficiency: electrical power per unit |ω|³.
+    electrical_per_cube: f64,
+    /// [W] Avionics load.
+    avionics_w: f64,
 }
 
 impl Plant {
     fn new(model: &VehicleModel) -> Self {
         let rotors = model.rotors();
-        let inertia = Vector3::from(model.inertia_diagonal_kg_m2);
+        let [jx, jy, jz] = model.inertia_diagonal_kg_m2;
+        let mass_inv = 1.0 / model.mass_kg;
+        let k_thrust = model.thrust_coefficient_n_per_radps2;
+        let k_drag = model.drag_torque_coefficient_nm_per_radps2;
         Plant {
-            mass_inv: 1.0 / model.mass_kg,
-            inertia,
-            inertia_inv: inertia.map(|i| 1.0 / i),
-            k_thrust: model.thrust_coefficient_n_per_radps2,
-            k_drag: model.drag_torque_coefficient_nm_per_radps2,
-            rotor_x_m: Vector4::from_fn(|i, _| rotors[i].position_m.x),
-            rotor_y_m: Vector4::from_fn(|i, _| rotors[i].position_m.y),
-            rotor_yaw_sign: Vector4::from_fn(|i, _| rotors[i].yaw_torque_sign),
+            k_thrust,
+            k_thrust_per_kg: k_thrust * mass_inv,
+            roll_per_sq: Vector4::from_fn(|i, _| rotors[i].position_m.y * k_thrust / jx),
+            pitch_per_sq: Vector4::from_fn(|i, _| -rotors[i].position_m.x * k_thrust / jy),
+            yaw_per_sq: Vector4::from_fn(|i, _| rotors[i].yaw_torque_sign * k_drag / jz),
+            gyro: Vector3::new((jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz),
             motor_rate: 1.0 / model.motor_time_constant_s,
             rotor_min_radps: model.rotor_speed_min_radps,
             rotor_max_radps: model.rotor_speed_max_radps,
-            drag: Vector3::from(model.body_drag_coefficients_n_per_mps),
+            drag_per_kg: Vector3::from(model.body_drag_coefficients_n_per_mps) * mass_inv,
+            drag_axisymmetric: model.body_drag_coefficients_n_per_mps[0]
+                == model.body_drag_coefficients_n_per_mps[1],
+            electrical_per_cube: k_drag / model.battery.propulsion_efficiency,
+            avionics_w: model.battery.avionics_power_w,
         }
     }
 
-    /// The time derivative of `x` with rotor commands `cmd` and wind `wind` (ENU).
-    fn derivative(&self, x: &Rk, cmd: &Vector4<f64>, wind: &Vector3<f64>) -> Rk {
-        let r = rotation_matrix(&x.q);
-        let speed_sq = x.r.component_mul(&x.r);
-        let rotor_thrust = speed_sq * self.k_thrust;
-        let thrust_n = rotor_thrust.sum();
-        let airspeed_body = r.tr_mul(&(x.v - wind));
-        let force_body = Vector3::new(0.0, 0.0, thrust_n) - self.drag.component_mul(&airspeed_body);
-        let accel = r * force_body * self.mass_inv - Vector3::new(0.0, 0.0, GRAVITY_MPS2);
-        // r × (0, 0, f) = (y·f, −x·f, 0) for a rotor at (x, y, 0).
-        let torque = Vector3::new(
-            self.rotor_y_m.dot(&rotor_thrust),
-            -self.rotor_x_m.dot(&rotor_thrust),
-            self.rotor_yaw_sign.dot(&speed_sq) * self.k_drag,
+    /// The time derivative of `x` with the rotors at `rotor_speeds` and wind `wind` (ENU).
+    ///
+    /// Written out in scalars: the rotation matrix of `x.q` normalised (mid-step
+    /// quaternions drift off the unit sphere; the rotation they stand for is that of the
+    /// normalised one, and dividing by |q|² is cheaper than normalising first), of which
+    /// an axisymmetric airframe needs body z only; drag and thrust per unit mass; and the
+    /// rotor torques as fixed linear combinations of the squared rotor speeds.
+    #[inline(always)]
+    fn derivative(&self, x: &Rk, rotor_speeds: &Vector4<f64>, wind: &Vector3<f64>) -> Rk {
+        let (w, i, j, k) = (x.q.w, x.q.i, x.q.j, x.q.k);
+        let s = 2.0 / (w * w + i * i + j * j + k * k);
+        let (ii, jj, ik, jk, wi, wj) = (s * i * i, s * j * j, s * i * k, s * j * k, s * w * i, s * w * j);
+        // Body z in the world frame: the third column of the rotation matrix.
+        let (r02, r12, r22) = (ik + wj, jk - wi, 1.0 - ii - jj);
+
+        let sq = rotor_speeds.component_mul(rotor_speeds);
+        let sq_sum = (sq.x + sq.y) + (sq.z + sq.w);
+        let thrust_per_kg = self.k_thrust_per_kg * sq_sum;
+
+        let (ax, ay, az) = (x.v.x - wind.x, x.v.y - wind.y, x.v.z - wind.z);
+        let d = &self.drag_per_kg;
+        let accel = if self.drag_axisymmetric {
+            // R·diag(d)·Rᵀ = d_xy·I + (d_z − d_xy)·z_b·z_bᵀ for a rotation R.
+            let along_z = r02 * ax + r12 * ay + r22 * az;
+            let f = thrust_per_kg - (d.z - d.x) * along_z;
+            Vector3::new(r02 * f - d.x * ax, r12 * f - d.x * ay, r22 * f - d.x * az - GRAVITY_MPS2)
+        } else {
+            let kk = s * k * k;
+            let (ij, wk) = (s * i * j, s * w * k);
+            let (r00, r01) = (1.0 - jj - kk, ij - wk);
+            let (r10, r11) = (ij + wk, 1.0 - ii - kk);
+            let (r20, r21) = (ik - wj, jk + wi);
+            // Airspeed in the body frame, Rᵀ·(v − wind).
+            let bx = r00 * ax + r10 * ay + r20 * az;
+            let by = r01 * ax + r11 * ay + r21 * az;
+            let bz = r02 * ax + r12 * ay + r22 * az;
+            // Force per unit mass in the body frame: thrust along z, drag against the airspeed.
+            let (fx, fy, fz) = (-d.x * bx, -d.y * by, thrust_per_kg - d.z * bz);
+            Vector3::new(
+                r00 * fx + r01 * fy + r02 * fz,
+                r10 * fx + r11 * fy + r12 * fz,
+                r20 * fx + r21 * fy + r22 * fz - GRAVITY_MPS2,
+            )
+        };
+
+        let (ox, oy, oz) = (x.w.x, x.w.y, x.w.z);
+        let g = &self.gyro;
+        let w_dot = Vector3::new(
+            self.roll_per_sq.dot(&sq) + g.x * oy * oz,
+            self.pitch_per_sq.dot(&sq) + g.y * oz * ox,
+            self.yaw_per_sq.dot(&sq) + g.z * ox * oy,
         );
-        let jw = self.inertia.component_mul(&x.w);
-        let w_dot = (torque - x.w.cross(&jw)).component_mul(&self.inertia_inv);
-        let q_dot = x.q * Quaternion::from_parts(0.0, x.w) * 0.5;
-        Rk { p: x.v, v: accel, q: q_dot, w: w_dot, r: (cmd - x.r) * self.motor_rate }
+
+        // q̇ = ½·q ⊗ (0, ω).
+        let (hx, hy, hz) = (0.5 * ox, 0.5 * oy, 0.5 * oz);
+        let q_dot = Quaternion::new(
+            -(i * hx + j * hy + k * hz),
+            w * hx + j * hz - k * hy,
+            w * hy + k * hx - i * hz,
+            w * hz + i * hy - j * hx,
+        );
+        Rk { v: accel, q: q_dot, w: w_dot }
+    }
+
+    /// [W] What the battery supplies with the rotors at `speeds`, as
+    /// [`crate::battery::electrical_power_w`] computes it (the constants folded).
+    fn electrical_power_w(&self, speeds: &[f64; ROTOR_COUNT]) -> f64 {
+        let cubes: f64 = speeds.iter().map(|w| w.abs() * w * w).sum();
+        self.electrical_per_cube * cubes + self.avionics_w
     }
 }
 
-/// The rotation matrix of `q` normalised. Mid-step quaternions drift off the unit sphere;
-/// the rotation they stand for is that of the normalised one, and dividing by |q|² here is
-/// cheaper than normalising first (this runs four times a step).
-fn rotation_matrix(q: &Quaternion<f64>) -> Matrix3<f64> {
-    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
-    let s = 2.0 / (w * w + x * x + y * y + z * z);
-    let (xx, yy, zz) = (s * x * x, s * y * y, s * z * z);
-    let (xy, xz, yz) = (s * x * y, s * x * z, s * y * z);
-    let (wx, wy, wz) = (s * w * x, s * w * y, s * w * z);
-    #[rustfmt::skip]
-    let m = Matrix3::new(
-        1.0 - yy - zz, xy - wz, xz + wy,
-        xy + wz, 1.0 - xx - zz, yz - wx,
-        xz - wy, yz + wx, 1.0 - xx - yy,
-    );
-    m
+/// `x` limited to [lo, hi] as [`f64::clamp`] does (NaN stays NaN), without its check that
+/// lo ≤ hi, which the model's validation already made: this runs in every step.
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if x < lo { lo } else { x };
+    if x > hi { hi } else { x }
 }
 
-/// The integrated state as RK4 sees it: plain vectors that add and scale.
+/// The part of the state RK4 evaluates the derivative on, as plain vectors that add and
+/// scale. Position and rotor speeds are integrated by the same RK4 in closed form (see
+/// [`Quadrotor::step`]): nothing depends on position, and the motor lag is linear.
 #[derive(Debug, Clone, Copy)]
 struct Rk {
-    p: Vector3<f64>,
     v: Vector3<f64>,
     q: Quaternion<f64>,
     w: Vector3<f64>,
-    r: Vector4<f64>,
 }
 
 impl Rk {
+    #[inline(always)]
     fn plus(&self, d: &Rk, h: f64) -> Rk {
-        Rk {
-            p: self.p + d.p * h,
-            v: self.v + d.v * h,
-            q: self.q + d.q * h,
-            w: self.w + d.w * h,
-            r: self.r + d.r * h,
-        }
+        Rk { v: self.v + d.v * h, q: self.q + d.q * h, w: self.w + d.w * h }
     }
 }
 
@@ -289,7 +337,7 @@ impl Quadrotor {
         let cmd = Vector4::from_fn(|i, _| {
             let c = rotor_speed_commands_radps[i];
             if c.is_finite() && !depleted {
-                c.clamp(p.rotor_min_radps, p.rotor_max_radps)
+                clamp(c, p.rotor_min_radps, p.rotor_max_radps)
             } else {
                 p.rotor_min_radps
             }
@@ -297,37 +345,45 @@ impl Quadrotor {
         let wind = if wind_mps.iter().all(|w| w.is_finite()) { wind_mps } else { Vector3::zeros() };
 
         let s = &self.state;
-        let x0 = Rk {
-            p: s.position_m,
-            v: s.velocity_mps,
-            q: *s.attitude.quaternion(),
-            w: s.angular_velocity_radps,
-            r: Vector4::from(s.rotor_speeds_radps),
-        };
-        let k1 = p.derivative(&x0, &cmd, &wind);
-        let k2 = p.derivative(&x0.plus(&k1, 0.5 * dt_s), &cmd, &wind);
-        let k3 = p.derivative(&x0.plus(&k2, 0.5 * dt_s), &cmd, &wind);
-        let k4 = p.derivative(&x0.plus(&k3, dt_s), &cmd, &wind);
-        let h6 = dt_s / 6.0;
+        let x0 = Rk { v: s.velocity_mps, q: *s.attitude.quaternion(), w: s.angular_velocity_radps };
+        let r0 = Vector4::from(s.rotor_speeds_radps);
+        let h = dt_s;
+        // Classic RK4 on ṙ = (cmd − r)/τ gives every stage's rotor speeds as r0 + c·(cmd − r0)
+        // with c a polynomial in h/τ (the stages of RK4 on a linear equation): c₂ = h/2τ,
+        // c₃ = c₂·(1 − c₂), c₄ = 2c₂·(1 − c₃), and the step's own (c₂/3)·(6 − 2c₂ − 2c₃ − c₄).
+        let lag = cmd - r0;
+        let c2 = 0.5 * h * p.motor_rate;
+        let c3 = c2 * (1.0 - c2);
+        let c4 = 2.0 * c2 * (1.0 - c3);
+        let c_step = c2 * (1.0 / 3.0) * (6.0 - 2.0 * c2 - 2.0 * c3 - c4);
+
+        let k1 = p.derivative(&x0, &r0, &wind);
+        let k2 = p.derivative(&x0.plus(&k1, 0.5 * h), &(r0 + lag * c2), &wind);
+        let k3 = p.derivative(&x0.plus(&k2, 0.5 * h), &(r0 + lag * c3), &wind);
+        let k4 = p.derivative(&x0.plus(&k3, h), &(r0 + lag * c4), &wind);
+        let h6 = h / 6.0;
+        // ṗ = v: the stages' velocities are v0 + (h/2)·k1, v0 + (h/2)·k2, v0 + h·k3, so
+        // RK4's weighted sum of them is 6·v0 + h·(k1 + k2 + k3) in v.
+        let p1 = s.position_m + (x0.v + (k1.v + k2.v + k3.v) * h6) * h;
         let x1 = Rk {
-            p: x0.p + (k1.p + (k2.p + k3.p) * 2.0 + k4.p) * h6,
             v: x0.v + (k1.v + (k2.v + k3.v) * 2.0 + k4.v) * h6,
             q: x0.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * h6,
             w: x0.w + (k1.w + (k2.w + k3.w) * 2.0 + k4.w) * h6,
-            r: x0.r + (k1.r + (k2.r + k3.r) * 2.0 + k4.r) * h6,
         };
+        let r1 = r0 + lag * c_step;
 
         let velocity_before = s.velocity_mps;
         let mut next = State {
-            position_m: x1.p,
+            position_m: p1,
             velocity_mps: x1.v,
-            attitude: UnitQuaternion::new_normalize(x1.q),
+            // One division for the four components.
+            attitude: UnitQuaternion::new_unchecked(x1.q * (1.0 / x1.q.norm())),
             angular_velocity_radps: x1.w,
             // A rotor within a nano-radian per second of its command is at it: the lag's
             // exponential tail otherwise ends in subnormal numbers (a stopped motor settles on
             // 1e-323 rad/s), which are exact nonsense and make every later step 5× slower.
             rotor_speeds_radps: std::array::from_fn(|i| {
-                let r = x1.r[i].clamp(p.rotor_min_radps, p.rotor_max_radps);
+                let r = clamp(r1[i], p.rotor_min_radps, p.rotor_max_radps);
                 if (r - cmd[i]).abs() < 1e-9 { cmd[i] } else { r }
             }),
         };
@@ -348,8 +404,8 @@ impl Quadrotor {
                 next.attitude = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), s.yaw_rad());
             }
         }
-        self.acceleration_mps2 = (next.velocity_mps - velocity_before) / dt_s;
-        self.battery.step(dt_s, electrical_power_w(&self.model, &next.rotor_speeds_radps));
+        self.acceleration_mps2 = (next.velocity_mps - velocity_before) * (1.0 / dt_s);
+        self.battery.step(dt_s, p.electrical_power_w(&next.rotor_speeds_radps));
         self.state = next;
     }
 }
@@ -545,6 +601,24 @@ mod tests {
         let ratio = e_coarse / e_fine;
         println!("RK4: error {e_coarse:.3e} m at 2 ms, {e_fine:.3e} m at 1 ms, ratio {ratio:.2}");
         assert!((12.0..20.0).contains(&ratio), "error ratio {ratio} ({e_coarse} / {e_fine})");
+    }
+
+    #[test]
+    fn the_axisymmetric_drag_shortcut_is_the_full_rotation() {
+        let fast = Plant::new(&crazyflie());
+        assert!(fast.drag_axisymmetric);
+        let full = Plant { drag_axisymmetric: false, ..fast.clone() };
+        // Off the unit sphere, as mid-step quaternions are.
+        let x = Rk {
+            v: Vector3::new(1.0, -2.0, 0.5),
+            q: Quaternion::new(0.9, 0.1, -0.3, 0.2),
+            w: Vector3::new(0.3, -0.2, 1.0),
+        };
+        let rotors = Vector4::new(1700.0, 1800.0, 1750.0, 1900.0);
+        let wind = Vector3::new(2.0, 1.0, -0.5);
+        let (a, b) = (fast.derivative(&x, &rotors, &wind), full.derivative(&x, &rotors, &wind));
+        assert!((a.v - b.v).norm() < 1e-14 * b.v.norm(), "{} vs {}", a.v, b.v);
+        assert_eq!((a.q, a.w), (b.q, b.w));
     }
 
     #[test]

@@ -19,10 +19,18 @@ use crate::dynamics::State;
 use crate::model::VehicleModel;
 use attitude::{AttitudeController, AttitudeGains, AttitudeTarget};
 use mixer::{Mixer, MixerOutput};
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 use position::{Limits, PositionController, PositionGains};
 use rendezvous_common::frames::wrap_pi;
 use thiserror::Error;
+
+/// Body z of `attitude` in the world frame (`attitude * Vector3::z()`, the third column of
+/// its rotation matrix) without rotating a whole vector.
+#[inline]
+pub(crate) fn body_z(attitude: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let (w, x, y, z) = (attitude.w, attitude.i, attitude.j, attitude.k);
+    Vector3::new(2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+}
 
 /// What the vehicle should do, ENU. Any part may be absent (`None`, or a non-finite number,
 /// which PX4 uses for "not set"); the MAVLink layer maps type masks onto this:
@@ -231,6 +239,9 @@ pub struct Controller {
     mixer: Mixer,
     /// [rad] The heading held while the setpoint has none.
     held_yaw_rad: Option<f64>,
+    /// The last heading flown and its (sin, cos): the heading seldom changes between
+    /// updates, and the sine and cosine are the dearest part of an update otherwise.
+    yaw_sin_cos: (f64, (f64, f64)),
     last: Option<ControlOutput>,
 }
 
@@ -254,6 +265,7 @@ impl Controller {
             attitude: AttitudeController::new(config.attitude, model.inertia_diagonal_kg_m2),
             mixer: Mixer::new(model),
             held_yaw_rad: None,
+            yaw_sin_cos: (0.0, (0.0, 1.0)),
             last: None,
         }
     }
@@ -291,10 +303,13 @@ impl Controller {
             }
         };
         let acceleration_mps2 = self.position.update(state, setpoint, dt_s);
-        let attitude_target = flatness::attitude_target(
+        if yaw_rad.to_bits() != self.yaw_sin_cos.0.to_bits() {
+            self.yaw_sin_cos = (yaw_rad, yaw_rad.sin_cos());
+        }
+        let attitude_target = flatness::attitude_target_sin_cos(
             self.mass_kg,
             &acceleration_mps2,
-            yaw_rad,
+            self.yaw_sin_cos.1,
             yaw_rate_radps,
             setpoint.jerk().as_ref(),
             &state.attitude,
@@ -323,7 +338,6 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::UnitQuaternion;
     use proptest::prelude::*;
 
     fn crazyflie() -> VehicleModel {

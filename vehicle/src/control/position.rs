@@ -12,7 +12,7 @@
 use super::{AxisSetpoint, Setpoint};
 use crate::dynamics::State;
 use crate::model::{GRAVITY_MPS2, VehicleModel};
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// Gains of the PD (+ optional I) law, horizontal (x, y) and vertical (z).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,10 +87,17 @@ impl Default for Limits {
 pub struct PositionController {
     gains: PositionGains,
     limits: Limits,
-    /// [kg]
-    mass_kg: f64,
-    /// [N/(m/s)] Body drag, for the feedforward; zero when it is off.
-    drag_n_per_mps: Vector3<f64>,
+    /// [1/s] k_p/k_d per axis, computed once.
+    kp_over_kd: Vector3<f64>,
+    /// [1/s] k_d per axis.
+    kd: Vector3<f64>,
+    /// [1/s³] k_i per axis.
+    ki: Vector3<f64>,
+    /// [1/s] Body drag over mass, for the feedforward; zero when it is off.
+    drag_per_kg: Vector3<f64>,
+    /// The same drag about body x and y (every built-in model): the drag in the world frame
+    /// is then d_xy·v + (d_z − d_xy)·(z_b·v)·z_b, which needs body z only.
+    drag_axisymmetric: bool,
     /// [m/s²] The collective acceleration the limits allow.
     max_collective_accel_mps2: f64,
     /// tan of the tilt limit, computed once.
@@ -103,15 +110,22 @@ impl PositionController {
     /// With `drag_feedforward`, the drag the model predicts at the velocity setpoint is
     /// added to the acceleration, so the feedback does not have to find it as an error.
     pub fn new(model: &VehicleModel, gains: PositionGains, limits: Limits, drag_feedforward: bool) -> Self {
+        let g = &gains;
+        let kp = Vector3::new(g.kp_xy_per_s2, g.kp_xy_per_s2, g.kp_z_per_s2);
+        let kd = Vector3::new(g.kd_xy_per_s, g.kd_xy_per_s, g.kd_z_per_s);
         PositionController {
             gains,
             limits,
-            mass_kg: model.mass_kg,
-            drag_n_per_mps: if drag_feedforward {
-                Vector3::from(model.body_drag_coefficients_n_per_mps)
+            kp_over_kd: kp.component_div(&kd),
+            kd,
+            ki: Vector3::new(g.ki_xy_per_s3, g.ki_xy_per_s3, g.ki_z_per_s3),
+            drag_per_kg: if drag_feedforward {
+                Vector3::from(model.body_drag_coefficients_n_per_mps) / model.mass_kg
             } else {
                 Vector3::zeros()
             },
+            drag_axisymmetric: model.body_drag_coefficients_n_per_mps[0]
+                == model.body_drag_coefficients_n_per_mps[1],
             max_collective_accel_mps2: limits.max_thrust_fraction * model.max_thrust_n() / model.mass_kg,
             tan_max_tilt: limits.max_tilt_rad.tan(),
             integral_mps2: Vector3::zeros(),
@@ -139,15 +153,15 @@ impl PositionController {
     /// [m/s²] The commanded acceleration (ENU, gravity not included) for `setpoint`,
     /// after speed, tilt and thrust limits; `dt_s` [s] advances the integral.
     pub fn update(&mut self, state: &State, setpoint: &Setpoint, dt_s: f64) -> Vector3<f64> {
-        let g = &self.gains;
-        let kp = Vector3::new(g.kp_xy_per_s2, g.kp_xy_per_s2, g.kp_z_per_s2);
-        let kd = Vector3::new(g.kd_xy_per_s, g.kd_xy_per_s, g.kd_z_per_s);
-        let ki = Vector3::new(g.ki_xy_per_s3, g.ki_xy_per_s3, g.ki_z_per_s3);
+        let limit = self.gains.integral_limit_mps2;
         let dt_s = if dt_s.is_finite() && dt_s > 0.0 { dt_s } else { 0.0 };
 
         let mut v_dem = Vector3::zeros();
         let mut a_ff = Vector3::zeros();
         let mut v_ff = Vector3::zeros();
+        // Velocity feedback only where a position or a velocity is asked for: an
+        // acceleration-only axis gets exactly its acceleration, as PX4 applies it.
+        let mut fed_back = [true; 3];
         for i in 0..3 {
             let axis: AxisSetpoint = setpoint.axis(i);
             v_ff[i] = axis.velocity_mps.unwrap_or(0.0);
@@ -156,42 +170,52 @@ impl PositionController {
             match axis.position_m {
                 Some(p_des) => {
                     let e_p = p_des - state.position_m[i];
-                    v_dem[i] += kp[i] / kd[i] * e_p;
-                    let limit = g.integral_limit_mps2;
-                    self.integral_mps2[i] = (self.integral_mps2[i] + ki[i] * e_p * dt_s).clamp(-limit, limit);
+                    v_dem[i] += self.kp_over_kd[i] * e_p;
+                    self.integral_mps2[i] =
+                        (self.integral_mps2[i] + self.ki[i] * e_p * dt_s).clamp(-limit, limit);
                 }
                 // No position for this axis: its integral means nothing any more.
-                None => self.integral_mps2[i] = 0.0,
+                None => {
+                    self.integral_mps2[i] = 0.0;
+                    fed_back[i] = axis.velocity_mps.is_some();
+                }
             }
         }
 
         // Speed limits on what the law demands.
         let l = &self.limits;
-        let v_xy = Vector2::new(v_dem.x, v_dem.y);
-        let speed_xy = v_xy.norm();
-        if speed_xy > l.max_speed_xy_mps {
-            let s = l.max_speed_xy_mps / speed_xy;
+        // Compared squared: the square root is only needed when the limit bites.
+        let speed_xy_sq = v_dem.x * v_dem.x + v_dem.y * v_dem.y;
+        if speed_xy_sq > l.max_speed_xy_mps * l.max_speed_xy_mps {
+            let s = l.max_speed_xy_mps / speed_xy_sq.sqrt();
             v_dem.x *= s;
             v_dem.y *= s;
         }
         v_dem.z = v_dem.z.clamp(-l.max_speed_down_mps, l.max_speed_up_mps);
 
-        // Velocity feedback only where a position or a velocity is asked for: an
-        // acceleration-only axis gets exactly its acceleration, as PX4 applies it.
-        let mut damping = kd.component_mul(&(v_dem - state.velocity_mps));
+        let mut damping = self.kd.component_mul(&(v_dem - state.velocity_mps));
         for i in 0..3 {
-            let axis = setpoint.axis(i);
-            if axis.position_m.is_none() && axis.velocity_mps.is_none() {
+            if !fed_back[i] {
                 damping[i] = 0.0;
             }
         }
         let mut a_cmd = a_ff + damping + self.integral_mps2;
-        if self.drag_n_per_mps != Vector3::zeros() && v_ff != Vector3::zeros() {
-            let q = &state.attitude;
-            let drag_body = self.drag_n_per_mps.component_mul(&q.inverse_transform_vector(&v_ff));
-            a_cmd += q.transform_vector(&drag_body) / self.mass_kg;
+        if self.drag_per_kg != Vector3::zeros() && v_ff != Vector3::zeros() {
+            a_cmd += self.drag_feedforward(&state.attitude, &v_ff);
         }
         self.limit(a_cmd)
+    }
+
+    /// [m/s²] The drag acceleration the model predicts at `v_ff` [m/s] flying at `q`, ENU:
+    /// R·diag(d)·Rᵀ·v over the mass.
+    fn drag_feedforward(&self, q: &UnitQuaternion<f64>, v_ff: &Vector3<f64>) -> Vector3<f64> {
+        let d = &self.drag_per_kg;
+        if self.drag_axisymmetric {
+            let z_b = super::body_z(q);
+            v_ff * d.x + z_b * ((d.z - d.x) * z_b.dot(v_ff))
+        } else {
+            q.transform_vector(&d.component_mul(&q.inverse_transform_vector(v_ff)))
+        }
     }
 
     /// Vertical first (collective between its bounds), then the horizontal part cut to the
@@ -282,6 +306,18 @@ mod tests {
         assert!((a.x - g.kd_xy_per_s * 0.5).abs() < 1e-12);
         assert_eq!(a.y, 0.0);
         assert!(a.z.abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_axisymmetric_drag_shortcut_is_the_full_rotation() {
+        let m = VehicleModel::builtin("quad500").unwrap();
+        let fast = PositionController::new(&m, PositionGains::default(), Limits::default(), true);
+        assert!(fast.drag_axisymmetric);
+        let full = PositionController { drag_axisymmetric: false, ..fast.clone() };
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.5, 2.0);
+        let v = Vector3::new(1.5, -0.7, 0.4);
+        let (a, b) = (fast.drag_feedforward(&q, &v), full.drag_feedforward(&q, &v));
+        assert!((a - b).norm() < 1e-14 * b.norm(), "{a} vs {b}");
     }
 
     #[test]
