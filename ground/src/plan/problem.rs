@@ -111,8 +111,8 @@ pub struct PlannerSettings {
     /// Clarabel's gap and feasibility tolerances without inequalities. Default 1e-12 (so it
     /// agrees with the closed form to ~1e-10 m).
     pub solver_tolerance: f64,
-    /// Clarabel's gap and feasibility tolerances when inequalities are present. Default 1e-9
-    /// (the dense check then decides, to `constraint_tolerance_rel`).
+    /// Clarabel's gap and feasibility tolerances when inequalities are present. Default 1e-8,
+    /// Clarabel's own (the dense check then decides, to `constraint_tolerance_rel`).
     pub constrained_solver_tolerance: f64,
     /// Clarabel's iteration limit. Default 200.
     pub solver_max_iterations: u32,
@@ -130,7 +130,7 @@ impl Default for PlannerSettings {
             constraint_margin_rel: 1e-3,
             constraint_tolerance_rel: 1e-6,
             solver_tolerance: 1e-12,
-            constrained_solver_tolerance: 1e-9,
+            constrained_solver_tolerance: 1e-8,
             solver_max_iterations: 200,
         }
     }
