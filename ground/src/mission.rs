@@ -318,7 +318,7 @@ impl Mission {
                     vehicle.hold_yaw_rad = start.yaw_rad;
                     vehicle.plan = Some(plan);
                 }
-                self.enter(Phase::Arming, now_s);
+                self.enter(Phase::Arming);
                 let mut actions = vec![Action::Say("arming".into())];
                 self.issue_to_all(CMD_ARM_DISARM, arm_params(true), now_s, &mut actions);
                 actions
@@ -455,20 +455,20 @@ impl Mission {
                 if self.vehicles.iter().all(|v| v.last_heartbeat_s.is_some() && v.position_m.is_some()) {
                     let positions_m =
                         self.vehicles.iter().map(|v| v.position_m.unwrap_or_default()).collect();
-                    self.enter(Phase::AwaitingPlan, now_s);
+                    self.enter(Phase::AwaitingPlan);
                     actions.push(Action::PlanFrom { positions_m });
                 }
             }
             Phase::AwaitingPlan | Phase::Done => {}
             Phase::Arming => {
                 if self.all_done_and_confirmed(|v| v.armed) {
-                    self.enter(Phase::Prestreaming { until_s: now_s + self.config.prestream_s }, now_s);
+                    self.enter(Phase::Prestreaming { until_s: now_s + self.config.prestream_s });
                     self.next_setpoint_s = now_s;
                 }
             }
             Phase::Prestreaming { until_s } => {
                 if now_s >= until_s {
-                    self.enter(Phase::EnteringOffboard, now_s);
+                    self.enter(Phase::EnteringOffboard);
                     actions.push(Action::Say("switching to OFFBOARD".into()));
                     self.issue_to_all(CMD_SET_MODE, offboard_params(), now_s, actions);
                 }
@@ -477,12 +477,12 @@ impl Mission {
                 if self.all_done_and_confirmed(|v| v.custom_mode == OFFBOARD_CUSTOM_MODE) {
                     let start_s = now_s + self.config.start_lead_s;
                     self.flight_start_s = Some(start_s);
-                    self.enter(Phase::Countdown { start_s }, now_s);
+                    self.enter(Phase::Countdown { start_s });
                 }
             }
             Phase::Countdown { start_s } => {
                 if now_s >= start_s {
-                    self.enter(Phase::Flying { start_s }, now_s);
+                    self.enter(Phase::Flying { start_s });
                     actions.push(Action::Say("mission started".into()));
                 }
             }
@@ -534,7 +534,7 @@ impl Mission {
             self.phase = Phase::Done;
             return;
         }
-        self.enter(Phase::Landing { since_s: now_s }, now_s);
+        self.enter(Phase::Landing { since_s: now_s });
         actions.push(Action::Say("landing".into()));
         for vehicle in 0..self.vehicles.len() {
             let v = &self.vehicles[vehicle];
@@ -603,12 +603,12 @@ impl Mission {
                         v.hold_m = position;
                     }
                 }
-                self.enter(Phase::Aborting { since_s: now_s }, now_s);
+                self.enter(Phase::Aborting { since_s: now_s });
             }
         }
     }
 
-    fn enter(&mut self, phase: Phase, _now_s: f64) {
+    fn enter(&mut self, phase: Phase) {
         for v in self.vehicles.iter_mut() {
             v.done = false;
         }

@@ -5,7 +5,7 @@
 mod harness;
 
 use harness::*;
-use mavlink::dialects::common::{MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA};
+use mavlink::dialects::common::{MavMessage, MavParamType, MavSeverity};
 use nalgebra::Vector3;
 use rendezvous_common::frames::wrap_pi;
 use rendezvous_common::proto::Px4Mode;
@@ -14,18 +14,6 @@ use rendezvous_vehicle::autopilot::LandedState;
 use rendezvous_vehicle::params::ParamOverride;
 use rendezvous_vehicle::{Sim, SimConfig};
 use std::f64::consts::FRAC_PI_2;
-
-fn param_set(name: &str, value: f32, ty: MavParamType) -> Incoming {
-    msg(&MavMessage::PARAM_SET(PARAM_SET_DATA {
-        param_value: value,
-        target_system: 1,
-        target_component: 1,
-        param_id: name.into(),
-        param_type: ty,
-    }))
-}
-
-type Incoming = rendezvous_vehicle::Incoming<Peer>;
 
 fn with_params(params: &[(&str, f64)]) -> Harness {
     let mut c = SimConfig::new(1);

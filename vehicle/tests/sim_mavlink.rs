@@ -8,7 +8,7 @@ use harness::*;
 use mavlink::dialects::common::{
     COMMAND_INT_DATA, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame,
     MavMessage, MavMissionResult, MavMissionType, MavParamType, MavSysStatusSensor, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    PARAM_REQUEST_READ_DATA,
 };
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -250,16 +250,7 @@ fn parameter_list_read_set() {
     assert!(read(&mut h, "", n as i16).is_empty());
 
     // Set INT32 bytewise: echoed to everyone, and it takes effect.
-    let set = |name: &str, value: f32, ty| {
-        msg(&MavMessage::PARAM_SET(PARAM_SET_DATA {
-            param_value: value,
-            target_system: 1,
-            target_component: 1,
-            param_id: name.into(),
-            param_type: ty,
-        }))
-    };
-    let out = h.send(set("COM_OBL_RC_ACT", f32::from_bits(4), MavParamType::MAV_PARAM_TYPE_INT32));
+    let out = h.send(param_set("COM_OBL_RC_ACT", f32::from_bits(4), MavParamType::MAV_PARAM_TYPE_INT32));
     let echo = of_id(&out, 22);
     assert_eq!(echo.len(), 1);
     assert_eq!(echo[0].0, Destination::All);
@@ -270,7 +261,7 @@ fn parameter_list_read_set() {
         Some(rendezvous_vehicle::params::ParamValue::Int32(4))
     );
     // Out of range: the unchanged value goes back to the sender, with the reason.
-    let out = h.send(set("MIS_TAKEOFF_ALT", 1e6, MavParamType::MAV_PARAM_TYPE_REAL32));
+    let out = h.send(param_set("MIS_TAKEOFF_ALT", 1e6, MavParamType::MAV_PARAM_TYPE_REAL32));
     let echo = of_id(&out, 22);
     assert_eq!(echo.len(), 1);
     assert_eq!(echo[0].0, Destination::Peer(GCS));
@@ -283,7 +274,7 @@ fn parameter_list_read_set() {
             .any(|(_, t)| t.contains("MIS_TAKEOFF_ALT"))
     );
     // Unknown names are not answered with a value.
-    let out = h.send(set("NO_SUCH_PARAM", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32));
+    let out = h.send(param_set("NO_SUCH_PARAM", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32));
     assert!(of_id(&out, 22).is_empty());
 }
 

@@ -5,8 +5,8 @@
 #![allow(dead_code)]
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavSeverity, PositionTargetTypemask,
-    SET_POSITION_TARGET_LOCAL_NED_DATA,
+    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA,
+    PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use rendezvous_common::proto::{CommandAck, CommandLong, Encoder, Px4Mode, RawMessage, decode_datagram};
 use rendezvous_common::time::SimTime;
@@ -24,6 +24,17 @@ pub fn msg(m: &MavMessage) -> Incoming<Peer> {
 
 pub fn msg_from(peer: Peer, sys: u8, comp: u8, m: &MavMessage) -> Incoming<Peer> {
     Incoming::from_message(peer, sys, comp, m).expect("frames")
+}
+
+/// PARAM_SET of `name` to `value` (bytewise for INT32, as the protocol has it) for system 1.
+pub fn param_set(name: &str, value: f32, ty: MavParamType) -> Incoming<Peer> {
+    msg(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: ty,
+    }))
 }
 
 /// A frame with any message id and payload, as a GCS would send it.
