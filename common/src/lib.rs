@@ -6,9 +6,13 @@
 //! - [`proto`]: sans-IO MAVLink helpers: PX4 custom modes, setpoint type masks, datagram
 //!   decoding (MAVLink 1 and 2, raw COMMAND_LONG/INT), MAVLink 2 encoding, target filtering.
 //! - [`link`]: the async UDP endpoint: a bounded set of peers, each with its own sequence,
-//!   MAVLink 1 and 2 in, MAVLink 2 out.
+//!   MAVLink 1 and 2 in, MAVLink 2 out, optionally signed and checked with [`signing`].
+//! - [`signing`]: MAVLink 2 signing: the key (from a hex file), signing sent frames with
+//!   strictly increasing timestamps, and refusing unsigned, wrongly signed and replayed
+//!   frames, all with time as an argument.
 
 pub mod frames;
 pub mod link;
 pub mod proto;
+pub mod signing;
 pub mod time;

@@ -8,6 +8,11 @@
 //! Each peer has its own outgoing sequence, so every receiver sees numbers increasing by
 //! one (MAVLINK.md item 1) even when some frames go to one peer only (acks).
 //! Input: MAVLink 1 and 2. Output: MAVLink 2. Hostile input is counted, never fatal.
+//!
+//! Signing (MAVLINK.md item 20, [`MavLink::with_signing`]): while a key is set every frame
+//! sent is signed, and a received frame that is unsigned, wrongly signed or replayed is
+//! dropped and counted in [`LinkStats::signing`]; a datagram left without frames does not
+//! make its sender a peer, so it gets no telemetry.
 
 use std::io;
 use std::net::SocketAddr;
@@ -18,9 +23,10 @@ use thiserror::Error;
 use tokio::net::UdpSocket;
 use tokio::time::Instant;
 
-use crate::proto::encode::{EncodeError, Encoder, FrameSigner, Outgoing, Sequence};
+use crate::proto::encode::{EncodeError, Encoder, Outgoing, Sequence};
 use crate::proto::target::Address;
 use crate::proto::wire::{DecodeStats, Frame, decode_datagram};
+use crate::signing::{SharedSigning, SigningStats, system_timestamp_10us};
 
 /// How long a peer that fell silent keeps receiving telemetry. Generous because scripted
 /// clients (pymavlink) often send nothing after their first command.
@@ -188,6 +194,11 @@ pub struct LinkStats {
     pub send_errors: u64,
     pub peers_expired: u64,
     pub peers_evicted: u64,
+    /// Signature checks of received frames, while signing is on.
+    pub signing: SigningStats,
+    /// Datagrams whose every frame failed the signature checks (their sender does not
+    /// become a peer).
+    pub datagrams_refused_by_signing: u64,
 }
 
 /// The valid frames of one datagram and who sent it.
@@ -212,7 +223,20 @@ pub struct MavLink {
     socket: UdpSocket,
     local_addr: SocketAddr,
     encoder: Encoder,
+    /// The system's signing and this link's id in it.
+    signing: Option<(SharedSigning, u8)>,
     state: Mutex<State>,
+    /// Where datagrams are received into; see [`MavLink::recv`].
+    recv_buffer: Mutex<RecvBuffer>,
+}
+
+/// A datagram-sized buffer whose Debug shows its size, not 64 KiB of bytes.
+struct RecvBuffer(Box<[u8]>);
+
+impl std::fmt::Debug for RecvBuffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "RecvBuffer({} bytes)", self.0.len())
+    }
 }
 
 impl MavLink {
@@ -224,6 +248,8 @@ impl MavLink {
             socket,
             local_addr,
             encoder: Encoder::new(config.address.system_id, config.address.component_id),
+            signing: None,
+            recv_buffer: Mutex::new(RecvBuffer(vec![0u8; MAX_DATAGRAM_LEN].into_boxed_slice())),
             state: Mutex::new(State {
                 peers: PeerSet::new(&config.push_targets, config.peer_timeout, config.max_peers),
                 other_sequence: Sequence::default(),
@@ -232,10 +258,12 @@ impl MavLink {
         })
     }
 
-    /// Signs every frame sent from now on (MAVLINK.md item 20; receive-side checks are the
-    /// caller's, on [`Frame::bytes`]).
-    pub fn with_signer(mut self, signer: std::sync::Arc<dyn FrameSigner>) -> Self {
-        self.encoder = self.encoder.with_signer(signer);
+    /// Signs and checks with `signing` (MAVLINK.md item 20) whenever it holds a key, as
+    /// link `link_id` (the signature's link id: one per link of a system). The links of one
+    /// system share one `SharedSigning`, so a frame accepted on one cannot be replayed on
+    /// another.
+    pub fn with_signing(mut self, signing: SharedSigning, link_id: u8) -> Self {
+        self.signing = Some((signing, link_id));
         self
     }
 
@@ -267,31 +295,84 @@ impl MavLink {
     /// Its sender becomes (or stays) a peer. Cancel-safe: nothing is lost if the future is
     /// dropped, since decoding happens after the only await.
     pub async fn recv(&self) -> Result<Received, LinkError> {
-        let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
+        let recv_err = |source| LinkError::Recv { addr: self.local_addr, source };
         loop {
-            let (n, from) = match self.socket.recv_from(&mut buf).await {
-                Ok(r) => r,
-                Err(e) if is_transient(&e) => {
-                    self.state().stats.recv_errors += 1;
-                    continue;
+            self.socket.readable().await.map_err(recv_err)?;
+            // One buffer for the link, locked only between readiness and decoding (never
+            // across an await): no 64 KiB allocation and zeroing per datagram under a flood.
+            let received = {
+                let mut buf = self.recv_buffer.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+                match self.socket.try_recv_from(&mut buf.0) {
+                    Ok((n, from)) => Some((decode_datagram(&buf.0[..n]), from)),
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => None,
+                    Err(e) if is_transient(&e) => {
+                        self.state().stats.recv_errors += 1;
+                        None
+                    }
+                    Err(source) => return Err(recv_err(source)),
                 }
-                Err(source) => return Err(LinkError::Recv { addr: self.local_addr, source }),
             };
-            let datagram = decode_datagram(&buf[..n]);
+            let Some((datagram, from)) = received else { continue };
+            let had_frames = !datagram.frames.is_empty();
+            let (frames, signing) = self.check_signatures(datagram.frames, from);
             let mut s = self.state();
             s.stats.datagrams_received += 1;
             s.stats.decode += datagram.stats;
-            if datagram.frames.is_empty() {
-                s.stats.datagrams_without_frames += 1;
+            s.stats.signing += signing;
+            if frames.is_empty() {
+                if had_frames {
+                    s.stats.datagrams_refused_by_signing += 1;
+                } else {
+                    s.stats.datagrams_without_frames += 1;
+                }
                 continue;
             }
-            // Signing (item 20) will filter here: an unsigned sender must not become a peer.
             if let Some(evicted) = s.peers.heard(from, Instant::now()) {
                 s.stats.peers_evicted += 1;
                 tracing::debug!(%evicted, "peer set full: dropped the longest-silent peer");
             }
-            return Ok(Received { from, frames: datagram.frames });
+            return Ok(Received { from, frames });
         }
+    }
+
+    /// The frames that pass signing (all of them while it is off), and the checks' counts.
+    fn check_signatures(&self, frames: Vec<Frame>, from: SocketAddr) -> (Vec<Frame>, SigningStats) {
+        let mut stats = SigningStats::default();
+        let Some((signing, _)) = &self.signing else { return (frames, stats) };
+        let kept = signing.with_state(|state| {
+            let Some(state) = state else { return frames };
+            let now_10us = system_timestamp_10us();
+            frames
+                .into_iter()
+                .filter(|frame| {
+                    let outcome = state.verify(frame, now_10us);
+                    stats.count(outcome);
+                    if let Err(rejection) = outcome {
+                        tracing::debug!(
+                            %from,
+                            system_id = frame.system_id,
+                            component_id = frame.component_id,
+                            message_id = frame.message_id,
+                            "frame refused by signing: {}",
+                            rejection.as_str()
+                        );
+                    }
+                    outcome.is_ok()
+                })
+                .collect()
+        });
+        (kept, stats)
+    }
+
+    /// `message` framed for the next `sequence`, signed while signing is on.
+    fn encode(&self, sequence: u8, message: &impl Outgoing) -> Result<Vec<u8>, EncodeError> {
+        let Some((signing, link_id)) = &self.signing else { return self.encoder.encode(sequence, message) };
+        signing.with_state(|state| match state {
+            Some(state) => self.encoder.encode_signed(sequence, message, |raw| {
+                state.sign(raw, *link_id, system_timestamp_10us());
+            }),
+            None => self.encoder.encode(sequence, message),
+        })
     }
 
     /// Sends `message` to every peer and push target, each with its own sequence. A failed
@@ -302,7 +383,7 @@ impl MavLink {
             s.expire(Instant::now());
             let mut batch = Vec::with_capacity(s.peers.peers.len());
             for p in &mut s.peers.peers {
-                batch.push((p.addr, self.encoder.encode(p.sequence.peek(), message)?));
+                batch.push((p.addr, self.encode(p.sequence.peek(), message)?));
                 p.sequence.next_value();
             }
             batch
@@ -327,7 +408,7 @@ impl MavLink {
             let mut s = self.state();
             let State { peers, other_sequence, .. } = &mut *s;
             let seq = peers.sequence_mut(addr).unwrap_or(other_sequence);
-            let bytes = self.encoder.encode(seq.peek(), message)?;
+            let bytes = self.encode(seq.peek(), message)?;
             seq.next_value();
             bytes
         };
@@ -524,6 +605,64 @@ mod tests {
         let msg = err.to_string();
         assert!(matches!(err, LinkError::Bind { .. }));
         assert!(msg.contains(&at.port().to_string()) && msg.contains("127.0.0.1"), "{msg}");
+    }
+
+    #[tokio::test]
+    async fn with_a_key_only_validly_signed_fresh_frames_get_through() {
+        use crate::signing::{SigningKey, SigningState};
+        let key = SigningKey::from_bytes([0x5A; 32]);
+        let link = link(|c| c).await.with_signing(SharedSigning::new(Some(key.clone())), 0);
+        let (unsigned, wrong, good) = (client().await, client().await, client().await);
+        unsigned.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        unsigned.send_to(&heartbeat_bytes(true), link.local_addr()).await.unwrap();
+        let sign_with = |key: SigningKey| {
+            let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+            let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+            raw.serialize_message_for_signing(h, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+            SigningState::new(key, 0).sign(&mut raw, 3, system_timestamp_10us());
+            raw.raw_bytes().to_vec()
+        };
+        wrong.send_to(&sign_with(SigningKey::from_bytes([0x5B; 32])), link.local_addr()).await.unwrap();
+        let signed = sign_with(key.clone());
+        good.send_to(&signed, link.local_addr()).await.unwrap();
+        let got = recv_within(&link).await;
+        assert_eq!(got.from, good.local_addr().unwrap(), "the first three datagrams were dropped");
+        assert!(got.frames[0].is_signed());
+        // The same bytes again, from anybody: a replay.
+        wrong.send_to(&signed, link.local_addr()).await.unwrap();
+        good.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        assert!(tokio::time::timeout(Duration::from_millis(300), link.recv()).await.is_err());
+        let s = link.stats();
+        assert_eq!(s.datagrams_received, 6);
+        assert_eq!(s.datagrams_refused_by_signing, 5);
+        assert_eq!(
+            (s.signing.accepted, s.signing.unsigned, s.signing.bad_signature, s.signing.replayed),
+            (1, 3, 1, 1)
+        );
+        assert_eq!(link.peers(), vec![good.local_addr().unwrap()], "refused senders are no peers");
+
+        // What the link sends is signed with the key, with its link id.
+        assert_eq!(link.send_to_all(&system_time(1)).await.unwrap(), 1);
+        let d = recv_datagram(&good).await;
+        let f = &d.frames[0];
+        assert_eq!(f.signature.map(|s| s.link_id), Some(0));
+        let verifier =
+            mavlink::SigningData::from_config(mavlink::SigningConfig::new(*key.as_bytes(), 0, false, false));
+        assert!(verifier.verify_signature(&f.to_v2_raw().unwrap()));
+    }
+
+    #[tokio::test]
+    async fn signing_switched_off_at_run_time_lets_everyone_in_again() {
+        let signing = SharedSigning::new(Some(crate::signing::SigningKey::from_bytes([1; 32])));
+        let link = link(|c| c).await.with_signing(signing.clone(), 1);
+        let a = client().await;
+        a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        assert!(tokio::time::timeout(Duration::from_millis(300), link.recv()).await.is_err());
+        signing.set_key(None, 0);
+        a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        assert_eq!(recv_within(&link).await.from, a.local_addr().unwrap());
+        link.send_to(a.local_addr().unwrap(), &system_time(2)).await.unwrap();
+        assert!(!recv_datagram(&a).await.frames[0].is_signed());
     }
 
     #[test]

@@ -176,7 +176,10 @@ pub trait FrameSigner: Send + Sync {
     fn sign(&self, frame: &mut MAVLinkV2MessageRaw);
 }
 
-/// The crate's signer (its timestamps come from the system clock, inside the crate).
+/// The crate's signer. Its timestamps come from the system clock, read inside the crate, and
+/// it adds one after every frame, so they increase even within one 10 µs; the links sign
+/// with [`crate::signing::SigningState`] instead, which takes the time as an argument and
+/// can be switched at run time.
 impl FrameSigner for SigningData {
     fn sign(&self, frame: &mut MAVLinkV2MessageRaw) {
         self.sign_message(frame);
@@ -233,14 +236,37 @@ impl Encoder {
         self.signer.is_some()
     }
 
-    /// The frame's bytes, ready for a datagram.
+    /// The frame's bytes, ready for a datagram; signed if a signer is set.
     pub fn encode(&self, sequence: u8, message: &impl Outgoing) -> Result<Vec<u8>, EncodeError> {
+        match &self.signer {
+            Some(signer) => self.encode_signed(sequence, message, |raw| signer.sign(raw)),
+            None => self.frame(sequence, message, None::<fn(&mut MAVLinkV2MessageRaw)>),
+        }
+    }
+
+    /// The frame's bytes with the SIGNED flag, `sign` filling link id, timestamp and
+    /// signature (for signers that need more than `&self`, such as the time).
+    pub fn encode_signed(
+        &self,
+        sequence: u8,
+        message: &impl Outgoing,
+        sign: impl FnOnce(&mut MAVLinkV2MessageRaw),
+    ) -> Result<Vec<u8>, EncodeError> {
+        self.frame(sequence, message, Some(sign))
+    }
+
+    fn frame(
+        &self,
+        sequence: u8,
+        message: &impl Outgoing,
+        sign: Option<impl FnOnce(&mut MAVLinkV2MessageRaw)>,
+    ) -> Result<Vec<u8>, EncodeError> {
         let header =
             MavHeader { system_id: u32::from(self.system_id), component_id: self.component_id, sequence };
         let mut raw = MAVLinkV2MessageRaw::new();
-        message.serialize_v2(header, self.signer.is_some(), &mut raw)?;
-        if let Some(signer) = &self.signer {
-            signer.sign(&mut raw);
+        message.serialize_v2(header, sign.is_some(), &mut raw)?;
+        if let Some(sign) = sign {
+            sign(&mut raw);
         }
         Ok(raw.raw_bytes().to_vec())
     }

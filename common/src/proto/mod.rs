@@ -8,11 +8,14 @@
 //!   numbers the mavlink crate's enum lacks.
 //! - [`encode`]: MAVLink 2 framing with sequence counters and a signing hook.
 //! - [`build`]: HEARTBEAT (vehicle, GCS) and STATUSTEXT builders.
+//! - [`ftp`]: MAVFTP headers in FILE_TRANSFER_PROTOCOL, and the NAK a vehicle without
+//!   files answers every request with.
 //! - [`target`]: whether a message's target system/component means us.
 
 pub mod build;
 pub mod command;
 pub mod encode;
+pub mod ftp;
 pub mod mask;
 pub mod mode;
 pub mod target;

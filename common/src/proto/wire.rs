@@ -26,7 +26,8 @@ const V2_HEADER_LEN: usize = 10;
 const CRC_LEN: usize = 2;
 const SIGNATURE_LEN: usize = 13;
 
-/// The MAVLink 2 signature trailer, as received (checking it needs the key: a later layer).
+/// The MAVLink 2 signature trailer, as received (checked with the key by
+/// [`crate::signing::SigningState::verify`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Signature {
     pub link_id: u8,
@@ -35,8 +36,12 @@ pub struct Signature {
     pub value: [u8; 6],
 }
 
-/// One CRC-valid frame from a datagram.
-#[derive(Debug, Clone, PartialEq)]
+/// SETUP_SIGNING: its payload is a signing key, never shown.
+pub const SETUP_SIGNING_ID: u32 = 256;
+
+/// One CRC-valid frame from a datagram. `Debug` hides the payload of SETUP_SIGNING, which is
+/// a key.
+#[derive(Clone, PartialEq)]
 pub struct Frame {
     pub version: MavlinkVersion,
     pub sequence: u8,
@@ -51,6 +56,26 @@ pub struct Frame {
     pub message: Option<MavMessage>,
     /// The whole frame as received, magic byte to signature: what signature checks hash.
     pub bytes: Vec<u8>,
+}
+
+impl std::fmt::Debug for Frame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut d = f.debug_struct("Frame");
+        d.field("version", &self.version)
+            .field("sequence", &self.sequence)
+            .field("system_id", &self.system_id)
+            .field("component_id", &self.component_id)
+            .field("message_id", &self.message_id)
+            .field("signature", &self.signature);
+        if self.message_id == SETUP_SIGNING_ID {
+            d.field("payload", &"<redacted: a signing key>").finish_non_exhaustive()
+        } else {
+            d.field("payload", &self.payload)
+                .field("message", &self.message)
+                .field("bytes", &self.bytes)
+                .finish()
+        }
+    }
 }
 
 impl Frame {
@@ -382,6 +407,23 @@ mod tests {
         assert!(d.frames.is_empty());
         assert_eq!(d.stats.unknown_message, 1);
         assert_eq!(d.stats.garbage_bytes, bytes.len() as u64);
+    }
+
+    #[test]
+    fn a_setup_signing_frame_never_shows_its_key() {
+        use mavlink::dialects::common::SETUP_SIGNING_DATA;
+        let key = [0xAB; 32];
+        let setup = MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+            initial_timestamp: 1,
+            target_system: 1,
+            target_component: 1,
+            secret_key: key,
+        });
+        let d = decode_datagram(&v2(1, &setup));
+        assert_eq!(d.frames[0].message, Some(setup));
+        let shown = format!("{:?}", d.frames[0]);
+        assert!(!shown.contains("171") && !shown.contains("AB") && shown.contains("redacted"), "{shown}");
+        assert!(format!("{:?}", decode_datagram(&v2(1, &heartbeat())).frames[0]).contains("HEARTBEAT"));
     }
 
     #[test]
