@@ -13,6 +13,7 @@
 //!   OFFBOARD setpoint stream.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
+//! - [`fuzzing`]: the hostile-input harness the fuzz targets and the tests share.
 //!
 //! Around it, the thin async shell:
 //! - [`shell`]: the UDP links, pacing sim time against the wall clock, shutdown.
@@ -21,6 +22,7 @@ pub mod autopilot;
 pub mod battery;
 pub mod control;
 pub mod dynamics;
+pub mod fuzzing;
 pub mod model;
 pub mod params;
 pub mod shell;

@@ -3,9 +3,10 @@
 use anyhow::Context as _;
 use clap::Parser;
 use nalgebra::Vector3;
+use rendezvous_common::signing::SigningKey;
 use rendezvous_vehicle::VehicleModel;
 use rendezvous_vehicle::params::read_overrides_file;
-use rendezvous_vehicle::shell::{BoundLinks, LinkSpec};
+use rendezvous_vehicle::shell::{BoundLinks, LinkSpec, Stopped};
 use rendezvous_vehicle::sim::{Sim, SimConfig};
 use rendezvous_vehicle::telemetry::GeoOrigin;
 use rendezvous_vehicle::wind::WindModel;
@@ -80,6 +81,10 @@ struct Args {
     /// Seed of every random source (the gusts).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// MAVLink 2 signing key: a file holding 64 hex digits (32 bytes). Every frame sent is
+    /// signed; unsigned, wrongly signed and replayed frames are refused and counted.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
 }
 
 fn parse_numbers<const N: usize>(text: &str) -> Result<[f64; N], String> {
@@ -118,6 +123,23 @@ fn port(instance: u16, base: u16, flag: &str) -> anyhow::Result<u16> {
     base.checked_add(instance).with_context(|| format!("--instance {instance} takes {flag} past 65535"))
 }
 
+/// Where PX4's default API target (14540 + i) lands on another port of the layout: for
+/// instance 10 on QGroundControl's 14550 (where every GCS link pushes), from instance 40 on
+/// the API link of instance i − 40. PX4 SITL does the same; the warning says how to avoid it.
+fn default_api_target_clash(instance: u16) -> Option<String> {
+    let target = u32::from(API_TARGET_PORT) + u32::from(instance);
+    if target == u32::from(GCS_TARGET_PORT) {
+        Some(format!("its default API target port {target} is QGroundControl's"))
+    } else if target >= u32::from(API_BIND_PORT) {
+        Some(format!(
+            "its default API target port {target} is the API port of instance {}",
+            target - u32::from(API_BIND_PORT)
+        ))
+    } else {
+        None
+    }
+}
+
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -142,8 +164,11 @@ fn run(args: Args) -> anyhow::Result<()> {
             })?
         }
     };
+    let signing_key =
+        args.signing_key.as_deref().map(SigningKey::read_file).transpose().context("--signing-key")?;
     let model = VehicleModel::load(&args.model).with_context(|| format!("--model {}", args.model))?;
     let mut config = SimConfig::new(system_id);
+    config.signing = signing_key.is_some();
     config.model = model;
     config.spawn_position_m = args.spawn;
     config.spawn_yaw_rad = args.yaw.to_radians();
@@ -164,6 +189,14 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let sim = Sim::new(config).context("vehicle configuration")?;
 
+    if args.api_target.is_none()
+        && let Some(clash) = default_api_target_clash(args.instance)
+    {
+        tracing::warn!(
+            "instance {}: {clash} (PX4's port layout); pass --api-target to push elsewhere",
+            args.instance
+        );
+    }
     let api_target = match &args.api_target {
         Some(text) => parse_target(text, "api-target")?,
         None => Some(SocketAddr::new(
@@ -196,6 +229,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     runtime.block_on(async move {
         let bound = BoundLinks::bind(&links, &sim).await?;
+        if let Some(key) = signing_key {
+            bound.signing().set_key(Some(key), 0);
+        }
         let addresses = bound.local_addresses();
         // One line on stdout that scripts and tests can wait for, with the ports really bound.
         let ready = serde_json::json!({
@@ -209,11 +245,45 @@ fn run(args: Args) -> anyhow::Result<()> {
             system_id = sim.address().system_id,
             ?addresses,
             speed = args.speed,
+            signing = bound.signing().is_on(),
             "vehicle running"
         );
-        let sim = bound.run(sim, args.speed, shutdown_signal()).await?;
-        tracing::info!(sim_time = %sim.now(), "vehicle stopped");
+        let stopped = bound.run(sim, args.speed, shutdown_signal()).await?;
+        tracing::info!(sim_time = %stopped.sim.now(), "vehicle stopped");
+        println!("{}", stopped_line(&stopped));
         anyhow::Ok(())
+    })
+}
+
+/// The last line on stdout, for scripts and tests: what each link refused and why.
+/// `{"event":"stopped","system_id":1,"sim_time_s":f,"signing":bool,
+///   "links":{"gcs":{"datagrams_received":n,"refused":{"unsigned":n,"bad_signature":n,
+///   "replayed":n,"stale_new_stream":n},"accepted_signed":n},...}}`
+fn stopped_line(stopped: &Stopped) -> serde_json::Value {
+    let links: serde_json::Map<String, serde_json::Value> = stopped
+        .link_stats
+        .iter()
+        .map(|(name, stats)| {
+            let s = &stats.signing;
+            let link = serde_json::json!({
+                "datagrams_received": stats.datagrams_received,
+                "accepted_signed": s.accepted,
+                "refused": {
+                    "unsigned": s.unsigned,
+                    "bad_signature": s.bad_signature,
+                    "replayed": s.replayed,
+                    "stale_new_stream": s.stale_new_stream,
+                },
+            });
+            ((*name).to_owned(), link)
+        })
+        .collect();
+    serde_json::json!({
+        "event": "stopped",
+        "system_id": stopped.sim.address().system_id,
+        "sim_time_s": stopped.sim.now().as_secs_f64(),
+        "signing": stopped.sim.signing(),
+        "links": links,
     })
 }
 
@@ -238,5 +308,21 @@ async fn shutdown_signal() {
     #[cfg(not(unix))]
     {
         let _ = interrupt.await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::default_api_target_clash;
+
+    #[test]
+    fn px4s_port_layout_clashes_from_instance_10_and_40() {
+        assert_eq!(default_api_target_clash(0), None);
+        assert_eq!(default_api_target_clash(9), None);
+        assert!(default_api_target_clash(10).unwrap().contains("14550"));
+        assert_eq!(default_api_target_clash(11), None);
+        assert_eq!(default_api_target_clash(39), None);
+        assert!(default_api_target_clash(40).unwrap().contains("instance 0"));
+        assert!(default_api_target_clash(99).unwrap().contains("instance 59"));
     }
 }

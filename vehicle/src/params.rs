@@ -285,6 +285,8 @@ param_table! {
         "Critical battery action: 0 warning only, 2 land";
     COM_OBL_RC_ACT: "COM_OBL_RC_ACT", Int32, 0.0, [0.0, 7.0], "", [0, 4, 5, 7],
         "Offboard loss action: 0 position hold, 4 land, 5 hold (AUTO.LOITER), 7 disarm if landed (else land)";
+    COM_FAIL_ACT_T: "COM_FAIL_ACT_T", Real32, 0.0, [0.0, 25.0], "s", [],
+        "A landing failsafe (offboard loss with COM_OBL_RC_ACT 4 or 7) holds this long first (PX4's default: 5)";
     COM_OF_LOSS_T: "COM_OF_LOSS_T", Real32, 1.0, [0.0, 60.0], "s", [],
         "Offboard setpoints missing this long in OFFBOARD trigger COM_OBL_RC_ACT";
     GF_ACTION: "GF_ACTION", Int32, 2.0, [0.0, 5.0], "", [0, 1, 2, 5],
@@ -382,6 +384,8 @@ pub struct Settings {
     /// [s]
     pub offboard_loss_timeout_s: f64,
     pub offboard_loss_action: OffboardLossAction,
+    /// How long a landing failsafe holds before it lands. [s]
+    pub failsafe_delay_s: f64,
     /// [s] `None`: never.
     pub disarm_after_landing_s: Option<f64>,
     /// [s] `None`: never.
@@ -528,6 +532,7 @@ impl ParamTable {
             land_speed_mps: self.f64(Param::MPC_LAND_SPEED),
             offboard_loss_timeout_s: self.f64(Param::COM_OF_LOSS_T),
             offboard_loss_action: OffboardLossAction::from_param(self.i32(Param::COM_OBL_RC_ACT)),
+            failsafe_delay_s: self.f64(Param::COM_FAIL_ACT_T),
             disarm_after_landing_s: positive(Param::COM_DISARM_LAND),
             disarm_preflight_s: positive(Param::COM_DISARM_PRFLT),
             fence_radius_m: positive(Param::GF_MAX_HOR_DIST),

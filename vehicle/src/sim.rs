@@ -41,10 +41,12 @@ use mavlink::{MAVLinkV2MessageRaw, MavHeader};
 use nalgebra::{UnitQuaternion, Vector3};
 use rendezvous_common::proto::build::statustext;
 use rendezvous_common::proto::encode::EncodeError;
+use rendezvous_common::proto::ftp;
 use rendezvous_common::proto::{
     Address, Command, CommandAck, Frame, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
     decode_do_set_mode,
 };
+use rendezvous_common::signing::SigningKey;
 use rendezvous_common::time::{SimDuration, SimTime};
 use thiserror::Error;
 
@@ -107,6 +109,9 @@ pub struct SimConfig {
     pub wind: WindModel,
     /// Seeds every random source (the wind gusts).
     pub seed: u64,
+    /// Whether the links start with a signing key (`--signing-key`): then only a signed
+    /// SETUP_SIGNING may change it.
+    pub signing: bool,
 }
 
 impl SimConfig {
@@ -124,6 +129,7 @@ impl SimConfig {
             param_overrides: Vec::new(),
             wind: WindModel::calm(),
             seed: 0,
+            signing: false,
         }
     }
 }
@@ -267,6 +273,16 @@ fn param_id(v: f32) -> Option<u32> {
     (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f32).then_some(v as u32)
 }
 
+/// A new signing state for every link, from a SETUP_SIGNING the vehicle accepted; the shell
+/// applies it before sending what the same tick returned.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SigningChange {
+    /// Sign and check with `key`; no timestamp sent will be below `initial_timestamp_10us`.
+    Key { key: SigningKey, initial_timestamp_10us: u64 },
+    /// An all-zero key: signing off, everything accepted again.
+    Off,
+}
+
 /// One simulated vehicle.
 #[derive(Debug, Clone)]
 pub struct Sim {
@@ -289,6 +305,10 @@ pub struct Sim {
     idle_radps: f64,
     /// STATUSTEXTs from outside the autopilot (parameters, decoding), sent with the next tick.
     extra_notices: Vec<Notice>,
+    /// Whether the links sign and check (as far as the sim knows: from the start or from an
+    /// accepted SETUP_SIGNING).
+    signing: bool,
+    signing_change: Option<SigningChange>,
 }
 
 impl Sim {
@@ -334,6 +354,8 @@ impl Sim {
             last_mode: (Px4Mode::Posctl, false),
             idle_radps,
             extra_notices: Vec::new(),
+            signing: config.signing,
+            signing_change: None,
         })
     }
 
@@ -399,6 +421,16 @@ impl Sim {
 
     pub fn battery(&self) -> &Battery {
         self.quad.battery()
+    }
+
+    /// A signing change accepted since the last call (SETUP_SIGNING), for the shell to apply.
+    pub fn take_signing_change(&mut self) -> Option<SigningChange> {
+        self.signing_change.take()
+    }
+
+    /// Whether the vehicle's links sign and check, as far as the sim knows.
+    pub fn signing(&self) -> bool {
+        self.signing
     }
 
     /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
@@ -626,9 +658,23 @@ impl Sim {
                     }
                 }
             }
+            MavMessage::SETUP_SIGNING(setup) => self.setup_signing(f, setup),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
+            }
+            // TIMESYNC, as PX4 answers it: a request (tc1 = 0) gets our clock [ns] in tc1 and
+            // its ts1 back, addressed to the sender. A reply (tc1 ≠ 0) is never answered: two
+            // stations answering each other's replies would echo forever.
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                // tc1 = 0 would read as a request: the step at time 0 answers 1 ns instead.
+                let now_ns = i64::try_from(self.now.as_nanos()).unwrap_or(i64::MAX).max(1);
+                out.push(reply(MavMessage::TIMESYNC(mavlink::dialects::common::TIMESYNC_DATA {
+                    tc1: now_ns,
+                    ts1: t.ts1,
+                    target_system: f.system_id,
+                    target_component: f.component_id,
+                })));
             }
             // PING is deprecated upstream in favour of TIMESYNC, yet tools still send it.
             #[allow(deprecated)]
@@ -676,9 +722,50 @@ impl Sim {
                     MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
                 )));
             }
+            MavMessage::FILE_TRANSFER_PROTOCOL(request) => {
+                // No files (MAVLINK.md item 19): a NAK at once, so MAVFTP clients fall back
+                // to the parameter protocol instead of timing out.
+                let nak = ftp::answer_without_files(&ftp::FtpPacket::parse(&request.payload));
+                out.extend(nak.map(|nak| {
+                    reply(MavMessage::FILE_TRANSFER_PROTOCOL(
+                        mavlink::dialects::common::FILE_TRANSFER_PROTOCOL_DATA {
+                            target_network: 0,
+                            target_system: f.system_id,
+                            target_component: f.component_id,
+                            payload: nak.to_payload(),
+                        },
+                    ))
+                }));
+            }
             // MISSION_ACK (the end of a transfer), HEARTBEAT and the rest: nothing to do.
             _ => {}
         }
+    }
+
+    /// SETUP_SIGNING (MAVLINK.md item 20), addressed to this system by id (a broadcast could
+    /// re-key every vehicle at once). While signing is on only a signed one counts: the link
+    /// has already refused unsigned and wrongly signed frames, this is the second line. With
+    /// signing off anyone may set a key, as PX4 and ArduPilot allow on their secure (USB)
+    /// link; a simulated vehicle has only network links. An all-zero key turns signing off
+    /// (PX4 and ArduPilot also ask for a zero initial_timestamp; we do not, since an all-zero
+    /// key is no secret).
+    fn setup_signing(&mut self, f: &Frame, setup: &mavlink::dialects::common::SETUP_SIGNING_DATA) {
+        if setup.target_system != self.address.system_id {
+            return;
+        }
+        if self.signing && !f.is_signed() {
+            self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: not signed");
+            return;
+        }
+        let key = SigningKey::from_bytes(setup.secret_key);
+        let (change, text) = if key.is_all_zero() {
+            (SigningChange::Off, "Signing off")
+        } else {
+            (SigningChange::Key { key, initial_timestamp_10us: setup.initial_timestamp }, "Signing key set")
+        };
+        self.signing = matches!(change, SigningChange::Key { .. });
+        self.signing_change = Some(change);
+        self.pending_notice(MavSeverity::MAV_SEVERITY_NOTICE, text);
     }
 
     fn mission_ack(&self, f: &Frame, mission_type: MavMissionType, result: MavMissionResult) -> MavMessage {
@@ -845,5 +932,125 @@ impl Sim {
         };
         self.autopilot.set_home(home);
         MavResult::MAV_RESULT_ACCEPTED
+    }
+}
+
+#[cfg(test)]
+mod setup_signing_tests {
+    use super::*;
+    use mavlink::dialects::common::SETUP_SIGNING_DATA;
+    use rendezvous_common::signing::SigningState;
+
+    fn setup(target_system: u8, key: [u8; 32]) -> MavMessage {
+        MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+            initial_timestamp: 77,
+            target_system,
+            target_component: 1,
+            secret_key: key,
+        })
+    }
+
+    fn unsigned(message: &MavMessage) -> Incoming<u8> {
+        Incoming::from_message(0, 255, 190, message).unwrap()
+    }
+
+    fn signed(message: &MavMessage, key: [u8; 32]) -> Incoming<u8> {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message_for_signing(
+            MavHeader { system_id: 255, component_id: 190, sequence: 0 },
+            message,
+        );
+        SigningState::new(SigningKey::from_bytes(key), 0).sign(&mut raw, 0, 1);
+        Incoming::new(0, decode_datagram(raw.raw_bytes()).frames.remove(0))
+    }
+
+    fn texts(out: &[Outbound<u8>]) -> Vec<String> {
+        out.iter()
+            .filter_map(|o| match &o.message {
+                OutMessage::Mav(MavMessage::STATUSTEXT(t)) => Some(t.text.to_str().unwrap_or("").to_owned()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn without_signing_setup_signing_sets_a_key_addressed_to_us_only() {
+        let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+        sim.tick(&[unsigned(&setup(0, [5; 32])), unsigned(&setup(2, [5; 32]))]);
+        assert_eq!(sim.take_signing_change(), None, "broadcast and other systems' are ignored");
+        let out = sim.tick(&[unsigned(&setup(1, [5; 32]))]);
+        let want = SigningChange::Key { key: SigningKey::from_bytes([5; 32]), initial_timestamp_10us: 77 };
+        assert_eq!(sim.take_signing_change(), Some(want));
+        assert_eq!(sim.take_signing_change(), None, "taken once");
+        assert!(sim.signing());
+        assert_eq!(texts(&out), ["Signing key set"]);
+    }
+
+    #[test]
+    fn with_signing_only_a_signed_one_counts_and_zeros_turn_it_off() {
+        let mut config = SimConfig::new(1);
+        config.signing = true;
+        let mut sim = Sim::new(config).unwrap();
+        let out = sim.tick(&[unsigned(&setup(1, [6; 32]))]);
+        assert_eq!(sim.take_signing_change(), None);
+        assert_eq!(texts(&out), ["SETUP_SIGNING refused: not signed"]);
+        let out = sim.tick(&[signed(&setup(1, [0; 32]), [9; 32])]);
+        assert_eq!(sim.take_signing_change(), Some(SigningChange::Off));
+        assert!(!sim.signing());
+        assert_eq!(texts(&out), ["Signing off"]);
+        assert!(!format!("{sim:?}").contains("[6, 6"), "no key in Debug");
+    }
+}
+
+#[cfg(test)]
+mod timesync_tests {
+    use super::*;
+    use mavlink::dialects::common::TIMESYNC_DATA;
+
+    fn timesync(tc1: i64, ts1: i64, target_system: u8) -> Incoming<u8> {
+        let message = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1, ts1, target_system, target_component: 0 });
+        Incoming::from_message(7, 255, 190, &message).unwrap()
+    }
+
+    fn timesyncs(out: &[Outbound<u8>]) -> Vec<(Destination<u8>, TIMESYNC_DATA)> {
+        out.iter()
+            .filter_map(|o| match &o.message {
+                OutMessage::Mav(MavMessage::TIMESYNC(t)) => Some((o.to.clone(), t.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_request_is_answered_with_the_vehicle_clock_to_its_sender() {
+        let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+        for _ in 0..5 {
+            sim.tick::<u8>(&[]);
+        }
+        // Handled at the start of the step: stamped with the time before it.
+        let answered_at_ns = sim.now().as_nanos() as i64;
+        assert!(answered_at_ns > 0);
+        let ts1 = 1_234_567_890_123;
+        let replies = timesyncs(&sim.tick(&[timesync(0, ts1, 0)]));
+        let want = TIMESYNC_DATA { tc1: answered_at_ns, ts1, target_system: 255, target_component: 190 };
+        assert_eq!(replies, [(Destination::Peer(7), want)]);
+        // Addressed to this system by id: answered too.
+        assert_eq!(timesyncs(&sim.tick(&[timesync(0, ts1, 1)])).len(), 1);
+    }
+
+    #[test]
+    fn at_time_zero_the_answer_is_not_a_request() {
+        let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+        let replies = timesyncs(&sim.tick(&[timesync(0, 42, 0)]));
+        assert_eq!(replies.len(), 1);
+        assert_eq!((replies[0].1.tc1, replies[0].1.ts1), (1, 42));
+    }
+
+    #[test]
+    fn replies_and_other_systems_requests_are_not_answered() {
+        let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+        sim.tick::<u8>(&[]);
+        let out = sim.tick(&[timesync(5_000_000, 42, 0), timesync(-1, 42, 0), timesync(0, 42, 2)]);
+        assert!(timesyncs(&out).is_empty(), "{out:?}");
     }
 }

@@ -120,12 +120,16 @@ struct Stream {
     next_due: SimTime,
 }
 
+/// [µs] The longest stream interval accepted: the most MESSAGE_INTERVAL's `interval_us`
+/// (an int32) can report back. Longer ones would also overflow the schedule's sim time.
+pub const MAX_INTERVAL_US: f64 = i32::MAX as f64;
+
 /// Why SET_MESSAGE_INTERVAL was not honoured.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IntervalError {
     /// Not a message this vehicle streams.
     UnknownMessage,
-    /// Not −1, 0 or a positive number of microseconds.
+    /// Not −1, 0 or a positive number of microseconds up to [`MAX_INTERVAL_US`].
     BadInterval,
 }
 
@@ -178,14 +182,14 @@ impl Streams {
     }
 
     /// MAV_CMD_SET_MESSAGE_INTERVAL: `interval_us` −1 disables, 0 restores the default,
-    /// > 0 is the interval [µs]. The new rate starts at `now`.
+    /// > 0 is the interval [µs], at most [`MAX_INTERVAL_US`]. The new rate starts at `now`.
     pub fn set_interval(&mut self, id: u32, interval_us: f32, now: SimTime) -> Result<(), IntervalError> {
         let s = self.streams.iter_mut().find(|s| s.id == id).ok_or(IntervalError::UnknownMessage)?;
         s.interval = if interval_us == -1.0 {
             None
         } else if interval_us == 0.0 {
             Some(s.default)
-        } else if interval_us.is_finite() && interval_us > 0.0 {
+        } else if interval_us.is_finite() && interval_us > 0.0 && f64::from(interval_us) <= MAX_INTERVAL_US {
             Some(SimDuration::from_nanos((f64::from(interval_us) * 1e3).round().max(1.0) as u64))
         } else {
             return Err(IntervalError::BadInterval);
@@ -530,6 +534,15 @@ mod tests {
         assert_eq!(s.set_interval(9999, 0.0, now), Err(IntervalError::UnknownMessage));
         assert_eq!(s.set_interval(ids::ATTITUDE, -5.0, now), Err(IntervalError::BadInterval));
         assert_eq!(s.set_interval(ids::ATTITUDE, f32::NAN, now), Err(IntervalError::BadInterval));
+        // Longer than MESSAGE_INTERVAL can report (and than sim time could schedule).
+        for huge in [f32::MAX, f32::INFINITY, 1e10] {
+            assert_eq!(s.set_interval(ids::ATTITUDE, huge, now), Err(IntervalError::BadInterval), "{huge}");
+        }
+        s.set_interval(ids::ATTITUDE, 2_000_000_000.0, now).unwrap();
+        assert_eq!(s.interval_us(ids::ATTITUDE), Some(2_000_000_000));
+        assert!(s.due(now).contains(&ids::ATTITUDE), "due at once");
+        assert!(!s.due(now + SimDuration::from_millis(1_999_000)).contains(&ids::ATTITUDE));
+        assert!(s.due(now + SimDuration::from_millis(2_000_000)).contains(&ids::ATTITUDE));
     }
 
     #[test]

@@ -34,6 +34,9 @@ pub const LAND_DETECT_HEIGHT_M: f64 = 0.05;
 pub const LAND_DETECT_SPEED_MPS: f64 = 0.2;
 /// [m] Takeoff is complete within this of the target altitude.
 pub const TAKEOFF_ACCEPTANCE_M: f64 = 0.1;
+/// [m] The highest takeoff altitude above home a command may ask for: MIS_TAKEOFF_ALT's
+/// own upper bound. Higher ones (a garbled altitude, 1e30 m) are refused, not flown.
+pub const MAX_TAKEOFF_ALTITUDE_M: f64 = 500.0;
 /// [s] How far ahead a velocity-only setpoint is checked against the geofence.
 pub const FENCE_LOOKAHEAD_S: f64 = 1.0;
 
@@ -196,6 +199,8 @@ pub struct Autopilot {
     land: Option<Hold>,
     /// OFFBOARD holding here because setpoints were refused by the geofence.
     fence_hold: Option<Hold>,
+    /// A landing failsafe holding in AUTO.LOITER until this time (COM_FAIL_ACT_T).
+    failsafe_land_at: Option<SimTime>,
     fence_breached: bool,
     offboard: OffboardStream,
     battery: BatteryLevel,
@@ -220,6 +225,7 @@ impl Autopilot {
             takeoff: None,
             land: None,
             fence_hold: None,
+            failsafe_land_at: None,
             fence_breached: false,
             offboard: OffboardStream::new(),
             battery: BatteryLevel::Ok,
@@ -392,6 +398,8 @@ impl Autopilot {
 
     fn enter(&mut self, mode: Px4Mode, obs: &Observation, s: &Settings) {
         self.mode = mode;
+        // Any mode change (a user's, or the failsafe's own) ends a delayed failsafe.
+        self.failsafe_land_at = None;
         self.hold = None;
         self.land = None;
         self.fence_hold = None;
@@ -428,6 +436,15 @@ impl Autopilot {
             return Err(self.refuse(
                 MavSeverity::MAV_SEVERITY_WARNING,
                 Refusal::new(MavResult::MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: vehicle not armed"),
+            ));
+        }
+        if let Some(a) = altitude_m.filter(|a| !(a.is_finite() && *a <= MAX_TAKEOFF_ALTITUDE_M)) {
+            return Err(self.refuse(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                Refusal::new(
+                    MavResult::MAV_RESULT_DENIED,
+                    format!("Takeoff denied: {a:.0} m above home is beyond {MAX_TAKEOFF_ALTITUDE_M:.0} m"),
+                ),
             ));
         }
         self.enter(Px4Mode::AutoTakeoff, obs, s);
@@ -494,6 +511,7 @@ impl Autopilot {
         self.detect_landing(obs);
         self.auto_disarm(now, s);
         self.check_offboard_loss(obs, s);
+        self.check_failsafe_delay(obs, s);
         self.check_battery(obs, s);
         self.check_fence(obs, s);
         if !self.armed {
@@ -607,10 +625,7 @@ impl Autopilot {
                 self.notify(warn, "Offboard lost: hold (AUTO.LOITER)");
                 self.enter(Px4Mode::AutoLoiter, obs, s);
             }
-            OffboardLossAction::Land => {
-                self.notify(warn, "Offboard lost: landing");
-                self.enter(Px4Mode::AutoLand, obs, s);
-            }
+            OffboardLossAction::Land => self.land_by_failsafe("Offboard lost", obs, s),
             OffboardLossAction::DisarmWhenLanded if self.landed => {
                 self.notify(warn, "Offboard lost: disarming");
                 if self.armed {
@@ -619,9 +634,32 @@ impl Autopilot {
                 self.enter(Px4Mode::Posctl, obs, s);
             }
             OffboardLossAction::DisarmWhenLanded => {
-                self.notify(warn, "Offboard lost: landing, then disarm");
-                self.enter(Px4Mode::AutoLand, obs, s);
+                self.land_by_failsafe("Offboard lost, disarm when landed", obs, s)
             }
+        }
+    }
+
+    /// Lands now, or, with COM_FAIL_ACT_T, holds that long first, as PX4 does, so that an
+    /// operator (or a restarted ground) can take over before the vehicle comes down.
+    fn land_by_failsafe(&mut self, why: &str, obs: &Observation, s: &Settings) {
+        let warn = MavSeverity::MAV_SEVERITY_WARNING;
+        if s.failsafe_delay_s > 0.0 && !self.landed {
+            self.notify(warn, format!("{why}: hold, landing in {:.1} s", s.failsafe_delay_s));
+            self.enter(Px4Mode::AutoLoiter, obs, s);
+            self.failsafe_land_at = Some(obs.now + SimDuration::from_secs_f64(s.failsafe_delay_s));
+        } else {
+            self.notify(warn, format!("{why}: landing"));
+            self.enter(Px4Mode::AutoLand, obs, s);
+        }
+    }
+
+    fn check_failsafe_delay(&mut self, obs: &Observation, s: &Settings) {
+        let Some(land_at) = self.failsafe_land_at else { return };
+        if !self.armed {
+            self.failsafe_land_at = None;
+        } else if obs.now >= land_at {
+            self.notify(MavSeverity::MAV_SEVERITY_WARNING, "Failsafe: landing");
+            self.enter(Px4Mode::AutoLand, obs, s);
         }
     }
 

@@ -344,6 +344,58 @@ mod tests {
         assert_eq!(x_at(&s, t(80)), 7.0);
     }
 
+    /// A 50 Hz stream along x (x = sender time in s) through a link that duplicates half
+    /// the setpoints and delays each copy uniformly by up to `max_delay_ms`, so reordering
+    /// them: the target only moves forward, and each setpoint is applied at most once.
+    fn shuffled_stream_only_moves_forward(seed: u64, max_delay_ms: u64) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let me = (255, 190);
+        // (arrival on our clock in ms, sender time in ms), duplicates with their own delay.
+        let mut arrivals = Vec::new();
+        for k in 0..2000u64 {
+            let sent_ms = 10_000 + 20 * k;
+            let copies = if rng.gen_bool(0.5) { 2 } else { 1 };
+            for _ in 0..copies {
+                arrivals.push((sent_ms + rng.gen_range(0..=max_delay_ms), sent_ms));
+            }
+        }
+        arrivals.sort();
+        let mut s = OffboardStream::new();
+        let mut applied = Vec::new();
+        let mut target_x = f64::MIN;
+        for &(at_ms, sent_ms) in &arrivals {
+            let x = sent_ms as f64 / 1000.0;
+            if s.offer(t(at_ms), hold(x), me, sent_ms as u32) == Arrival::Applied {
+                applied.push(sent_ms);
+            }
+            let now_x = x_at(&s, t(at_ms));
+            assert!(now_x >= target_x, "target moved back from {target_x} to {now_x} at {at_ms} ms");
+            target_x = now_x;
+        }
+        // Exactly the setpoints newer than everything that arrived before them were applied:
+        // nothing fresh was lost, and the newest one is the last word.
+        let mut newest = 0;
+        let mut fresh = Vec::new();
+        for &(_, sent_ms) in &arrivals {
+            if sent_ms > newest {
+                newest = sent_ms;
+                fresh.push(sent_ms);
+            }
+        }
+        assert_eq!(applied, fresh);
+        assert_eq!(applied.last(), Some(&(10_000 + 20 * 1999)));
+    }
+
+    #[test]
+    fn duplicated_and_reordered_streams_only_move_forward() {
+        // Delays up to 3 periods, and up to just under the restart threshold.
+        for seed in 0..20 {
+            shuffled_stream_only_moves_forward(seed, 60);
+            shuffled_stream_only_moves_forward(seed, u64::from(SENDER_RESTART_MS) - 1);
+        }
+    }
+
     #[test]
     fn a_sender_restarted_seconds_later_is_followed() {
         let mut s = OffboardStream::new();

@@ -344,3 +344,38 @@ fn mode_requests_as_px4_answers_them() {
     ap.arm(&ground(1), &s, false).unwrap();
     assert_eq!(ap.update(&ground(2), &s), Demand::Idle);
 }
+
+#[test]
+fn a_landing_failsafe_holds_for_com_fail_act_t_first() {
+    for action in [OffboardLossAction::Land, OffboardLossAction::DisarmWhenLanded] {
+        let s = Settings { offboard_loss_action: action, failsafe_delay_s: 3.0, ..Settings::default() };
+        let mut ap = flying_offboard(&s, 1000);
+        // Loss at 2.001 s (COM_OF_LOSS_T = 1 s after the last setpoint): hold first.
+        ap.update(&air(2001, 2.0), &s);
+        assert_eq!(ap.mode(), Px4Mode::AutoLoiter, "{action:?}");
+        let n = ap.drain_notices();
+        assert!(n.len() == 1 && n[0].text.contains("landing in 3.0 s"), "{n:?}");
+        // Still holding just before 2.001 + 3 s, landing from then on.
+        ap.update(&air(5000, 2.0), &s);
+        assert_eq!(ap.mode(), Px4Mode::AutoLoiter, "{action:?}");
+        ap.update(&air(5001, 2.0), &s);
+        assert_eq!(ap.mode(), Px4Mode::AutoLand, "{action:?}");
+        assert_eq!(ap.drain_notices().len(), 1);
+        ap.update(&air(5002, 2.0), &s);
+        assert_eq!(ap.mode(), Px4Mode::AutoLand);
+        assert!(ap.drain_notices().is_empty());
+    }
+    // A mode chosen during the hold (an operator taking over) cancels the landing.
+    let s = Settings {
+        offboard_loss_action: OffboardLossAction::Land,
+        failsafe_delay_s: 3.0,
+        ..Settings::default()
+    };
+    let mut ap = flying_offboard(&s, 1000);
+    ap.update(&air(2001, 2.0), &s);
+    ap.set_mode(&air(2500, 2.0), &s, Px4Mode::Posctl).unwrap();
+    ap.update(&air(6000, 2.0), &s);
+    assert_eq!(ap.mode(), Px4Mode::Posctl);
+    // Without a delay (the default) the action is immediate, as before.
+    assert_eq!(Settings::default().failsafe_delay_s, 0.0);
+}
