@@ -1,4 +1,5 @@
-//! Physics and control cost: one 1 kHz step, and the real-time factor of a 10 s flight.
+//! Physics and control cost: one 1 kHz step, and the real-time factor of a 10 s flight, for
+//! one vehicle and for 100 flown together in one process.
 //!
 //! The `hover_10s` and `track_10s` groups report throughput in "elements" that are simulated
 //! seconds, so criterion's elem/s figure is the real-time factor (goal ≥ 5000×).
@@ -76,5 +77,51 @@ fn real_time_factor(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, step, real_time_factor);
+/// The circle of `track_circle_10s` for vehicle `index` of a team, each on its own centre
+/// and phase so that no two vehicles fly the same states.
+fn team_circle(index: usize, t: f64) -> Setpoint {
+    let w = 1.0;
+    let phase = index as f64 * 0.1;
+    let (s, c) = (w * t + phase).sin_cos();
+    let centre = Vector3::new(2.0 * (index % 10) as f64, 2.0 * (index / 10) as f64, 1.0);
+    Setpoint::trajectory(
+        centre + Vector3::new(0.5 * c, 0.5 * s, 0.0),
+        Vector3::new(-0.5 * w * s, 0.5 * w * c, 0.0),
+        Vector3::new(-0.5 * w * w * c, -0.5 * w * w * s, 0.0),
+        0.0,
+    )
+}
+
+/// Vehicles flown together in one process by `real_time_factor_team`.
+const TEAM_SIZE: usize = 100;
+
+/// 100 vehicles stepped in lockstep in one process, 10 s at 1 kHz each: the team's real-time
+/// factor (simulated seconds of the whole team per wall second).
+fn real_time_factor_team(c: &mut Criterion) {
+    let model = model();
+    let mut group = c.benchmark_group("real_time_factor");
+    group.throughput(Throughput::Elements(10));
+    group.sample_size(10);
+    group.bench_function("track_circle_10s_100_vehicles", |b| {
+        b.iter(|| {
+            let mut team: Vec<(Quadrotor, Controller)> = (0..TEAM_SIZE)
+                .map(|index| {
+                    let start = team_circle(index, 0.0).position_m.map(|p| p.unwrap_or(0.0));
+                    (Quadrotor::hovering(model.clone(), Vector3::from(start)), Controller::new(&model))
+                })
+                .collect();
+            for i in 0..10_000 {
+                let t = i as f64 * DT_S;
+                for (index, (quad, ctrl)) in team.iter_mut().enumerate() {
+                    let cmd = ctrl.update(quad.state(), &team_circle(index, t), DT_S);
+                    quad.step(DT_S, cmd, Vector3::zeros());
+                }
+            }
+            team.iter().map(|(quad, _)| quad.state().position_m).sum::<Vector3<f64>>()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, step, real_time_factor, real_time_factor_team);
 criterion_main!(benches);

@@ -74,11 +74,13 @@ struct Plant {
     k_thrust: f64,
     /// [N/(rad/s)² / kg] k_thrust / m: acceleration along body z per unit ω².
     k_thrust_per_kg: f64,
-    /// Angular acceleration about body x, y, z per unit ω² of each rotor [1/(rad/s)² · rad/s²]:
-    /// (y·k_thrust, −x·k_thrust, sign·k_drag) over the principal moment.
-    roll_per_sq: Vector4<f64>,
-    pitch_per_sq: Vector4<f64>,
-    yaw_per_sq: Vector4<f64>,
+    /// Angular acceleration about body x, y, z per unit ω² of a rotor [1/(rad/s)² · rad/s²]:
+    /// |y|·k_thrust, |x|·k_thrust and k_drag over the principal moment. In the X every rotor
+    /// has the same |x|, |y| and |k_drag| and only the signs differ (see [`VehicleModel::rotors`]),
+    /// so each torque is one such factor times sums and differences of the squared speeds.
+    roll_per_sq: f64,
+    pitch_per_sq: f64,
+    yaw_per_sq: f64,
     /// The gyroscopic term −J⁻¹·(ω × Jω) per axis is gyro·(ω_y·ω_z, ω_z·ω_x, ω_x·ω_y), with
     /// gyro = ((J_y − J_z)/J_x, (J_z − J_x)/J_y, (J_x − J_y)/J_z).
     gyro: Vector3<f64>,
@@ -107,9 +109,10 @@ impl Plant {
         Plant {
             k_thrust,
             k_thrust_per_kg: k_thrust * mass_inv,
-            roll_per_sq: Vector4::from_fn(|i, _| rotors[i].position_m.y * k_thrust / jx),
-            pitch_per_sq: Vector4::from_fn(|i, _| -rotors[i].position_m.x * k_thrust / jy),
-            yaw_per_sq: Vector4::from_fn(|i, _| rotors[i].yaw_torque_sign * k_drag / jz),
+            // The magnitudes from rotor 2 (front left, clockwise): its x, y and spin are positive.
+            roll_per_sq: rotors[2].position_m.y * k_thrust / jx,
+            pitch_per_sq: rotors[2].position_m.x * k_thrust / jy,
+            yaw_per_sq: rotors[2].yaw_torque_sign * k_drag / jz,
             gyro: Vector3::new((jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz),
             motor_rate: 1.0 / model.motor_time_constant_s,
             rotor_min_radps: model.rotor_speed_min_radps,
@@ -138,8 +141,14 @@ impl Plant {
         let (r02, r12, r22) = (ik + wj, jk - wi, 1.0 - ii - jj);
 
         let sq = rotor_speeds.component_mul(rotor_speeds);
-        let sq_sum = (sq.x + sq.y) + (sq.z + sq.w);
+        // Rotors 0 front right, 1 rear left, 2 front left, 3 rear right: the left pair (1, 2)
+        // rolls +x, the rear pair (1, 3) pitches +y, the clockwise pair (2, 3) yaws +z.
+        let (front_right_rear_left, front_left_rear_right) = (sq.x + sq.y, sq.z + sq.w);
+        let sq_sum = front_right_rear_left + front_left_rear_right;
         let thrust_per_kg = self.k_thrust_per_kg * sq_sum;
+        let roll_sq = (sq.y + sq.z) - (sq.x + sq.w);
+        let pitch_sq = (sq.y + sq.w) - (sq.x + sq.z);
+        let yaw_sq = front_left_rear_right - front_right_rear_left;
 
         let (ax, ay, az) = (x.v.x - wind.x, x.v.y - wind.y, x.v.z - wind.z);
         let d = &self.drag_per_kg;
@@ -170,9 +179,9 @@ impl Plant {
         let (ox, oy, oz) = (x.w.x, x.w.y, x.w.z);
         let g = &self.gyro;
         let w_dot = Vector3::new(
-            self.roll_per_sq.dot(&sq) + g.x * oy * oz,
-            self.pitch_per_sq.dot(&sq) + g.y * oz * ox,
-            self.yaw_per_sq.dot(&sq) + g.z * ox * oy,
+            self.roll_per_sq * roll_sq + g.x * oy * oz,
+            self.pitch_per_sq * pitch_sq + g.y * oz * ox,
+            self.yaw_per_sq * yaw_sq + g.z * ox * oy,
         );
 
         // q̇ = ½·q ⊗ (0, ω).
@@ -200,6 +209,18 @@ impl Plant {
 fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
     let x = if x < lo { lo } else { x };
     if x > hi { hi } else { x }
+}
+
+/// 1/√x, for the renormalisation of a quaternion RK4 kept within rounding of unit length.
+///
+/// RK4 on q̇ = ½·q ⊗ (0, ω) moves |q|² off 1 by about (h·|ω|)⁶ a step, far below 1e-9, where
+/// 1 − ε/2 is 1/√(1 + ε) to within ⅜ε² < 4e-19 (below the rounding of the result). It takes a
+/// multiplication where the square root and division take the longest latencies of the step.
+/// Anything farther off gets the exact form.
+#[inline(always)]
+fn inverse_sqrt_near_one(x: f64) -> f64 {
+    let excess = x - 1.0;
+    if excess.abs() < 1e-9 { 1.0 - 0.5 * excess } else { 1.0 / x.sqrt() }
 }
 
 /// The part of the state RK4 evaluates the derivative on, as plain vectors that add and
@@ -376,8 +397,7 @@ impl Quadrotor {
         let mut next = State {
             position_m: p1,
             velocity_mps: x1.v,
-            // One division for the four components.
-            attitude: UnitQuaternion::new_unchecked(x1.q * (1.0 / x1.q.norm())),
+            attitude: UnitQuaternion::new_unchecked(x1.q * inverse_sqrt_near_one(x1.q.norm_squared())),
             angular_velocity_radps: x1.w,
             // A rotor within a nano-radian per second of its command is at it: the lag's
             // exponential tail otherwise ends in subnormal numbers (a stopped motor settles on
@@ -619,6 +639,24 @@ mod tests {
         let (a, b) = (fast.derivative(&x, &rotors, &wind), full.derivative(&x, &rotors, &wind));
         assert!((a.v - b.v).norm() < 1e-14 * b.v.norm(), "{} vs {}", a.v, b.v);
         assert_eq!((a.q, a.w), (b.q, b.w));
+    }
+
+    #[test]
+    fn the_torques_are_the_sums_over_every_rotor_of_its_lever_and_spin() {
+        // Independently of the sign pattern the derivative folds: τ = Σ r_i × f_i + drag.
+        let m = crazyflie();
+        let plant = Plant::new(&m);
+        let rotors = Vector4::new(1700.0, 1800.0, 1750.0, 1900.0);
+        let x = Rk { v: Vector3::zeros(), q: Quaternion::identity(), w: Vector3::zeros() };
+        let w_dot = plant.derivative(&x, &rotors, &Vector3::zeros()).w;
+        let mut torque = Vector3::zeros();
+        for (rotor, &speed) in m.rotors().iter().zip(rotors.iter()) {
+            let thrust = Vector3::z() * m.rotor_thrust_n(speed);
+            let drag_torque = rotor.yaw_torque_sign * m.drag_torque_coefficient_nm_per_radps2 * speed * speed;
+            torque += rotor.position_m.cross(&thrust) + Vector3::z() * drag_torque;
+        }
+        let expected = m.inertia_kg_m2().try_inverse().unwrap() * torque;
+        assert!((w_dot - expected).norm() < 1e-12 * expected.norm(), "{w_dot} vs {expected}");
     }
 
     #[test]

@@ -89,14 +89,28 @@ impl AttitudeController {
         let q_e = target.attitude.inverse() * state.attitude;
         let e_r = q_e.imag() * (2.0 * q_e.w);
         let w = state.angular_velocity_radps;
-        // The desired rates in the present body frame: RᵀR_d·ω_d.
-        let w_d = q_e.inverse_transform_vector(&target.body_rates_radps);
         let g = &self.gains;
-        let rate_demand = (w_d - self.attitude_over_rate.component_mul(&e_r))
-            .zip_map(&g.max_rate_radps, |r, max| r.clamp(-max, max));
-        let feedback = g.rate_per_s.component_mul(&(rate_demand - w));
         let j = &self.inertia_kg_m2;
-        j.component_mul(&feedback) + w.cross(&j.component_mul(&w)) - j.component_mul(&w.cross(&w_d))
+        let gyroscopic = w.cross(&j.component_mul(&w));
+        // Without rate feedforward (no jerk, no yaw rate: most setpoints) every term in ω_d
+        // is zero; skipping them gives the same numbers.
+        let has_feedforward = target.body_rates_radps != Vector3::zeros();
+        // The desired rates in the present body frame: RᵀR_d·ω_d.
+        let w_d = if has_feedforward {
+            q_e.inverse_transform_vector(&target.body_rates_radps)
+        } else {
+            Vector3::zeros()
+        };
+        // Validated gains are positive, so the bounds are ordered: no need for `f64::clamp`'s
+        // check of them on every update.
+        let rate_demand =
+            (w_d - self.attitude_over_rate.component_mul(&e_r)).zip_map(&g.max_rate_radps, |r, max| {
+                let r = if r < -max { -max } else { r };
+                if r > max { max } else { r }
+            });
+        let feedback = g.rate_per_s.component_mul(&(rate_demand - w));
+        let torque = j.component_mul(&feedback) + gyroscopic;
+        if has_feedforward { torque - j.component_mul(&w.cross(&w_d)) } else { torque }
     }
 }
 

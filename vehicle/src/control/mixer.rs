@@ -77,15 +77,26 @@ impl Mixer {
         let roll_pitch = self.roll_row * finite(torque_nm.x) + self.pitch_row * finite(torque_nm.y);
         let yaw = self.yaw_row * finite(torque_nm.z);
 
-        let roll_pitch_scale = max_scale(&base, &roll_pitch, lo, hi);
-        let with_roll_pitch = base + roll_pitch * roll_pitch_scale;
-        let yaw_scale = max_scale(&with_roll_pitch, &yaw, lo, hi);
-        let rotor_thrust = with_roll_pitch + yaw * yaw_scale;
+        let with_roll_pitch = base + roll_pitch;
+        let full = with_roll_pitch + yaw;
+        // The common case, everything fits with and without yaw, is one pass of comparisons
+        // without branches or divisions (the scaled sums below are these same sums then).
+        let fits = |v: &Vector4<f64>| v.iter().fold(true, |ok, f| ok & (*f >= lo) & (*f <= hi));
+        let (rotor_thrust, roll_pitch_scale, yaw_scale) = if fits(&with_roll_pitch) & fits(&full) {
+            (full, 1.0, 1.0)
+        } else {
+            let roll_pitch_scale = max_scale(&base, &roll_pitch, lo, hi);
+            let with_roll_pitch = base + roll_pitch * roll_pitch_scale;
+            let yaw_scale = max_scale(&with_roll_pitch, &yaw, lo, hi);
+            (with_roll_pitch + yaw * yaw_scale, roll_pitch_scale, yaw_scale)
+        };
 
+        let (speed_min, speed_max) = (self.rotor_speed_min_radps, self.rotor_speed_max_radps);
         let rotor_speeds_radps = rotor_thrust.map(|f| {
-            (f.max(0.0) * self.k_thrust_inv)
-                .sqrt()
-                .clamp(self.rotor_speed_min_radps, self.rotor_speed_max_radps)
+            // The model's validation ordered the bounds: no need for `f64::clamp`'s check.
+            let speed = (f.max(0.0) * self.k_thrust_inv).sqrt();
+            let speed = if speed < speed_min { speed_min } else { speed };
+            if speed > speed_max { speed_max } else { speed }
         });
         MixerOutput {
             rotor_speeds_radps: rotor_speeds_radps.into(),

@@ -242,7 +242,11 @@ pub struct Controller {
     /// The last heading flown and its (sin, cos): the heading seldom changes between
     /// updates, and the sine and cosine are the dearest part of an update otherwise.
     yaw_sin_cos: (f64, (f64, f64)),
-    last: Option<ControlOutput>,
+    /// The last update's results, meaningful once `has_last` is set: kept in place rather
+    /// than as an `Option`, whose reassignment copies the whole output through memory on
+    /// every update.
+    last: ControlOutput,
+    has_last: bool,
 }
 
 impl Controller {
@@ -266,7 +270,22 @@ impl Controller {
             mixer: Mixer::new(model),
             held_yaw_rad: None,
             yaw_sin_cos: (0.0, (0.0, 1.0)),
-            last: None,
+            last: ControlOutput {
+                acceleration_mps2: Vector3::zeros(),
+                attitude_target: AttitudeTarget {
+                    attitude: UnitQuaternion::identity(),
+                    body_rates_radps: Vector3::zeros(),
+                    collective_thrust_n: 0.0,
+                },
+                torque_nm: Vector3::zeros(),
+                mixer: MixerOutput {
+                    rotor_speeds_radps: [0.0; 4],
+                    collective_thrust_n: 0.0,
+                    roll_pitch_scale: 1.0,
+                    yaw_scale: 1.0,
+                },
+            },
+            has_last: false,
         }
     }
 
@@ -278,12 +297,12 @@ impl Controller {
     pub fn reset(&mut self) {
         self.position.reset();
         self.held_yaw_rad = None;
-        self.last = None;
+        self.has_last = false;
     }
 
     /// The intermediate results of the last update.
     pub fn last_output(&self) -> Option<&ControlOutput> {
-        self.last.as_ref()
+        self.has_last.then_some(&self.last)
     }
 
     /// Rotor speed commands [rad/s] that fly `state` toward `setpoint`; `dt_s` [s] is the
@@ -330,7 +349,11 @@ impl Controller {
     ) -> [f64; 4] {
         let torque_nm = self.attitude.torque_nm(state, &attitude_target);
         let mixer = self.mixer.mix(attitude_target.collective_thrust_n, &torque_nm);
-        self.last = Some(ControlOutput { acceleration_mps2, attitude_target, torque_nm, mixer });
+        self.last.acceleration_mps2 = acceleration_mps2;
+        self.last.attitude_target = attitude_target;
+        self.last.torque_nm = torque_nm;
+        self.last.mixer = mixer;
+        self.has_last = true;
         mixer.rotor_speeds_radps
     }
 }

@@ -171,8 +171,11 @@ impl PositionController {
                 Some(p_des) => {
                     let e_p = p_des - state.position_m[i];
                     v_dem[i] += self.kp_over_kd[i] * e_p;
-                    self.integral_mps2[i] =
-                        (self.integral_mps2[i] + self.ki[i] * e_p * dt_s).clamp(-limit, limit);
+                    // Without an integral gain the integral stays at zero: skip its update.
+                    if self.ki[i] != 0.0 {
+                        self.integral_mps2[i] =
+                            (self.integral_mps2[i] + self.ki[i] * e_p * dt_s).clamp(-limit, limit);
+                    }
                 }
                 // No position for this axis: its integral means nothing any more.
                 None => {
@@ -187,11 +190,11 @@ impl PositionController {
         // Compared squared: the square root is only needed when the limit bites.
         let speed_xy_sq = v_dem.x * v_dem.x + v_dem.y * v_dem.y;
         if speed_xy_sq > l.max_speed_xy_mps * l.max_speed_xy_mps {
-            let s = l.max_speed_xy_mps / speed_xy_sq.sqrt();
+            let s = scale_to_norm(speed_xy_sq, l.max_speed_xy_mps);
             v_dem.x *= s;
             v_dem.y *= s;
         }
-        v_dem.z = v_dem.z.clamp(-l.max_speed_down_mps, l.max_speed_up_mps);
+        v_dem.z = clamp(v_dem.z, -l.max_speed_down_mps, l.max_speed_up_mps);
 
         let mut damping = self.kd.component_mul(&(v_dem - state.velocity_mps));
         for i in 0..3 {
@@ -223,7 +226,7 @@ impl PositionController {
     fn limit(&self, a_cmd: Vector3<f64>) -> Vector3<f64> {
         let l = &self.limits;
         let a_max = self.max_collective_accel_mps2;
-        let a_up = (a_cmd.z + GRAVITY_MPS2).clamp(l.min_collective_accel_mps2.min(a_max), a_max);
+        let a_up = clamp(a_cmd.z + GRAVITY_MPS2, l.min_collective_accel_mps2.min(a_max), a_max);
         let by_tilt = a_up * self.tan_max_tilt;
         let thrust_left_sq = (a_max * a_max - a_up * a_up).max(0.0);
         let mut h = Vector2::new(a_cmd.x, a_cmd.y);
@@ -232,11 +235,28 @@ impl PositionController {
             h = Vector2::zeros();
         } else if n_sq > by_tilt * by_tilt || n_sq > thrust_left_sq {
             // Compared squared first: the square roots are only needed when a limit bites.
-            let horizontal_max = by_tilt.min(thrust_left_sq.sqrt());
-            h *= horizontal_max / n_sq.sqrt();
+            h *= scale_to_norm(n_sq, by_tilt.min(thrust_left_sq.sqrt()));
         }
         Vector3::new(h.x, h.y, a_up - GRAVITY_MPS2)
     }
+}
+
+/// The factor max_norm/√norm_sq that shortens a vector of squared norm `norm_sq` to `max_norm`.
+///
+/// Out of line and cold: otherwise the compiler works the square root and the division out
+/// on every update, limit or not, and the update waits for both.
+#[cold]
+#[inline(never)]
+fn scale_to_norm(norm_sq: f64, max_norm: f64) -> f64 {
+    max_norm / norm_sq.sqrt()
+}
+
+/// `x` limited to [lo, hi] (lo ≤ hi; NaN stays NaN), without [`f64::clamp`]'s check of the
+/// bounds on every update: the configuration's validation orders them.
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if x < lo { lo } else { x };
+    if x > hi { hi } else { x }
 }
 
 #[cfg(test)]
