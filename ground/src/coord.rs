@@ -101,8 +101,9 @@ impl CoordinationManager {
 }
 
 /// Θ_i of a plan: time-scaling a plan by α divides its speeds by α and accelerations by α²,
-/// so each limit gives a smallest α, found exactly for speed and acceleration and by
-/// bisection for thrust and tilt (which mix the scaled acceleration with gravity).
+/// so each limit gives a smallest α, found exactly for speed and acceleration, and for thrust
+/// and tilt (which mix the scaled acceleration with gravity) at 4000 sample times, each
+/// sample's largest acceleration scale in closed form ([`largest_feasible_scale`]).
 pub fn feasible_set(plan: &Trajectory, capabilities: &Capabilities) -> FeasibleSet {
     let theta_s = plan.total_time_s();
     let peaks = plan.peaks();
@@ -114,24 +115,78 @@ pub fn feasible_set(plan: &Trajectory, capabilities: &Capabilities) -> FeasibleS
         alpha_min = alpha_min.max((peaks.max_accel_mps2 / max_accel).sqrt());
     }
     if capabilities.max_specific_thrust_mps2.is_some() || capabilities.max_tilt_rad.is_some() {
-        let samples = plan.sample(theta_s / 4000.0);
-        let accelerations: Vec<_> = samples.iter().map(|(_, state)| state.acceleration_mps2).collect();
-        let fits = |accel_scale: f64| {
-            accelerations.iter().all(|a| {
-                let thrust = a * accel_scale + nalgebra::Vector3::z() * GRAVITY_MPS2;
-                let thrust_ok = capabilities.max_specific_thrust_mps2.is_none_or(|max| thrust.norm() <= max);
-                let tilt_rad = thrust.xy().norm().atan2(thrust.z);
-                thrust_ok && capabilities.max_tilt_rad.is_none_or(|max| tilt_rad <= max)
-            })
-        };
-        alpha_min = alpha_min.max(smallest_feasible_alpha(fits));
+        let accelerations = plan.sample_accelerations(theta_s / 4000.0);
+        let scale = largest_feasible_scale(
+            &accelerations,
+            capabilities.max_specific_thrust_mps2,
+            capabilities.max_tilt_rad,
+        );
+        alpha_min = alpha_min.max(alpha_of_scale(scale));
     }
     FeasibleSet { min_s: theta_s * alpha_min, max_s: capabilities.endurance_s.unwrap_or(f64::INFINITY) }
+}
+
+/// Scales beyond this count as unbounded (a plan that hardly accelerates at all).
+const UNBOUNDED_SCALE: f64 = 1e12;
+
+/// α = 1/√s for the largest feasible acceleration scale s: 0 when unbounded, infinite when
+/// even hovering does not fit.
+fn alpha_of_scale(scale: f64) -> f64 {
+    if scale > UNBOUNDED_SCALE {
+        0.0
+    } else if scale > 0.0 {
+        1.0 / scale.sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The largest s ≥ 0 such that every s·a + g ẑ has a norm of at most `max_thrust` and a
+/// tilt from ẑ of at most `max_tilt` (either bound absent: not checked); 0 when s = 0
+/// already fails, infinite when nothing bounds it. Each sample's feasible scales form an
+/// interval [0, s_k] (a convex quadratic in s for the thrust, a linear inequality for the
+/// tilt), so the answer is the smallest s_k:
+///
+/// - thrust: ‖s a + g ẑ‖² ≤ T² ⇔ s²‖a‖² + 2 s g a_z + g² − T² ≤ 0, whose larger root is
+///   s_k = (−g a_z + √(g² a_z² + ‖a‖² (T² − g²))) / ‖a‖²;
+/// - tilt ψ ∈ [0, π]: the angle of (s a_z + g, s ‖a_xy‖) is at most ψ ⇔
+///   s (‖a_xy‖ cos ψ − a_z sin ψ) ≤ g sin ψ, binding only when the bracket is positive.
+pub(crate) fn largest_feasible_scale(
+    accelerations_mps2: &[nalgebra::Vector3<f64>],
+    max_thrust_mps2: Option<f64>,
+    max_tilt_rad: Option<f64>,
+) -> f64 {
+    let g = GRAVITY_MPS2;
+    if max_thrust_mps2.is_some_and(|max| max.is_nan() || max < g)
+        || max_tilt_rad.is_some_and(|max| max.is_nan() || max < 0.0)
+    {
+        return 0.0;
+    }
+    let tilt = max_tilt_rad.filter(|&max| max < std::f64::consts::PI).map(f64::sin_cos);
+    let mut scale = f64::INFINITY;
+    for a in accelerations_mps2 {
+        if let Some(max) = max_thrust_mps2 {
+            let a_sq = a.norm_squared();
+            if a_sq > 0.0 {
+                let root = (g * g * a.z * a.z + a_sq * (max * max - g * g)).sqrt();
+                scale = scale.min((root - g * a.z) / a_sq);
+            }
+        }
+        if let Some((sin, cos)) = tilt {
+            let bracket = a.xy().norm() * cos - a.z * sin;
+            if bracket > 0.0 {
+                scale = scale.min(g * sin / bracket);
+            }
+        }
+    }
+    scale
 }
 
 /// The smallest time-scaling factor α at which `fits(1/α²)` holds. `fits` must be monotone:
 /// true at 0 (hovering in place always fits) and false beyond some scale, as the thrust and
 /// tilt of a + g ẑ grow with the acceleration's scale. Infinite when even a crawl does not fit.
+/// By bisection: the check of [`largest_feasible_scale`]'s closed form.
+#[cfg(test)]
 fn smallest_feasible_alpha(fits: impl Fn(f64) -> bool) -> f64 {
     if !fits(0.0) {
         return f64::INFINITY;
@@ -420,6 +475,40 @@ mod tests {
         let unit = CoordinationUnit { function: CoordinationFunction::Max };
         let reports = [report(4, 8.0, FeasibleSet { min_s: f64::INFINITY, max_s: f64::INFINITY }, 1.0)];
         assert_eq!(unit.coordinate(&reports), Err(CoordinationError::Infeasible { vehicle_id: 4 }));
+    }
+
+    #[test]
+    fn the_closed_form_scale_agrees_with_bisection_on_the_definition() {
+        use nalgebra::Vector3;
+        // Accelerations in every direction and size, and bounds from tight to loose.
+        let accelerations: Vec<Vector3<f64>> = (0..200)
+            .map(|k| {
+                let (u, v) = (k as f64 * 0.731, k as f64 * 1.379);
+                Vector3::new(u.cos() * v.sin(), u.sin() * v.sin(), v.cos()) * (0.2 + (k % 17) as f64)
+            })
+            .collect();
+        for (thrust, tilt) in [
+            (Some(12.0), Some(40f64.to_radians())),
+            (Some(30.0), None),
+            (None, Some(10f64.to_radians())),
+            (None, Some(120f64.to_radians())),
+            (Some(9.0), None),
+        ] {
+            let fits = |scale: f64| {
+                accelerations.iter().all(|a| {
+                    let f = a * scale + Vector3::z() * GRAVITY_MPS2;
+                    thrust.is_none_or(|max| f.norm() <= max)
+                        && tilt.is_none_or(|max| f.xy().norm().atan2(f.z) <= max)
+                })
+            };
+            let by_bisection = smallest_feasible_alpha(fits);
+            let closed_form = alpha_of_scale(largest_feasible_scale(&accelerations, thrust, tilt));
+            if by_bisection.is_finite() {
+                assert!((closed_form - by_bisection).abs() < 1e-9 * by_bisection, "{thrust:?} {tilt:?}");
+            } else {
+                assert_eq!(closed_form, f64::INFINITY, "{thrust:?} {tilt:?}");
+            }
+        }
     }
 
     #[test]

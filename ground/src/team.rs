@@ -224,7 +224,7 @@ fn replan(
 
 /// The scenario's limits, and what the vehicle's model and its controller's default limits
 /// allow: the thrust the position loop may command and the largest tilt.
-fn capabilities(vehicle: &VehicleSpec, model: &VehicleModel) -> Capabilities {
+pub fn capabilities(vehicle: &VehicleSpec, model: &VehicleModel) -> Capabilities {
     let control = ControlLimits::default();
     Capabilities {
         max_speed_mps: vehicle.limits.and_then(|limits| limits.max_speed_mps),
@@ -282,6 +282,12 @@ fn check_limits(vehicle_id: u8, plan: &Trajectory, capabilities: &Capabilities) 
 /// Sampling step of the closest-approach search; the minimum is then refined. [s]
 const SEPARATION_SAMPLE_S: f64 = 0.01;
 
+/// The most samples of the closest-approach search (10⁴ s at the sampling step).
+const MAX_SEPARATION_SAMPLES: f64 = 1e6;
+
+/// Samples per bounding box in the closest-approach search.
+const SEPARATION_CHUNK: usize = 32;
+
 /// The closest any two vehicles come, over the mission. A vehicle that has finished stays at
 /// its last waypoint.
 pub fn closest_approach(trajectories: &[(u8, &Trajectory)]) -> Option<ClosestApproach> {
@@ -289,19 +295,43 @@ pub fn closest_approach(trajectories: &[(u8, &Trajectory)]) -> Option<ClosestApp
         return None;
     }
     let end_s = trajectories.iter().map(|(_, t)| t.total_time_s()).fold(0.0, f64::max);
-    let steps = (end_s / SEPARATION_SAMPLE_S).ceil().max(1.0) as usize;
+    // Capped, so an absurd mission time (a waypoint 1e19 m away) cannot ask for more
+    // samples than memory holds; past 10⁴ s the samples thin out, the refinement remains.
+    let steps = (end_s / SEPARATION_SAMPLE_S).ceil().clamp(1.0, MAX_SEPARATION_SAMPLES) as usize;
     let times: Vec<f64> = (0..=steps).map(|k| end_s * k as f64 / steps as f64).collect();
-    let positions: Vec<Vec<Vector3<f64>>> = trajectories
+    let positions: Vec<Vec<Vector3<f64>>> =
+        trajectories.iter().map(|(_, trajectory)| trajectory.positions_at(&times)).collect();
+    // Bounding boxes of every vehicle's samples, a chunk of them at a time: a pair's chunk
+    // whose boxes are farther apart than the best distance so far cannot hold a closer sample.
+    let boxes: Vec<Vec<(Vector3<f64>, Vector3<f64>)>> = positions
         .iter()
-        .map(|(_, trajectory)| times.iter().map(|&t| trajectory.eval(t).position_m).collect())
+        .map(|samples| {
+            samples
+                .chunks(SEPARATION_CHUNK)
+                .map(|chunk| chunk.iter().fold((chunk[0], chunk[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p))))
+                .collect()
+        })
         .collect();
+    let box_gap_squared = |(lo_a, hi_a): &(Vector3<f64>, Vector3<f64>),
+                           (lo_b, hi_b): &(Vector3<f64>, Vector3<f64>)| {
+        (0..3).map(|i| (lo_b[i] - hi_a[i]).max(lo_a[i] - hi_b[i]).max(0.0).powi(2)).sum::<f64>()
+    };
+    // (squared distance, a, b, sample); the first smallest in (a, b, sample) order.
     let mut best: Option<(f64, usize, usize, usize)> = None;
     for a in 0..trajectories.len() {
         for b in a + 1..trajectories.len() {
-            for (k, (pa, pb)) in positions[a].iter().zip(&positions[b]).enumerate() {
-                let distance_m = (pa - pb).norm();
-                if best.is_none_or(|(d, ..)| distance_m < d) {
-                    best = Some((distance_m, a, b, k));
+            for (chunk, (box_a, box_b)) in boxes[a].iter().zip(&boxes[b]).enumerate() {
+                if best.is_some_and(|(d, ..)| box_gap_squared(box_a, box_b) >= d) {
+                    continue;
+                }
+                let first = chunk * SEPARATION_CHUNK;
+                let last = (first + SEPARATION_CHUNK).min(times.len());
+                let pairs = positions[a][first..last].iter().zip(&positions[b][first..last]);
+                for (k, (pa, pb)) in (first..).zip(pairs) {
+                    let distance_squared = (pa - pb).norm_squared();
+                    if best.is_none_or(|(d, ..)| distance_squared < d) {
+                        best = Some((distance_squared, a, b, k));
+                    }
                 }
             }
         }
@@ -438,6 +468,33 @@ mod tests {
         for plan in &team.vehicles {
             assert!((plan.coordinated.total_time_s() - plan.report.theta_s).abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn the_pruned_closest_approach_search_finds_the_brute_force_minimum() {
+        let settings = crate::generate::RingSettings::new(12, 3);
+        let team = plan_team(&crate::generate::ring(&settings).unwrap()).unwrap();
+        let plans: Vec<(u8, &Trajectory)> =
+            team.vehicles.iter().map(|v| (v.vehicle_id, &v.coordinated)).collect();
+        let closest = closest_approach(&plans).unwrap();
+        // Every pair at every 10 ms sample, evaluated one state at a time.
+        let end_s = plans.iter().map(|(_, t)| t.total_time_s()).fold(0.0, f64::max);
+        let steps = (end_s / SEPARATION_SAMPLE_S).ceil() as usize;
+        let mut brute = (f64::INFINITY, (0, 0));
+        for k in 0..=steps {
+            let t = end_s * k as f64 / steps as f64;
+            for (i, (id_a, a)) in plans.iter().enumerate() {
+                for (id_b, b) in &plans[i + 1..] {
+                    let d = (a.eval(t).position_m - b.eval(t).position_m).norm();
+                    if d < brute.0 {
+                        brute = (d, (*id_a, *id_b));
+                    }
+                }
+            }
+        }
+        assert_eq!(closest.pair, brute.1);
+        assert!(closest.distance_m <= brute.0 + 1e-12, "{closest:?} vs {brute:?}");
+        assert!(closest.distance_m >= brute.0 - 1e-3, "{closest:?} vs {brute:?}");
     }
 
     #[test]

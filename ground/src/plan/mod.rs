@@ -4,7 +4,10 @@
 //! - [`poly`]: Bernstein/monomial bases, derivative weights, cost Hessians on τ ∈ [0, 1].
 //! - [`problem`]: [`PlanRequest`], [`EndState`], [`Corridor`], [`Limits`],
 //!   [`PlannerSettings`], [`PlanError`], validation.
-//! - [`fast`]: the equality-only closed form (banded KKT, linear in the number of segments).
+//! - `formulation`: the equality-constrained problem of a family of axes and its closed-form
+//!   solve (a streaming banded LU of the KKT system, linear in the number of segments).
+//! - [`fast`]: the same closed form in two passes (assemble, then factor), which also returns
+//!   the multipliers the time-allocation gradient uses.
 //! - [`qp`]: the Clarabel formulation with sampled inequalities and their refinement.
 //! - [`time_alloc`]: segment times: uniform, trapezoidal, optimal split of a total time.
 //! - [`trajectory`]: [`Trajectory`], [`Segment`], [`FlatState`], [`AxisCosts`], [`Peaks`].
@@ -49,7 +52,7 @@ pub fn plan_with(request: &PlanRequest, solver: Solver) -> Result<Trajectory, Pl
             if request.has_inequalities() {
                 return Err(PlanError::InequalitiesNeedClarabel);
             }
-            fast::solve_family(&fam)?.x
+            fam.solve_equalities()?.x
         }
         Solver::Clarabel => qp::solve(request, &v, &fam)?,
     };
@@ -105,22 +108,22 @@ pub(crate) fn assemble(
 ) -> Result<Trajectory, PlanError> {
     let n = v.order;
     let yaw = match yaw_family(request, v) {
-        Some(yf) => Some((fast::solve_family(&yf)?.x.remove(0), yf)),
+        Some(yf) => Some((yf.solve_equalities()?.x.remove(0), yf)),
         None => None,
     };
-    let coeffs = (0..fam.segments())
-        .map(|s| {
-            let yaw_b = match &yaw {
-                Some((yx, yf)) => yf.segment_coeffs(yx, s, 0),
-                None => vec![v.initial_yaw; n + 1],
-            };
-            [
-                fam.segment_coeffs(&x[0], s, 0),
-                fam.segment_coeffs(&x[1], s, 1),
-                fam.segment_coeffs(&x[2], s, 2),
-                yaw_b,
-            ]
-        })
-        .collect();
-    Ok(Trajectory::from_bernstein(n, &v.times, coeffs, v.waypoints.clone()))
+    // Straight into the trajectory, a segment at a time, through one reused buffer.
+    let change = poly::BasisChange::new(n);
+    let mut builder = trajectory::TrajectoryBuilder::new(n, fam.segments());
+    let mut buffer = vec![[0.0; poly::MAX_ORDER + 1]; 4];
+    for s in 0..fam.segments() {
+        for axis in 0..3 {
+            fam.segment_coeffs_into(&x[axis], s, axis, &mut buffer[axis][..=n]);
+        }
+        match &yaw {
+            Some((yx, yf)) => yf.segment_coeffs_into(yx, s, 0, &mut buffer[3][..=n]),
+            None => buffer[3][..=n].fill(v.initial_yaw),
+        }
+        builder.push(&change, v.times[s], |axis| &buffer[axis][..=n]);
+    }
+    Ok(builder.finish(v.waypoints.clone()))
 }

@@ -46,6 +46,30 @@ pub fn forward_difference(j: usize) -> Vec<f64> {
         .collect()
 }
 
+/// `(−1)^(j−l) C(j, l)`, for j, l ≤ [`MAX_ORDER`]: [`forward_difference`]`(j)[l]` from a
+/// table, for code that needs single weights often (0 outside the table or for l > j).
+pub fn forward_difference_weight(j: usize, l: usize) -> f64 {
+    const SIZE: usize = MAX_ORDER + 1;
+    // Pascal's triangle with alternating signs, exact integers.
+    const TABLE: [[f64; SIZE]; SIZE] = {
+        let mut c = [[0i64; SIZE]; SIZE];
+        let mut table = [[0.0; SIZE]; SIZE];
+        let mut j = 0;
+        while j < SIZE {
+            let mut l = 0;
+            while l <= j {
+                c[j][l] = if l == 0 || l == j { 1 } else { c[j - 1][l - 1] + c[j - 1][l] };
+                let sign = if (j - l) % 2 == 0 { 1 } else { -1 };
+                table[j][l] = (sign * c[j][l]) as f64;
+                l += 1;
+            }
+            j += 1;
+        }
+        table
+    };
+    TABLE.get(j).and_then(|row| row.get(l)).copied().unwrap_or(0.0)
+}
+
 /// Values of the degree-n Bernstein basis at τ, written to `out[0..=n]`.
 pub fn bernstein_values(n: usize, tau: f64, out: &mut [f64]) {
     out[0] = 1.0;
@@ -133,6 +157,15 @@ impl BasisChange {
         Self { n, m }
     }
 
+    /// [`Self::apply`] into `out` (length n + 1), without allocating.
+    pub fn apply_into(&self, b: &[f64], out: &mut [f64]) {
+        let size = self.n + 1;
+        for (j, o) in out.iter_mut().enumerate().take(size) {
+            let row = &self.m[j * size..j * size + j + 1];
+            *o = row.iter().zip(b).map(|(m, b)| m * b).sum();
+        }
+    }
+
     /// Monomial coefficients of Bernstein coefficients `b` (length n + 1).
     pub fn apply(&self, b: &[f64]) -> Vec<f64> {
         let size = self.n + 1;
@@ -208,6 +241,12 @@ mod tests {
         assert_eq!(falling(7, 4), 840.0);
         assert_eq!(falling(3, 4), 0.0);
         assert_eq!(forward_difference(3), vec![-1.0, 3.0, -3.0, 1.0]);
+        for j in 0..=MAX_ORDER {
+            for (l, &c) in forward_difference(j).iter().enumerate() {
+                assert_eq!(forward_difference_weight(j, l), c);
+            }
+            assert_eq!(forward_difference_weight(j, j + 1), 0.0);
+        }
     }
 
     #[test]

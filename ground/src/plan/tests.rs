@@ -454,6 +454,19 @@ fn eval_clamps_and_samples() {
 }
 
 #[test]
+fn sampled_accelerations_are_those_of_the_sampled_states() {
+    let traj = plan(&paper(2)).unwrap();
+    for dt in [0.0, 0.01, 0.1, traj.total_time_s() / 4000.0, 0.5] {
+        let states = traj.sample(dt);
+        let accelerations = traj.sample_accelerations(dt);
+        assert_eq!(states.len(), accelerations.len(), "dt = {dt}");
+        for ((t, state), a) in states.iter().zip(&accelerations) {
+            assert!((state.acceleration_mps2 - a).norm() < 1e-12, "dt = {dt}, t = {t}");
+        }
+    }
+}
+
+#[test]
 fn time_allocation_by_hand() {
     let w = paper_waypoints(1);
     let t = time_alloc::uniform(&w, 0.5).unwrap();
@@ -593,6 +606,60 @@ fn every_order_and_continuity_solves() {
                         || (r == 1 && matches!(e, PlanError::Singular { .. })),
                     "{order} {r}: {e}"
                 ),
+            }
+        }
+    }
+}
+
+/// The streaming solve against the two-pass banded LU ([`fast::solve_family`], a separate
+/// assembly and factorisation): unknowns and multipliers, every order, several continuities,
+/// end conditions and lengths (one segment, a few, and enough to cycle the window many times).
+#[test]
+fn streaming_solve_matches_two_pass_banded_lu() {
+    let close = |a: &[Vec<f64>], b: &[Vec<f64>], tol: f64, what: &str| {
+        assert_eq!(a.len(), b.len());
+        for (a, b) in a.iter().zip(b) {
+            let scale = 1.0 + b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!((x - y).abs() <= tol * scale, "{what}[{i}]: {x} vs {y}");
+            }
+        }
+    };
+    for (m, seed) in [(1, 3), (3, 4), (40, 5)] {
+        for order in 5..=11 {
+            // Up to C⁶: beyond, the system is ill-conditioned enough that the two assemblies'
+            // rounding differences exceed 1e-9.
+            for r in [3, 4, 6.min(order - 2)] {
+                for (start, end) in [
+                    (EndState::rest(), EndState::rest()),
+                    (EndState::rest_with_zero_jerk(), EndState::rest()),
+                    (EndState::rest(), EndState::rest_with_zero_jerk()),
+                ] {
+                    let mut req = random_chain(seed, m);
+                    req.settings.order = order;
+                    req.settings.continuity = r;
+                    req.start = start;
+                    req.end = end;
+                    req.yaw_rad = Some((0..=m).map(|i| (i as f64 * 0.7).sin()).collect());
+                    let Ok(v) = req.validate() else { continue };
+                    let families = [Some(position_family(&req, &v)), yaw_family(&req, &v)];
+                    for fam in families.iter().flatten() {
+                        match (fam.solve_equalities(), fast::solve_family(fam)) {
+                            (Ok(a), Ok(b)) => {
+                                let what = format!(
+                                    "{m} segments, order {order}, C{r}, {start:?}/{end:?}, {}",
+                                    fam.name
+                                );
+                                close(&a.x, &b.x, 1e-9, &format!("{what}: x"));
+                                close(&a.mu, &b.mu, 1e-9, &format!("{what}: mu"));
+                            }
+                            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+                            (a, b) => {
+                                panic!("{m} segments, order {order}, C{r}: {:?} vs {:?}", a.err(), b.err())
+                            }
+                        }
+                    }
+                }
             }
         }
     }

@@ -65,13 +65,19 @@ pub struct Peaks {
     pub max_tilt_rad: f64,
 }
 
-/// One polynomial piece.
+/// Room for the coefficients of the highest order the planner accepts.
+const MAX_COEFFICIENTS: usize = super::poly::MAX_ORDER + 1;
+
+/// One polynomial piece. Its coefficients live inline (no allocation per segment: long
+/// chains build and copy trajectories of many thousands of them).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
     duration_s: f64,
     start_s: f64,
-    bernstein: [Vec<f64>; 4],
-    monomial: [Vec<f64>; 4],
+    /// order + 1; the rest of each array is zero.
+    coefficients: usize,
+    bernstein: [[f64; MAX_COEFFICIENTS]; 4],
+    monomial: [[f64; MAX_COEFFICIENTS]; 4],
 }
 
 impl Segment {
@@ -87,12 +93,12 @@ impl Segment {
 
     /// Bernstein coefficients on τ of axis 0..4 (x, y, z [m], yaw [rad]).
     pub fn bernstein(&self, axis: usize) -> &[f64] {
-        &self.bernstein[axis]
+        &self.bernstein[axis][..self.coefficients]
     }
 
     /// Monomial coefficients on τ (`p(τ) = Σ a_k τ^k`) of axis 0..4.
     pub fn coeffs(&self, axis: usize) -> &[f64] {
-        &self.monomial[axis]
+        &self.monomial[axis][..self.coefficients]
     }
 
     /// State at normalised time τ (not clamped).
@@ -100,9 +106,9 @@ impl Segment {
         let inv = 1.0 / self.duration_s;
         let mut d = [[0.0; 5]; 3];
         for (axis, da) in d.iter_mut().enumerate() {
-            *da = monomial_derivatives::<5>(&self.monomial[axis], tau);
+            *da = monomial_derivatives::<5>(self.coeffs(axis), tau);
         }
-        let yaw = monomial_derivatives::<3>(&self.monomial[3], tau);
+        let yaw = monomial_derivatives::<3>(self.coeffs(3), tau);
         let col = |j: usize| Vector3::new(d[0][j], d[1][j], d[2][j]) * inv.powi(j as i32);
         FlatState {
             position_m: col(0),
@@ -122,7 +128,7 @@ impl Segment {
         let mut v = Vector3::zeros();
         let mut a = Vector3::zeros();
         for axis in 0..3 {
-            let d = monomial_derivatives::<3>(&self.monomial[axis], tau);
+            let d = monomial_derivatives::<3>(self.coeffs(axis), tau);
             v[axis] = d[1] * inv;
             a[axis] = d[2] * inv * inv;
         }
@@ -133,7 +139,7 @@ impl Segment {
     pub(crate) fn position(&self, tau: f64) -> Vector3<f64> {
         let mut p = Vector3::zeros();
         for axis in 0..3 {
-            p[axis] = monomial_derivatives::<1>(&self.monomial[axis], tau)[0];
+            p[axis] = monomial_derivatives::<1>(self.coeffs(axis), tau)[0];
         }
         p
     }
@@ -157,24 +163,12 @@ impl Trajectory {
         coeffs: Vec<[Vec<f64>; 4]>,
         waypoints: Vec<Vector3<f64>>,
     ) -> Self {
-        let mut start = 0.0;
         let change = BasisChange::new(order);
-        let segments = durations_s
-            .iter()
-            .zip(coeffs)
-            .map(|(&duration_s, bernstein)| {
-                let monomial = [
-                    change.apply(&bernstein[0]),
-                    change.apply(&bernstein[1]),
-                    change.apply(&bernstein[2]),
-                    change.apply(&bernstein[3]),
-                ];
-                let seg = Segment { duration_s, start_s: start, bernstein, monomial };
-                start += duration_s;
-                seg
-            })
-            .collect();
-        Self { order, segments, waypoints, total_s: start }
+        let mut builder = TrajectoryBuilder::new(order, durations_s.len());
+        for (&duration_s, bernstein) in durations_s.iter().zip(coeffs) {
+            builder.push(&change, duration_s, |axis| &bernstein[axis]);
+        }
+        builder.finish(waypoints)
     }
 
     /// Polynomial order (degree).
@@ -235,6 +229,42 @@ impl Trajectory {
         out
     }
 
+    /// The accelerations of [`Self::sample`] at the same times, without the rest of each
+    /// state. [m/s²]
+    pub fn sample_accelerations(&self, dt_s: f64) -> Vec<Vector3<f64>> {
+        let times: Vec<f64> = if dt_s.is_finite() && dt_s > 0.0 {
+            let steps = (self.total_s / dt_s).floor() as usize;
+            let end = self.total_s - 1e-12 * self.total_s.max(1.0);
+            (0..=steps).map(|k| k as f64 * dt_s).filter(|&t| t < end).chain([self.total_s]).collect()
+        } else {
+            vec![0.0, self.total_s]
+        };
+        self.walk(&times, |seg, tau| seg.kinematics(tau).1)
+    }
+
+    /// Positions at ascending times [s], clamped as in [`Self::eval`]. [m]
+    pub fn positions_at(&self, ascending_times_s: &[f64]) -> Vec<Vector3<f64>> {
+        self.walk(ascending_times_s, Segment::position)
+    }
+
+    /// `at(segment, τ)` at each of ascending times, found as [`Self::eval`] finds them but
+    /// walking the segments in order instead of searching for each time.
+    fn walk<T>(&self, ascending_times_s: &[f64], at: impl Fn(&Segment, f64) -> T) -> Vec<T> {
+        let mut index = 0;
+        ascending_times_s
+            .iter()
+            .map(|&t_s| {
+                let t = t_s.clamp(0.0, self.total_s);
+                // The last segment starting at or before t.
+                while index + 1 < self.segments.len() && self.segments[index + 1].start_s <= t {
+                    index += 1;
+                }
+                let seg = &self.segments[index];
+                at(seg, ((t - seg.start_s) / seg.duration_s).clamp(0.0, 1.0))
+            })
+            .collect()
+    }
+
     /// Exact costs from the Bernstein Hessians, in physical time.
     pub fn snap_cost(&self) -> AxisCosts {
         let h4 = cost_hessian(self.order, 4);
@@ -242,9 +272,9 @@ impl Trajectory {
         let mut c = [0.0; 4];
         for seg in &self.segments {
             for (axis, ca) in c.iter_mut().enumerate().take(3) {
-                *ca += quad_form(&h4, &seg.bernstein[axis]) / seg.duration_s.powi(7);
+                *ca += quad_form(&h4, seg.bernstein(axis)) / seg.duration_s.powi(7);
             }
-            c[3] += quad_form(&h2, &seg.bernstein[3]) / seg.duration_s.powi(3);
+            c[3] += quad_form(&h2, seg.bernstein(3)) / seg.duration_s.powi(3);
         }
         AxisCosts { x: c[0], y: c[1], z: c[2], yaw: c[3] }
     }
@@ -291,7 +321,7 @@ impl Trajectory {
             for (q, b) in best.iter_mut().enumerate() {
                 let f = |tau: f64| {
                     let (vel, acc) = seg.kinematics(tau);
-                    peak_quantities(vel, acc)[q]
+                    peak_quantity(q, vel, acc)
                 };
                 let seg_max = values.iter().map(|v| v[q]).fold(f64::MIN, f64::max);
                 // Samples within 1% of the segment's best may hide the true maximum.
@@ -312,7 +342,61 @@ impl Trajectory {
     }
 }
 
+/// Builds a [`Trajectory`] one segment at a time from Bernstein coefficients.
+pub(crate) struct TrajectoryBuilder {
+    order: usize,
+    segments: Vec<Segment>,
+    start_s: f64,
+}
+
+impl TrajectoryBuilder {
+    pub(crate) fn new(order: usize, capacity: usize) -> Self {
+        Self { order, segments: Vec::with_capacity(capacity), start_s: 0.0 }
+    }
+
+    /// Appends a segment of `duration_s` [s] whose Bernstein coefficients on axis 0..4 are
+    /// `bernstein(axis)` (order + 1 of them).
+    pub(crate) fn push<'a>(
+        &mut self,
+        change: &BasisChange,
+        duration_s: f64,
+        bernstein: impl Fn(usize) -> &'a [f64],
+    ) {
+        let coefficients = self.order + 1;
+        let mut seg = Segment {
+            duration_s,
+            start_s: self.start_s,
+            coefficients,
+            bernstein: [[0.0; MAX_COEFFICIENTS]; 4],
+            monomial: [[0.0; MAX_COEFFICIENTS]; 4],
+        };
+        for axis in 0..4 {
+            seg.bernstein[axis][..coefficients].copy_from_slice(bernstein(axis));
+            change.apply_into(&seg.bernstein[axis][..coefficients], &mut seg.monomial[axis][..coefficients]);
+        }
+        self.start_s += duration_s;
+        self.segments.push(seg);
+    }
+
+    pub(crate) fn finish(self, waypoints: Vec<Vector3<f64>>) -> Trajectory {
+        Trajectory { order: self.order, segments: self.segments, waypoints, total_s: self.start_s }
+    }
+}
+
 const PEAK_QUANTITIES: usize = 10;
+
+/// Entry `q` of [`peak_quantities`] alone (the refinement needs one at a time, and the tilt's
+/// arctangent dominates the cost of all of them).
+fn peak_quantity(q: usize, v: Vector3<f64>, a: Vector3<f64>) -> f64 {
+    match q {
+        0 => v.norm(),
+        1 => a.norm(),
+        2..=4 => v[q - 2].abs(),
+        5..=7 => a[q - 5].abs(),
+        8 => (a + Vector3::new(0.0, 0.0, GRAVITY_MPS2)).norm(),
+        _ => peak_quantities(v, a)[q],
+    }
+}
 
 fn peak_quantities(v: Vector3<f64>, a: Vector3<f64>) -> [f64; PEAK_QUANTITIES] {
     let thrust = a + Vector3::new(0.0, 0.0, GRAVITY_MPS2);
