@@ -1,8 +1,11 @@
 //! What a flight recorded: per vehicle, its plan and the states it flew, on the mission
-//! clock. The report, the Rerun recording and the figures are all made from this.
+//! clock. The report, the Rerun recording and the figures are all made from this. Beside it,
+//! [`LinkLog`]: what each vehicle's link carried (telemetry per stream, setpoints and their
+//! latency) and what its process cost, for the report's link measures.
 
 use crate::plan::{FlatState, Trajectory};
 use nalgebra::{UnitQuaternion, Vector3};
+use serde::Serialize;
 
 /// One flown state, from the vehicle's telemetry.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,17 +93,26 @@ impl VehicleLog {
         Some((rms, errors.iter().copied().fold(0.0, f64::max)))
     }
 
-    /// The first mission time within `radius_m` of the target after which every sample
-    /// stays within it; `None` if the last sample is outside (or there is none). [s]
+    /// When the vehicle entered `radius_m` of the target for good: the crossing between the
+    /// last sample outside and the first of the samples that all stay inside, interpolated
+    /// linearly in distance (so the telemetry's sampling phase does not date it; at 50 Hz a
+    /// first-sample-inside rule would scatter arrivals by up to 20 ms). `None` if the last
+    /// sample is outside (or there is none). [s]
     pub fn arrival_time_s(&self, radius_m: f64) -> Option<f64> {
         let target = self.target_m();
         let measured = self.measured_samples();
-        let inside = |s: &TrackSample| (s.position_m - target).norm() <= radius_m;
-        if !measured.last().is_some_and(inside) {
+        let distance_m = |s: &TrackSample| (s.position_m - target).norm();
+        if !measured.last().is_some_and(|s| distance_m(s) <= radius_m) {
             return None;
         }
-        let first_of_last_run = measured.iter().rposition(|s| !inside(s)).map_or(0, |k| k + 1);
-        Some(measured[first_of_last_run].mission_time_s)
+        let Some(last_outside) = measured.iter().rposition(|s| distance_m(s) > radius_m) else {
+            return Some(measured[0].mission_time_s);
+        };
+        let (outside, inside) = (&measured[last_outside], &measured[last_outside + 1]);
+        let (d_out_m, d_in_m) = (distance_m(outside), distance_m(inside));
+        // d_out > radius ≥ d_in, so the fraction lies in (0, 1].
+        let fraction = (d_out_m - radius_m) / (d_out_m - d_in_m);
+        Some(outside.mission_time_s + fraction * (inside.mission_time_s - outside.mission_time_s))
     }
 
     /// When the plan itself enters the arrival radius for good, sampled every millisecond:
@@ -194,7 +206,10 @@ mod tests {
     #[test]
     fn arrival_is_the_start_of_the_last_stay_inside_the_radius() {
         let flight = log(&[(1.0, 0.9), (1.5, 0.97), (1.6, 0.9), (1.8, 0.96), (2.0, 1.0), (2.5, 1.01)]);
-        assert_eq!(flight.arrival_time_s(0.05), Some(1.8));
+        // The straight line from x = 0.90 m at 1.6 s to 0.96 m at 1.8 s reaches 0.95 m at
+        // 1.6 s + (0.05 / 0.06) · 0.2 s.
+        let crossing_s = 1.6 + (0.95 - 0.90) / (0.96 - 0.90) * 0.2;
+        assert!((flight.arrival_time_s(0.05).unwrap() - crossing_s).abs() < 1e-12);
         assert!((flight.final_error_m().unwrap() - 0.01).abs() < 1e-12);
         // Ending outside the radius is no arrival.
         assert_eq!(log(&[(1.0, 1.0), (2.0, 0.5)]).arrival_time_s(0.05), None);
@@ -223,7 +238,9 @@ mod tests {
         second.arrival_offset_s = 2.0;
         let flight =
             FlightLog { scenario: "t".into(), theta_star_s: Some(2.0), vehicles: vec![first, second] };
-        assert!((flight.arrival_spread_s(0.05).unwrap() - 0.5).abs() < 1e-12);
+        // Each crosses x = 0.95 m nine tenths of the way from its 0.5 m sample to its 1 m one.
+        let (first_s, second_s) = (1.0 + 0.9 * 1.0, 1.0 + 0.9 * 3.5 - 2.0);
+        assert!((flight.arrival_spread_s(0.05).unwrap() - (second_s - first_s)).abs() < 1e-12);
     }
 }
 
@@ -234,4 +251,173 @@ pub struct FlightLog {
     /// θ*, absent without coordination. [s]
     pub theta_star_s: Option<f64>,
     pub vehicles: Vec<VehicleLog>,
+}
+
+/// How one telemetry stream of one vehicle reached the ground.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamTally {
+    pub message_id: u32,
+    /// The MAVLink message name, e.g. `LOCAL_POSITION_NED`.
+    pub name: &'static str,
+    pub count: u64,
+    /// When the first and the latest arrived, on the ground's mission clock. [s]
+    pub first_s: f64,
+    pub last_s: f64,
+}
+
+impl StreamTally {
+    /// The first message of a stream, arrived at `at_s`.
+    pub fn first(message_id: u32, name: &'static str, at_s: f64) -> Self {
+        StreamTally { message_id, name, count: 1, first_s: at_s, last_s: at_s }
+    }
+
+    /// Another message, arrived at `at_s`.
+    pub fn count_at(&mut self, at_s: f64) {
+        self.count += 1;
+        self.last_s = self.last_s.max(at_s);
+    }
+
+    /// Messages per second of mission time between the first and the latest (losses in
+    /// between lower it); `None` before two arrived a moment apart. [Hz]
+    pub fn rate_hz(&self) -> Option<f64> {
+        let span_s = self.last_s - self.first_s;
+        (self.count >= 2 && span_s > 0.0).then(|| (self.count - 1) as f64 / span_s)
+    }
+}
+
+/// CPU time a process used (user + system) over the time it ran.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProcessCpu {
+    /// [s]
+    pub cpu_s: f64,
+    /// Wall time it was measured over. [s]
+    pub wall_s: f64,
+}
+
+impl ProcessCpu {
+    /// CPU time per wall time: 1 is one core busy.
+    pub fn load(&self) -> Option<f64> {
+        (self.wall_s > 0.0).then(|| self.cpu_s / self.wall_s)
+    }
+}
+
+/// Latencies summarised. [s]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencySummary {
+    pub count: usize,
+    pub mean_s: f64,
+    pub p50_s: f64,
+    pub p95_s: f64,
+    pub max_s: f64,
+}
+
+impl LatencySummary {
+    /// `None` without latencies; NaNs are left out.
+    pub fn of(latencies_s: &[f64]) -> Option<LatencySummary> {
+        let mut sorted: Vec<f64> = latencies_s.iter().copied().filter(|l| !l.is_nan()).collect();
+        if sorted.is_empty() {
+            return None;
+        }
+        sorted.sort_by(f64::total_cmp);
+        // Nearest rank: the smallest value with at least q of them at or below it.
+        let quantile =
+            |q: f64| sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1];
+        Some(LatencySummary {
+            count: sorted.len(),
+            mean_s: sorted.iter().sum::<f64>() / sorted.len() as f64,
+            p50_s: quantile(0.5),
+            p95_s: quantile(0.95),
+            max_s: sorted[sorted.len() - 1],
+        })
+    }
+}
+
+/// What one vehicle's link carried during a flight, and what its process cost; times on
+/// the mission clock (0 at the common start; the ground's clock, not the vehicle's).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LinkLog {
+    pub vehicle_id: u8,
+    /// Every message kind the vehicle sent us, in the order first heard.
+    pub streams: Vec<StreamTally>,
+    /// When each setpoint was sent, in increasing order. [s]
+    pub setpoints_sent_s: Vec<f64>,
+    /// Setpoint-to-telemetry latency, one per setpoint answered: from sending the setpoint
+    /// to receiving the first LOCAL_POSITION_NED the vehicle computed after it was sent
+    /// (vehicle timestamps mapped to the ground clock by the least ground-minus-vehicle
+    /// offset seen, so within about 1 ms, the timestamps' resolution). [s]
+    pub setpoint_latencies_s: Vec<f64>,
+    /// The vehicle process, when the ground started it (and can read /proc).
+    pub process_cpu: Option<ProcessCpu>,
+}
+
+impl LinkLog {
+    /// Counts one message of `message_id` arrived at `at_s`.
+    pub fn count_message(&mut self, message_id: u32, name: &'static str, at_s: f64) {
+        match self.streams.iter_mut().find(|s| s.message_id == message_id) {
+            Some(tally) => tally.count_at(at_s),
+            None => self.streams.push(StreamTally::first(message_id, name, at_s)),
+        }
+    }
+
+    /// Setpoints sent per second of mission time in [from_s, until_s); `None` for an empty
+    /// window. [Hz]
+    pub fn setpoint_rate_hz(&self, from_s: f64, until_s: f64) -> Option<f64> {
+        // NaN bounds make no window either.
+        if until_s.partial_cmp(&from_s) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        let begin = self.setpoints_sent_s.partition_point(|t| *t < from_s);
+        let end = self.setpoints_sent_s.partition_point(|t| *t < until_s);
+        Some((end - begin) as f64 / (until_s - from_s))
+    }
+
+    pub fn latency(&self) -> Option<LatencySummary> {
+        LatencySummary::of(&self.setpoint_latencies_s)
+    }
+}
+
+#[cfg(test)]
+mod link_tests {
+    use super::*;
+
+    #[test]
+    fn stream_rates_count_the_intervals_between_the_first_and_the_latest() {
+        let mut log = LinkLog::default();
+        for k in 0..=50 {
+            log.count_message(32, "LOCAL_POSITION_NED", 1.0 + k as f64 * 0.02);
+        }
+        log.count_message(0, "HEARTBEAT", 1.0);
+        assert_eq!(log.streams.len(), 2);
+        assert!((log.streams[0].rate_hz().unwrap() - 50.0).abs() < 1e-9);
+        assert_eq!(log.streams[1].rate_hz(), None, "one message is no rate");
+        // A lost message in the middle shows as a lower rate.
+        let mut lossy = StreamTally::first(32, "LOCAL_POSITION_NED", 0.0);
+        for k in (1..=10).filter(|k| *k != 5) {
+            lossy.count_at(k as f64 * 0.1);
+        }
+        assert!((lossy.rate_hz().unwrap() - 9.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn setpoint_rate_counts_the_window_only() {
+        let log = LinkLog {
+            setpoints_sent_s: (0..100).map(|k| -1.0 + k as f64 * 0.02).collect(),
+            ..LinkLog::default()
+        };
+        // 50 of them in [0, 1): k = 50..100.
+        assert!((log.setpoint_rate_hz(0.0, 1.0).unwrap() - 50.0).abs() < 1e-9);
+        assert_eq!(log.setpoint_rate_hz(1.0, 1.0), None);
+    }
+
+    #[test]
+    fn latency_summary_takes_nearest_rank_quantiles() {
+        let latencies: Vec<f64> = (1..=100).map(|k| k as f64 * 1e-3).collect();
+        let summary = LatencySummary::of(&latencies).unwrap();
+        assert_eq!(summary.count, 100);
+        assert!((summary.mean_s - 0.0505).abs() < 1e-12);
+        assert_eq!((summary.p50_s, summary.p95_s, summary.max_s), (0.05, 0.095, 0.1));
+        assert_eq!(LatencySummary::of(&[]), None);
+        assert_eq!(LatencySummary::of(&[f64::NAN]), None);
+        assert_eq!(ProcessCpu { cpu_s: 0.5, wall_s: 2.0 }.load(), Some(0.25));
+    }
 }

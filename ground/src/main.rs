@@ -2,7 +2,10 @@
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use rendezvous_ground::fly::{API_TARGET_BASE_PORT, FlyOptions, VehicleSource, fly};
+use rendezvous_ground::fly::{
+    API_BIND_BASE_PORT, API_TARGET_BASE_PORT, FlyOptions, SigningKeyFile, VehicleSource, fly,
+    parse_vehicle_hosts,
+};
 use rendezvous_ground::mission::{Ending, MissionConfig};
 use rendezvous_ground::plots::planned_log;
 use rendezvous_ground::report::{FlightReport, PlanSummary};
@@ -40,6 +43,120 @@ enum Command {
     /// Fly a scenario: start the vehicles (or attach to running ones), plan, coordinate,
     /// stream the setpoints, land, and report.
     Fly(FlyArgs),
+    /// Land vehicles that are already running (after a ground that flew them died): NAV_LAND
+    /// to each until it accepts, then wait until each is disarmed or on the ground.
+    Land(LandArgs),
+    /// Write a generated scenario (seeded, deterministic).
+    Generate {
+        #[command(subcommand)]
+        kind: GenerateKind,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum GenerateKind {
+    /// N vehicles on a ring on the ground converging onto distinct targets on a smaller ring
+    /// at the flight altitude, arriving together, paths never crossing.
+    Ring(RingArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct RingArgs {
+    /// How many vehicles (1..=254, their system ids 1..=N).
+    #[arg(long)]
+    vehicles: usize,
+    /// Seeds the jitter of the starts and the choice of waypoints.
+    #[arg(long)]
+    seed: u64,
+    /// Radius of the ring of starts (default: the smallest that keeps them apart). [m]
+    #[arg(long)]
+    radius_m: Option<f64>,
+    /// Altitude of the targets. [m]
+    #[arg(long, default_value_t = rendezvous_ground::generate::RingSettings::DEFAULT_ALTITUDE_M)]
+    altitude_m: f64,
+    /// Give each vehicle its own start radius and climb profile (by default all fly the same
+    /// profile, rotated, so the plans enter the arrival radius together).
+    #[arg(long)]
+    varied_paths: bool,
+    /// Write the scenario here instead of to stdout.
+    #[arg(long)]
+    output: Option<PathBuf>,
+}
+
+/// Where running vehicles are, for `fly --attach` and `land --attach`.
+#[derive(Debug, clap::Args)]
+struct AttachAddresses {
+    /// With --attach: where to listen for vehicle i's telemetry, once per vehicle in
+    /// scenario order (default 0.0.0.0:14540+i, where PX4's API link pushes). `fly` also
+    /// takes one address for all vehicles, told apart by system id.
+    #[arg(long = "listen", requires = "attach")]
+    listen: Vec<SocketAddr>,
+    /// With --attach: vehicle i's own API address, once per vehicle, to greet it (for
+    /// vehicles on other hosts that push elsewhere).
+    #[arg(long = "vehicle-addr", requires = "attach", conflicts_with = "vehicle_hosts")]
+    vehicle_addrs: Vec<SocketAddr>,
+    /// With --attach: one host per vehicle in scenario order, each vehicle alone on its host
+    /// with PX4's instance-0 ports: comma-separated IPv4 addresses and ranges
+    /// (127.0.0.2-127.0.0.11, 10.0.0.5-9). Each is greeted at --vehicle-port; without
+    /// --listen the ground listens on a free port per vehicle, where the greeting comes from.
+    #[arg(long, requires = "attach")]
+    vehicle_hosts: Option<String>,
+    /// The API port of every --vehicle-hosts vehicle (PX4's instance 0).
+    #[arg(long, default_value_t = API_BIND_BASE_PORT, requires = "vehicle_hosts")]
+    vehicle_port: u16,
+}
+
+impl AttachAddresses {
+    /// One listen address per vehicle (PX4's push ports by default) and each vehicle's own
+    /// address where given.
+    fn resolve(&self, vehicles: usize) -> anyhow::Result<(Vec<SocketAddr>, Vec<Option<SocketAddr>>)> {
+        if let Some(text) = &self.vehicle_hosts {
+            let hosts = parse_vehicle_hosts(text).with_context(|| format!("--vehicle-hosts {text}"))?;
+            if hosts.len() != vehicles {
+                anyhow::bail!("--vehicle-hosts {text} names {} hosts for {vehicles} vehicles", hosts.len());
+            }
+            let listen = if self.listen.is_empty() {
+                vec![SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), 0); vehicles]
+            } else {
+                self.listen.clone()
+            };
+            let addresses =
+                hosts.into_iter().map(|host| Some(SocketAddr::new(IpAddr::V4(host), self.vehicle_port)));
+            return Ok((listen, addresses.collect()));
+        }
+        let listen = if self.listen.is_empty() {
+            (0..vehicles)
+                .map(|i| -> anyhow::Result<SocketAddr> {
+                    let port = u16::try_from(usize::from(API_TARGET_BASE_PORT) + i)
+                        .context("too many vehicles for PX4's port layout: pass --listen")?;
+                    Ok(SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), port))
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?
+        } else {
+            self.listen.clone()
+        };
+        let mut addresses: Vec<Option<SocketAddr>> = self.vehicle_addrs.iter().copied().map(Some).collect();
+        addresses.resize(vehicles, None);
+        Ok((listen, addresses))
+    }
+}
+
+#[derive(Debug, clap::Args)]
+struct LandArgs {
+    /// Scenario file (JSON) naming the vehicles (their order and system ids); the paper's
+    /// two-vehicle scenario when left out.
+    scenario: Option<PathBuf>,
+    /// Land vehicles that are already running (required: `land` starts none).
+    #[arg(long, required = true)]
+    attach: bool,
+    #[command(flatten)]
+    addresses: AttachAddresses,
+    /// Give up (exit 1, naming the vehicles still up) after this long. [s]
+    #[arg(long, default_value_t = 60.0)]
+    timeout_s: f64,
+    /// MAVLink 2 signing key of the vehicles: a file holding 64 hex digits (32 bytes).
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -52,14 +169,8 @@ struct FlyArgs {
     /// Fly vehicles that are already running instead of starting them.
     #[arg(long)]
     attach: bool,
-    /// With --attach: where to listen for vehicle i's telemetry, once per vehicle in
-    /// scenario order (default 0.0.0.0:14540+i, where PX4's API link pushes).
-    #[arg(long = "listen", requires = "attach")]
-    listen: Vec<SocketAddr>,
-    /// With --attach: vehicle i's own API address, once per vehicle, to greet it (for
-    /// vehicles on other hosts that push elsewhere).
-    #[arg(long = "vehicle-addr", requires = "attach")]
-    vehicle_addrs: Vec<SocketAddr>,
+    #[command(flatten)]
+    addresses: AttachAddresses,
     /// Bind the started vehicles to free loopback ports instead of PX4's (parallel runs).
     #[arg(long)]
     free_ports: bool,
@@ -92,11 +203,20 @@ struct FlyArgs {
     /// Also stream to a running Rerun viewer at this URL (e.g. rerun+http://127.0.0.1:9876/proxy).
     #[arg(long)]
     connect: Option<String>,
+    /// MAVLink 2 signing key: a file holding 64 hex digits (32 bytes). Every frame is signed,
+    /// unsigned or wrongly signed ones are refused; the vehicles started get the same file.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
 }
 
 /// Exit status for input the user has to fix (a bad scenario, an infeasible plan), as for
 /// a bad command line.
 const EXIT_BAD_INPUT: u8 = 2;
+
+/// How long `ground fly` waits for every vehicle's HEARTBEAT and position, plus a little for
+/// each vehicle (wall). [s]
+const CONNECT_TIMEOUT_WALL_S: f64 = 15.0;
+const CONNECT_TIMEOUT_PER_VEHICLE_WALL_S: f64 = 0.1;
 
 /// Exit status of a flight that did not complete (a vehicle failed, Ctrl-C).
 const EXIT_FLIGHT_FAILED: u8 = 1;
@@ -140,6 +260,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Fly(args) => fly_command(args),
+        Command::Land(args) => land_command(&args),
+        Command::Generate { kind: GenerateKind::Ring(args) } => generate_ring(&args),
     }
 }
 
@@ -149,20 +271,10 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     if !(args.speed.is_finite() && args.speed > 0.0) {
         anyhow::bail!("--speed {} must be a positive number", args.speed);
     }
+    let signing =
+        args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
     let source = if args.attach {
-        let listen = if args.listen.is_empty() {
-            (0..scenario.vehicles.len())
-                .map(|i| -> anyhow::Result<SocketAddr> {
-                    let port = u16::try_from(usize::from(API_TARGET_BASE_PORT) + i)
-                        .context("too many vehicles for PX4's port layout: pass --listen")?;
-                    Ok(SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), port))
-                })
-                .collect::<anyhow::Result<Vec<_>>>()?
-        } else {
-            args.listen.clone()
-        };
-        let mut vehicles: Vec<Option<SocketAddr>> = args.vehicle_addrs.iter().copied().map(Some).collect();
-        vehicles.resize(scenario.vehicles.len(), None);
+        let (listen, vehicles) = args.addresses.resolve(scenario.vehicles.len())?;
         VehicleSource::Attach { listen, vehicles }
     } else {
         let binary = match &args.vehicle_bin {
@@ -177,6 +289,11 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         setpoint_rate_hz: scenario.setpoint_rate_hz,
         hold_after_s: args.hold_s,
         land: !args.no_land,
+        // Processes start and bind in wall time, so the wait for them is wall time too, a
+        // little longer for each vehicle.
+        connect_timeout_s: (CONNECT_TIMEOUT_WALL_S
+            + CONNECT_TIMEOUT_PER_VEHICLE_WALL_S * scenario.vehicles.len() as f64)
+            * args.speed,
         ..MissionConfig::default()
     };
     // A UTC stamp that sorts and is a valid file name everywhere: 2026-12-13T06-28-00Z.
@@ -198,6 +315,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         print_plan: true,
         rrd: rrd.clone(),
         viewer,
+        signing,
     };
 
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
@@ -210,7 +328,8 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         args.speed,
         outcome.time_to_first_setpoint_s,
         started.elapsed().as_secs_f64(),
-    );
+    )
+    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu);
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());
@@ -222,6 +341,72 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         Ending::Completed => ExitCode::SUCCESS,
         Ending::Aborted { .. } => ExitCode::from(EXIT_FLIGHT_FAILED),
     })
+}
+
+/// `ground generate ring`: the scenario on stdout or in `--output`; bad settings exit with 2.
+fn generate_ring(args: &RingArgs) -> anyhow::Result<ExitCode> {
+    use rendezvous_ground::generate::{RingSettings, ring_json};
+    let settings = RingSettings {
+        vehicles: args.vehicles,
+        seed: args.seed,
+        radius_m: args.radius_m,
+        altitude_m: args.altitude_m,
+        varied_paths: args.varied_paths,
+    };
+    let text = match ring_json(&settings) {
+        Ok(text) => text,
+        Err(err) => {
+            eprintln!("error: generate ring: {err}");
+            return Ok(ExitCode::from(EXIT_BAD_INPUT));
+        }
+    };
+    match &args.output {
+        Some(path) => {
+            if let Some(dir) = path.parent().filter(|dir| !dir.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            }
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        }
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `ground land --attach`: every vehicle down, or exit 1 naming those still up.
+fn land_command(args: &LandArgs) -> anyhow::Result<ExitCode> {
+    use rendezvous_ground::land::{Down, LandConfig, LandTarget, land_with_signing};
+    let scenario = load(args.scenario.as_deref())?;
+    let signing_key =
+        args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
+    let signing = rendezvous_common::signing::SharedSigning::new(signing_key.map(|file| file.key));
+    if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
+        anyhow::bail!("--timeout-s {} must be a positive number of seconds", args.timeout_s);
+    }
+    let (listen, addresses) = args.addresses.resolve(scenario.vehicles.len())?;
+    if listen.len() != scenario.vehicles.len() {
+        anyhow::bail!(
+            "--attach needs one listen address per vehicle: {} given for {} vehicles",
+            listen.len(),
+            scenario.vehicles.len()
+        );
+    }
+    let targets: Vec<LandTarget> = scenario
+        .vehicles
+        .iter()
+        .zip(listen.iter().zip(&addresses))
+        .map(|(vehicle, (&listen, &address))| LandTarget { system_id: vehicle.id, listen, vehicle: address })
+        .collect();
+    let config = LandConfig { timeout_s: args.timeout_s, ..LandConfig::default() };
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let down = runtime.block_on(land_with_signing(&targets, config, signing))?;
+    for (target, down) in targets.iter().zip(down) {
+        let how = match down {
+            Down::AlreadyDisarmed => "already disarmed",
+            Down::Landed => "landed",
+        };
+        println!("vehicle {}: {how}", target.system_id);
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Writes the figures and names them on stdout.

@@ -29,10 +29,14 @@ pub struct MissionConfig {
     pub connect_timeout_s: f64,
     /// A command unanswered this long is sent again. [s]
     pub command_timeout_s: f64,
-    /// Sends of one command before the vehicle counts as failed.
+    /// Sends of one command before the vehicle counts as failed; an ACK to any of them
+    /// counts.
     pub command_attempts: u32,
-    /// A vehicle silent this long is lost. [s]
-    pub heartbeat_timeout_s: f64,
+    /// A vehicle that sent no frame at all for this long is lost. [s]
+    pub silence_timeout_s: f64,
+    /// The most the setpoints may lead the mission clock (see
+    /// [`Mission::set_setpoint_lead_s`]). [s]
+    pub max_setpoint_lead_s: f64,
     /// Hold setpoints streamed before asking for OFFBOARD (PX4 wants a stream first). [s]
     pub prestream_s: f64,
     /// From OFFBOARD everywhere to the common start. [s]
@@ -52,9 +56,12 @@ impl Default for MissionConfig {
         MissionConfig {
             setpoint_rate_hz: 50.0,
             connect_timeout_s: 15.0,
-            command_timeout_s: 1.0,
-            command_attempts: 3,
-            heartbeat_timeout_s: 3.0,
+            // MAVSDK's command timeout. Through 20 % loss each way a try fails 36 % of the
+            // time; ten fail together 0.36¹⁰ ≈ 4e-5 of the time.
+            command_timeout_s: 0.5,
+            command_attempts: 10,
+            silence_timeout_s: 3.0,
+            max_setpoint_lead_s: 0.5,
             prestream_s: 0.6,
             start_lead_s: 1.0,
             hold_after_s: 2.0,
@@ -83,6 +90,10 @@ pub enum Event {
         vehicle: usize,
         position_m: Vector3<f64>,
         velocity_mps: Vector3<f64>,
+    },
+    /// A frame from the vehicle, of any kind: it is alive.
+    Heard {
+        vehicle: usize,
     },
     /// The vehicle's process ended.
     Exited {
@@ -196,6 +207,10 @@ struct PendingCommand {
 struct VehicleState {
     name: String,
     last_heartbeat_s: Option<f64>,
+    /// When any frame of it was last heard. [s]
+    last_heard_s: Option<f64>,
+    /// How far ahead of the mission clock its setpoints are taken from the plan. [s]
+    setpoint_lead_s: f64,
     custom_mode: u32,
     armed: bool,
     position_m: Option<Vector3<f64>>,
@@ -235,6 +250,8 @@ impl Mission {
             .map(|name| VehicleState {
                 name,
                 last_heartbeat_s: None,
+                last_heard_s: None,
+                setpoint_lead_s: 0.0,
                 custom_mode: 0,
                 armed: false,
                 position_m: None,
@@ -282,6 +299,18 @@ impl Mission {
     /// ground clock. [s]
     pub fn landing_start_s(&self) -> Option<f64> {
         self.landing_start_s
+    }
+
+    /// Takes each flown setpoint `lead_s` ahead of the mission clock, so that it arrives
+    /// when the plan is there: the shell's estimate of the vehicle's uplink delay. Bounded
+    /// by [`MissionConfig::max_setpoint_lead_s`]; not a finite number of seconds ≥ 0 means
+    /// no lead.
+    pub fn set_setpoint_lead_s(&mut self, vehicle: usize, lead_s: f64) {
+        let lead_s =
+            if lead_s.is_finite() { lead_s.clamp(0.0, self.config.max_setpoint_lead_s) } else { 0.0 };
+        if let Some(v) = self.vehicles.get_mut(vehicle) {
+            v.setpoint_lead_s = lead_s;
+        }
     }
 
     /// Why each vehicle failed, if it did.
@@ -345,7 +374,17 @@ impl Mission {
     }
 
     fn handle(&mut self, event: &Event, now_s: f64, actions: &mut Vec<Action>) {
+        // Whatever a vehicle sends proves it alive.
+        if let Event::Heartbeat { vehicle, .. }
+        | Event::Position { vehicle, .. }
+        | Event::Ack { vehicle, .. }
+        | Event::Heard { vehicle } = *event
+            && let Some(v) = self.vehicles.get_mut(vehicle)
+        {
+            v.last_heard_s = Some(now_s);
+        }
         match *event {
+            Event::Heard { .. } => {}
             Event::Heartbeat { vehicle, custom_mode, armed } => {
                 if let Some(v) = self.vehicles.get_mut(vehicle) {
                     v.last_heartbeat_s = Some(now_s);
@@ -408,15 +447,20 @@ impl Mission {
             }
             return;
         }
-        let timeout = self.config.heartbeat_timeout_s;
+        let timeout = self.config.silence_timeout_s;
         let silent: Vec<usize> = (0..self.vehicles.len())
             .filter(|&i| {
                 let v = &self.vehicles[i];
-                v.failure.is_none() && v.last_heartbeat_s.is_some_and(|last| now_s - last > timeout)
+                v.failure.is_none() && v.last_heard_s.is_some_and(|last| now_s - last > timeout)
             })
             .collect();
         for vehicle in silent {
-            let why = format!("{} sent no HEARTBEAT for {timeout:.0} s", self.vehicles[vehicle].name);
+            let v = &self.vehicles[vehicle];
+            let heartbeat = match v.last_heartbeat_s {
+                Some(last_s) => format!("no HEARTBEAT for {:.1} s", now_s - last_s),
+                None => "never a HEARTBEAT".to_owned(),
+            };
+            let why = format!("{} sent nothing for {timeout:.0} s ({heartbeat})", v.name);
             self.fail(vehicle, why, now_s, actions);
         }
     }
@@ -569,7 +613,8 @@ impl Mission {
             }
             let setpoint = match (&self.phase, &v.plan) {
                 (Phase::Flying { start_s }, Some(plan)) => {
-                    SetpointEnu::from_plan(&plan.eval((now_s - start_s).clamp(0.0, plan.total_time_s())))
+                    let t_s = now_s - start_s + v.setpoint_lead_s;
+                    SetpointEnu::from_plan(&plan.eval(t_s.clamp(0.0, plan.total_time_s())))
                 }
                 _ => SetpointEnu::hold(v.hold_m, v.hold_yaw_rad),
             };
@@ -820,7 +865,7 @@ mod tests {
     }
 
     #[test]
-    fn a_silent_vehicle_is_lost_after_the_heartbeat_timeout() {
+    fn a_silent_vehicle_is_lost_after_the_silence_timeout() {
         let mut team = Team::new(2);
         // Fly until the mission has started, then silence vehicle 2.
         while !matches!(team.mission.phase(), Phase::Flying { .. }) {
@@ -844,11 +889,78 @@ mod tests {
         team.deaf[0] = true;
         team.run_until_done(60.0);
         let arms: Vec<f64> = team.commands.iter().filter(|c| c.2 == CMD_ARM_DISARM).map(|c| c.0).collect();
-        assert_eq!(arms.len(), 3, "the first ARM and two resends");
-        assert!((arms[1] - arms[0] - 1.0).abs() < 0.02 && (arms[2] - arms[1] - 1.0).abs() < 0.02, "{arms:?}");
-        assert!(team.mission.failure(0).unwrap().contains("did not acknowledge ARM (3 attempts)"));
+        assert_eq!(arms.len(), 10, "the first ARM and nine resends");
+        assert!(arms.windows(2).all(|w| (w[1] - w[0] - 0.5).abs() < 0.02), "0.5 s apart: {arms:?}");
+        assert!(team.mission.failure(0).unwrap().contains("did not acknowledge ARM (10 attempts)"));
         // Nobody armed: nothing to land.
         assert!(!team.commands.iter().any(|c| c.2 == CMD_LAND));
+    }
+
+    #[test]
+    fn an_ack_to_an_earlier_attempt_counts() {
+        let mut team = Team::new(1);
+        team.deaf[0] = true;
+        while team.commands.iter().filter(|c| c.2 == CMD_ARM_DISARM).count() < 3 {
+            team.step(Vec::new());
+        }
+        // The first ARM's answer, late: it arms, and nothing more is resent.
+        team.armed[0] = true;
+        team.step(vec![Event::Ack { vehicle: 0, command: CMD_ARM_DISARM, result: 0 }]);
+        for _ in 0..100 {
+            team.step(Vec::new());
+        }
+        assert_eq!(team.commands.iter().filter(|c| c.2 == CMD_ARM_DISARM).count(), 3);
+        assert!(team.mission.failure(0).is_none());
+        assert!(!matches!(team.mission.phase(), Phase::Arming), "{:?}", team.mission.phase());
+    }
+
+    #[test]
+    fn any_frame_keeps_a_vehicle_alive_and_silence_names_its_last_heartbeat() {
+        let mut team = Team::new(2);
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        // Vehicle 2's HEARTBEATs and positions stop, its other frames do not: for 5 s.
+        team.silent[1] = true;
+        let silenced_s = team.now_s;
+        while team.now_s < silenced_s + 5.0 {
+            team.step(vec![Event::Heard { vehicle: 1 }]);
+        }
+        assert_eq!(team.mission.failure(1), None);
+        // Then nothing at all: lost 3 s later, 8 s after its last HEARTBEAT.
+        let quiet_s = team.now_s;
+        while team.mission.failure(1).is_none() {
+            team.step(Vec::new());
+            assert!(team.now_s < quiet_s + 10.0);
+        }
+        assert!((3.0..3.1).contains(&(team.now_s - quiet_s)), "lost after {} s", team.now_s - quiet_s);
+        let why = team.mission.failure(1).unwrap();
+        assert!(why.starts_with("vehicle 2 sent nothing for 3 s (no HEARTBEAT for 8."), "{why}");
+    }
+
+    #[test]
+    fn flown_setpoints_lead_the_mission_clock_by_the_uplink_delay() {
+        let mut team = Team::new(1);
+        team.mission.set_setpoint_lead_s(0, 0.08);
+        team.run_until_done(60.0);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        let start_s = team.mission.flight_start_s().unwrap();
+        // The fake team's plan for vehicle 1: z from 0 to 1 m in 2 s, from (0, 0, 0).
+        let plan = line([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 2.0);
+        let flown: Vec<_> =
+            team.setpoints[0].iter().filter(|(t, _)| *t >= start_s && *t < start_s + 1.9).collect();
+        assert!(flown.len() > 90, "{} setpoints", flown.len());
+        for (t, setpoint) in flown {
+            let want = plan.eval(t - start_s + 0.08).position_m;
+            assert!((setpoint.position_m - want).norm() < 1e-12, "at {t}: {setpoint:?}, want {want}");
+        }
+        // Bounded, and nonsense means none.
+        team.mission.set_setpoint_lead_s(0, 5.0);
+        assert_eq!(team.mission.vehicles[0].setpoint_lead_s, 0.5);
+        team.mission.set_setpoint_lead_s(0, f64::NAN);
+        assert_eq!(team.mission.vehicles[0].setpoint_lead_s, 0.0);
+        team.mission.set_setpoint_lead_s(0, -1.0);
+        assert_eq!(team.mission.vehicles[0].setpoint_lead_s, 0.0);
     }
 
     #[test]

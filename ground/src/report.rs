@@ -1,8 +1,10 @@
 //! What the ground reports: the plan as JSON and as a table.
 
+use crate::flight_log::{LatencySummary, LinkLog, ProcessCpu};
 use crate::plan::{AxisCosts, Trajectory};
 use crate::team::TeamPlan;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 /// `ground plan --json`.
@@ -235,6 +237,8 @@ pub struct FlightReport {
     pub time_to_first_setpoint_s: Option<f64>,
     /// The whole `ground fly` (wall). [s]
     pub wall_time_s: f64,
+    /// The ground process's CPU time over its run, where /proc can tell.
+    pub ground_cpu: Option<ProcessCpu>,
     pub vehicles: Vec<VehicleFlightSummary>,
 }
 
@@ -259,6 +263,15 @@ pub struct VehicleFlightSummary {
     pub reason: Option<String>,
     /// Telemetry samples recorded.
     pub samples: usize,
+    /// Delivered rate of every message kind the vehicle sent, by MAVLink name, between its
+    /// first and latest arrival. [Hz of mission time]
+    pub telemetry_hz: BTreeMap<&'static str, f64>,
+    /// Setpoints sent per second while flying (mission start to landing). [Hz]
+    pub setpoint_hz: Option<f64>,
+    /// From sending a setpoint to receiving the first LOCAL_POSITION_NED computed after it. [s]
+    pub setpoint_latency: Option<LatencySummary>,
+    /// The vehicle process's CPU time, when the ground started it.
+    pub cpu: Option<ProcessCpu>,
 }
 
 impl FlightReport {
@@ -286,6 +299,7 @@ impl FlightReport {
             speed,
             time_to_first_setpoint_s,
             wall_time_s,
+            ground_cpu: None,
             vehicles: log
                 .vehicles
                 .iter()
@@ -307,10 +321,35 @@ impl FlightReport {
                             VehicleOutcome::InProgress | VehicleOutcome::Completed => None,
                         },
                         samples: vehicle.samples.len(),
+                        telemetry_hz: BTreeMap::new(),
+                        setpoint_hz: None,
+                        setpoint_latency: None,
+                        cpu: None,
                     }
                 })
                 .collect(),
         }
+    }
+
+    /// Adds the link measures: each vehicle's delivered telemetry rates, setpoint rate and
+    /// latency over the flight (mission time 0 until `flying_until_s`), its process CPU, and
+    /// the ground's.
+    pub fn with_links(
+        mut self,
+        links: &[LinkLog],
+        flying_until_s: f64,
+        ground_cpu: Option<ProcessCpu>,
+    ) -> Self {
+        self.ground_cpu = ground_cpu;
+        for vehicle in &mut self.vehicles {
+            let Some(link) = links.iter().find(|l| l.vehicle_id == vehicle.id) else { continue };
+            vehicle.telemetry_hz =
+                link.streams.iter().filter_map(|s| s.rate_hz().map(|rate| (s.name, rate))).collect();
+            vehicle.setpoint_hz = link.setpoint_rate_hz(0.0, flying_until_s);
+            vehicle.setpoint_latency = link.latency();
+            vehicle.cpu = link.process_cpu;
+        }
+        self
     }
 
     /// A table for people.
@@ -350,6 +389,45 @@ impl FlightReport {
             opt(self.time_to_first_setpoint_s, 1.0, 3),
             self.wall_time_s
         );
+        if let Some(line) = self.link_line() {
+            let _ = writeln!(out, "  {line}");
+        }
         out
+    }
+
+    /// Worst and mean of the link measures over the vehicles, in one line; `None` without any.
+    fn link_line(&self) -> Option<String> {
+        let lowest = |values: Vec<f64>| values.into_iter().reduce(f64::min);
+        let mean =
+            |values: &[f64]| (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64);
+        let position_hz: Vec<f64> =
+            self.vehicles.iter().filter_map(|v| v.telemetry_hz.get("LOCAL_POSITION_NED").copied()).collect();
+        let setpoint_hz: Vec<f64> = self.vehicles.iter().filter_map(|v| v.setpoint_hz).collect();
+        let latency_mean: Vec<f64> =
+            self.vehicles.iter().filter_map(|v| v.setpoint_latency.map(|l| l.mean_s)).collect();
+        let latency_p95 =
+            self.vehicles.iter().filter_map(|v| v.setpoint_latency.map(|l| l.p95_s)).reduce(f64::max);
+        let cpu: Vec<f64> = self.vehicles.iter().filter_map(|v| v.cpu.and_then(|c| c.load())).collect();
+        if position_hz.is_empty() && setpoint_hz.is_empty() {
+            return None;
+        }
+        let hz = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1}"));
+        let ms = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{:.1}", v * 1000.0));
+        let mut line = format!(
+            "LOCAL_POSITION_NED {} Hz (lowest {}), setpoints {} Hz (lowest {}), setpoint to telemetry {} ms (worst p95 {})",
+            hz(mean(&position_hz)),
+            hz(lowest(position_hz.clone())),
+            hz(mean(&setpoint_hz)),
+            hz(lowest(setpoint_hz.clone())),
+            ms(mean(&latency_mean)),
+            ms(latency_p95),
+        );
+        if let Some(cpu) = mean(&cpu) {
+            let _ = write!(line, ", vehicle CPU {:.1} % each", cpu * 100.0);
+        }
+        if let Some(load) = self.ground_cpu.and_then(|c| c.load()) {
+            let _ = write!(line, ", ground CPU {:.1} %", load * 100.0);
+        }
+        Some(line)
     }
 }

@@ -368,11 +368,14 @@ impl TimeAllocationConfig {
     fn validate(&self) -> Result<(), (String, String)> {
         match *self {
             TimeAllocationConfig::Uniform { v_pre_mps } | TimeAllocationConfig::Optimal { v_pre_mps } => {
-                require_positive("time_allocation.v_pre_mps", v_pre_mps)
+                require_positive("time_allocation.v_pre_mps", v_pre_mps)?;
+                require_within("time_allocation.v_pre_mps", v_pre_mps, MAX_SPEED_MPS, "m/s")
             }
             TimeAllocationConfig::Trapezoidal { v_max_mps, a_max_mps2 } => {
                 require_positive("time_allocation.v_max_mps", v_max_mps)?;
-                require_positive("time_allocation.a_max_mps2", a_max_mps2)
+                require_within("time_allocation.v_max_mps", v_max_mps, MAX_SPEED_MPS, "m/s")?;
+                require_positive("time_allocation.a_max_mps2", a_max_mps2)?;
+                require_within("time_allocation.a_max_mps2", a_max_mps2, MAX_ACCELERATION_MPS2, "m/s²")
             }
         }
     }
@@ -393,7 +396,7 @@ impl VehicleSpec {
             ));
         }
         for (index, waypoint) in self.waypoints_m.iter().enumerate() {
-            require_finite_vector(&format!("{path}.waypoints_m[{index}]"), waypoint)?;
+            require_within_vector(&format!("{path}.waypoints_m[{index}]"), waypoint, MAX_COORDINATE_M, "m")?;
             if index > 0 {
                 let previous = self.waypoints_m[index - 1];
                 let length_m = distance_m(&previous, waypoint);
@@ -413,7 +416,7 @@ impl VehicleSpec {
                 ));
             }
             for (index, yaw) in yaw_deg.iter().enumerate() {
-                require_finite(&format!("{path}.yaw_deg[{index}]"), *yaw)?;
+                require_within(&format!("{path}.yaw_deg[{index}]"), *yaw, MAX_YAW_DEG, "deg")?;
             }
         }
         self.start.validate(&format!("{path}.start"))?;
@@ -430,6 +433,7 @@ impl VehicleSpec {
             require_positive(&format!("{path}.corridor.half_width_m"), corridor.half_width_m)?;
         }
         require_non_negative(&format!("{path}.arrival_offset_s"), self.arrival_offset_s)?;
+        require_within(&format!("{path}.arrival_offset_s"), self.arrival_offset_s, MAX_DURATION_S, "s")?;
         if let Some(endurance) = self.endurance_s {
             require_positive(&format!("{path}.endurance_s"), endurance)?;
         }
@@ -445,13 +449,13 @@ impl VehicleSpec {
 impl EndStateSpec {
     fn validate(&self, path: &str) -> Result<(), (String, String)> {
         let fields = [
-            ("velocity_mps", self.velocity_mps),
-            ("acceleration_mps2", self.acceleration_mps2),
-            ("jerk_mps3", self.jerk_mps3),
+            ("velocity_mps", self.velocity_mps, MAX_SPEED_MPS, "m/s"),
+            ("acceleration_mps2", self.acceleration_mps2, MAX_ACCELERATION_MPS2, "m/s²"),
+            ("jerk_mps3", self.jerk_mps3, MAX_JERK_MPS3, "m/s³"),
         ];
-        for (name, value) in fields {
+        for (name, value, limit, unit) in fields {
             if let Some(vector) = value {
-                require_finite_vector(&format!("{path}.{name}"), &vector)?;
+                require_within_vector(&format!("{path}.{name}"), &vector, limit, unit)?;
             }
         }
         Ok(())
@@ -466,9 +470,34 @@ fn require_finite(path: &str, value: f64) -> Result<(), (String, String)> {
     if value.is_finite() { Ok(()) } else { Err((path.to_owned(), format!("{value} is not a finite number"))) }
 }
 
-fn require_finite_vector(path: &str, vector: &[f64; 3]) -> Result<(), (String, String)> {
+/// Largest magnitudes accepted, far beyond any flight and far below where the planner's
+/// polynomial coefficients (sums of products of these and binomials) could overflow. [m],
+/// [m/s], [m/s²], [m/s³], [deg], [s]
+const MAX_COORDINATE_M: f64 = 1e6;
+const MAX_SPEED_MPS: f64 = 1e3;
+const MAX_ACCELERATION_MPS2: f64 = 1e4;
+const MAX_JERK_MPS3: f64 = 1e5;
+const MAX_YAW_DEG: f64 = 1e6;
+const MAX_DURATION_S: f64 = 1e6;
+
+/// Finite and within ±`limit` (in `unit`).
+fn require_within(path: &str, value: f64, limit: f64, unit: &str) -> Result<(), (String, String)> {
+    require_finite(path, value)?;
+    if value.abs() <= limit {
+        Ok(())
+    } else {
+        Err((path.to_owned(), format!("{value} {unit} is beyond the ±{limit:e} {unit} a scenario may use")))
+    }
+}
+
+fn require_within_vector(
+    path: &str,
+    vector: &[f64; 3],
+    limit: f64,
+    unit: &str,
+) -> Result<(), (String, String)> {
     for (axis, value) in vector.iter().enumerate() {
-        require_finite(&format!("{path}[{axis}]"), *value)?;
+        require_within(&format!("{path}[{axis}]"), *value, limit, unit)?;
     }
     Ok(())
 }

@@ -19,9 +19,11 @@
 //!
 //! Cost: series are sent as column chunks rather than row by row. [`Recorder::log_flight`]
 //! sends each series of a finished log as one chunk (about 10 µs per sample in a debug build);
-//! [`Recorder::log_sample`] logs the pose at once (a smooth live 3D view) and holds the 13
-//! scalar series until they span [`LIVE_BATCH_S`] of mission time (about 40 µs per sample; live
-//! plots lag by up to that much, and each held chunk adds about 1 kB of file). Logging all 14
+//! [`Recorder::log_sample`] with a viewer logs the pose at once (a smooth live 3D view) and
+//! holds the 13 scalar series until they span [`LIVE_BATCH_S`] of mission time (about 40 µs
+//! per sample; live plots lag by up to that much, and each held chunk adds about 1 kB of
+//! file); to a file alone it holds the pose too and sends all 14 as columns, so that a swarm
+//! of 100 vehicles at 50 Hz costs little more than a finished log. Logging all 14
 //! entities row by row would cost about 130 µs per sample. The flown path is a line strip,
 //! shown whole at each time, so it is re-logged rather than appended: every [`TRACK_PERIOD_S`]
 //! and at the last sample, decimated to one point every [`TRACK_POINT_SPACING_S`].
@@ -374,6 +376,9 @@ pub struct Recorder {
     stream: Option<RecordingStream>,
     /// For errors: "file X", "viewer at Y", or both.
     sinks: String,
+    /// A viewer watches: poses go out one sample at a time. Without one they are held with
+    /// the series and sent as columns, which costs far less with many vehicles.
+    live: bool,
     vehicles: BTreeMap<u8, VehicleState>,
 }
 
@@ -432,6 +437,7 @@ impl Recorder {
             sinks.push(Box::new(sink));
             names.push(format!("file {}", path.display()));
         }
+        let live = live_uri.is_some();
         if let Some((url, uri)) = live_uri {
             sinks.push(Box::new(GrpcSink::new(uri)));
             names.push(format!("viewer at {url}"));
@@ -446,7 +452,7 @@ impl Recorder {
         // No wall clock in the recording: everything is on `sim_time`.
         stream.set_log_time_enabled(false);
         stream.set_log_tick_enabled(false);
-        let recorder = Recorder { stream: Some(stream), sinks: names, vehicles: BTreeMap::new() };
+        let recorder = Recorder { stream: Some(stream), sinks: names, live, vehicles: BTreeMap::new() };
         recorder.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         Ok(recorder)
     }
@@ -570,7 +576,16 @@ impl Recorder {
         planned: &FlatState,
     ) -> Result<(), VizError> {
         let t_s = sample.mission_time_s;
+        let live = self.live;
         let state = self.state(vehicle_id);
+        if !live {
+            state.pending.push((*sample, *planned));
+            let span_s = t_s - state.pending[0].0.mission_time_s;
+            if span_s >= LIVE_BATCH_S - 1e-9 || state.pending.len() >= LIVE_BATCH_MAX_SAMPLES {
+                self.send_pending(vehicle_id)?;
+            }
+            return Ok(());
+        }
         if sample.attitude.is_some() {
             state.attitude = sample.attitude;
         }
@@ -640,7 +655,8 @@ impl Recorder {
 
     fn send_pending(&mut self, vehicle_id: u8) -> Result<(), VizError> {
         let pending = std::mem::take(&mut self.state(vehicle_id).pending);
-        self.send_samples(vehicle_id, &pending, Motion::AlreadyLogged)
+        let motion = if self.live { Motion::AlreadyLogged } else { Motion::Included };
+        self.send_samples(vehicle_id, &pending, motion)
     }
 
     /// The flown path with its latest point, if that was not logged yet.
