@@ -1,14 +1,22 @@
 #!/usr/bin/env python3
-"""A MAVProxy session scripted through its stdin, as a user types it, against one running
-`vehicle`; what MAVProxy prints is what is checked.
+"""A MAVProxy session scripted through its stdin, as a user types it, against running
+`vehicle`s; what MAVProxy prints is what is checked.
 
     python mavproxy_session.py --gcs 127.0.0.1:18570 --sysid 1 --speed 2
+    python mavproxy_session.py --listen 14550 --observe 127.0.0.1:14580:1 --observe ... --speed 2
 
-MAVProxy (`mavproxy.py` of this venv) connects with `--master=udpout:GCS`, has no `--out`
-(so it forwards to nobody), no terrain or ADS-B module, and keeps its logs, state and home
-folder in a temporary directory that is removed afterwards. Prints one JSON line per check,
-`{"name": s, "ok": bool, "detail": ...}`, then `{"mavproxy": version}`; exits 0 only if every
-check passed. `--speed` must be the vehicle's `--speed` (its timeouts are sim time).
+With `--gcs`, one vehicle: MAVProxy connects with `--master=udpout:GCS` and flies it. With
+`--listen PORT`, several: every vehicle pushes its GCS link to MAVProxy's
+`--master=udpin:127.0.0.1:PORT`; MAVProxy must detect each under its own system id, switch
+between them with `vehicle N`, and arm and take off vehicle 2 alone, while a pymavlink
+observer on each vehicle's API link (`--observe HOST:PORT:SYSID`) records what every vehicle
+really does.
+
+MAVProxy (`mavproxy.py` of this venv) has no `--out` (so it forwards to nobody), no terrain
+or ADS-B module, and keeps its logs, state and home folder in a temporary directory that is
+removed afterwards. Prints one JSON line per check, `{"name": s, "ok": bool, "detail": ...}`,
+then `{"mavproxy": version}`; exits 0 only if every check passed. `--speed` must be the
+vehicles' `--speed` (their timeouts are sim time).
 """
 
 import argparse
@@ -27,6 +35,11 @@ import time
 # layout: nothing that reaches beyond the link.
 MODULES = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,"
            "misc,cmdlong,battery,output")
+# [s] From MAVProxy detecting the vehicle to every parameter received (and, after
+# `vehicle N`, to N's): about 2 s on an idle machine (its parameter module looks once a
+# second, the MAVFTP NAK and the list take milliseconds), up to 5 s on a busy one; waiting
+# out its MAVFTP retries instead takes 12 s or more.
+PARAMS_WITHIN = 8.0
 # MAVProxy announces a mode change ("Mode X") at most once every 2 wall seconds (link
 # module), whenever the HEARTBEAT showed it.
 MODE_ANNOUNCE = 4.0
@@ -34,10 +47,18 @@ MODE_ANNOUNCE = 4.0
 
 def parse_args():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--gcs", required=True, help="the vehicle's GCS link, HOST:PORT (loopback)")
-    parser.add_argument("--sysid", type=int, required=True)
-    parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's --speed")
-    return parser.parse_args()
+    parser.add_argument("--gcs", help="one vehicle's GCS link, HOST:PORT (loopback)")
+    parser.add_argument("--sysid", type=int, help="that vehicle's system id")
+    parser.add_argument("--listen", type=int, help="a loopback UDP port several vehicles push to")
+    parser.add_argument("--observe", action="append", default=[],
+                        help="HOST:PORT:SYSID of a vehicle's API link to watch (with --listen; repeatable)")
+    parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
+    args = parser.parse_args()
+    if (args.gcs is None) == (args.listen is None) or (args.gcs is not None and args.sysid is None):
+        parser.error("either --gcs with --sysid, or --listen with --observe")
+    if args.listen is not None and len(args.observe) < 2:
+        parser.error("--listen needs at least two --observe vehicles")
+    return args
 
 
 ARGS = parse_args()
@@ -50,16 +71,14 @@ class CheckFailed(Exception):
 class Session:
     """mavproxy.py with a pipe for stdin and every stdout line kept, with its wall time."""
 
-    def __init__(self, workdir):
-        host = ARGS.gcs.rsplit(":", 1)[0]
-        if host not in ("127.0.0.1", "localhost"):
-            raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
+    def __init__(self, workdir, master, target_system):
         mavproxy = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
         env = dict(os.environ, HOME=workdir, PYTHONUNBUFFERED="1")
         env.pop("DISPLAY", None)
+        self.started = time.monotonic()
         self.proc = subprocess.Popen(
-            [sys.executable, mavproxy, f"--master=udpout:{ARGS.gcs}", f"--state-basedir={workdir}",
-             f"--target-system={ARGS.sysid}", f"--default-modules={MODULES}"],
+            [sys.executable, mavproxy, f"--master={master}", f"--state-basedir={workdir}",
+             f"--target-system={target_system}", f"--default-modules={MODULES}"],
             cwd=workdir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, bufsize=1)
         self.lines = []  # (wall time, line)
@@ -88,15 +107,19 @@ class Session:
         """The first line matching `pattern` printed after line index `since`, within
         `timeout` wall seconds; `tick` is called every 0.2 s while waiting (a setpoint
         stream)."""
+        return self.wait_timed(pattern, timeout, since, tick)[0]
+
+    def wait_timed(self, pattern, timeout, since=0, tick=None):
+        """As `wait`, with the wall time the line was printed."""
         regex = re.compile(pattern)
         deadline = time.monotonic() + timeout
         next_tick = 0.0
         while True:
             with self.lock:
-                for _, line in self.lines[since:]:
+                for t, line in self.lines[since:]:
                     m = regex.search(line)
                     if m:
-                        return m
+                        return m, t
             now = time.monotonic()
             if now >= deadline:
                 break
@@ -140,17 +163,23 @@ def ack(command, result="ACCEPTED"):
     return rf"Got COMMAND_ACK: {command}: {result}"
 
 
+def run_check(checks, name, fn):
+    """Runs one check, prints its result line; a failure ends the session (later checks
+    build on earlier ones)."""
+    started = time.monotonic()
+    try:
+        detail, ok = fn(), True
+    except CheckFailed as err:
+        detail, ok = str(err), False
+    checks.append({"name": name, "ok": ok, "seconds": round(time.monotonic() - started, 2), "detail": detail})
+    print(json.dumps(checks[-1], default=str), flush=True)
+    if not ok:
+        raise CheckFailed(f"{name}: {detail}")
+
+
 def run(s, checks):
     def check(name, fn):
-        started = time.monotonic()
-        try:
-            detail, ok = fn(), True
-        except CheckFailed as err:
-            detail, ok = str(err), False
-        checks.append({"name": name, "ok": ok, "seconds": round(time.monotonic() - started, 2), "detail": detail})
-        print(json.dumps(checks[-1], default=str), flush=True)
-        if not ok:
-            raise CheckFailed(f"{name}: {detail}")
+        run_check(checks, name, fn)
 
     def connects():
         s.wait(rf"Detected vehicle {ARGS.sysid}:1 on link", 10.0)
@@ -158,9 +187,12 @@ def run(s, checks):
         return "Detected vehicle, Mode POSCTL"
 
     def parameters():
-        # Our vehicle offers no MAVFTP (MAVLINK.md item 19): MAVProxy's ftp request goes
-        # unanswered, it times out and falls back to PARAM_REQUEST_LIST by itself.
-        m = s.wait(r"Received (\d+) parameters( \(ftp\))?", 30.0)
+        # MAVProxy asks for @PARAM/param.pck over MAVFTP first; our vehicle has no files and
+        # answers with a NAK at once (MAVLINK.md item 19), so MAVProxy falls back to
+        # PARAM_REQUEST_LIST within a second instead of after its ~11 s of retries.
+        m, at = s.wait_timed(r"Received (\d+) parameters( \(ftp\))?", 30.0)
+        _, detected = s.wait_timed(rf"Detected vehicle {ARGS.sysid}:1 on link", 1.0)
+        seconds = at - detected
         count, ftp = int(m.group(1)), bool(m.group(2))
         saved = s.wait(r"Saved (\d+) parameters to (\S+)", 5.0)
         names = [line.split()[0] for line in open(saved.group(2)) if line.strip() and not line.startswith("#")]
@@ -168,9 +200,11 @@ def run(s, checks):
         if ftp or count < 10 or int(saved.group(1)) != count or len(names) != count or missing:
             raise CheckFailed(f"received {count} (ftp {ftp}), saved {saved.group(0)}, {len(names)} in the file, "
                               f"missing {missing}")
-        fell_back = any("FTP" in line for _, line in s.lines)
+        if seconds > PARAMS_WITHIN:
+            raise CheckFailed(f"{count} parameters only {seconds:.1f} s after the vehicle was detected: no MAVFTP NAK?")
         shown = s.command("param show MIS_TAKEOFF_ALT", r"MIS_TAKEOFF_ALT\s+([-\d.]+)")
-        return {"received": count, "ftp_fallback_seen": fell_back, "MIS_TAKEOFF_ALT": float(shown.group(1))}
+        return {"received": count, "seconds_from_start": round(at - s.started, 2),
+                "seconds_from_detection": round(seconds, 2), "MIS_TAKEOFF_ALT": float(shown.group(1))}
 
     def param_set():
         # `param set` prints nothing; MAVProxy stores the vehicle's PARAM_VALUE echo, which
@@ -266,6 +300,153 @@ def run(s, checks):
     check("nav_land_lands_and_disarms", lands_and_disarms)
 
 
+class Observer:
+    """What every vehicle really does, from its own telemetry: a pymavlink connection to each
+    vehicle's API link (which makes us its peer), read by a background thread."""
+
+    def __init__(self, addresses):
+        from pymavlink import mavutil
+        self.mavutil = mavutil
+        self.conns = {}
+        for address in addresses:
+            host, port, sysid = address.rsplit(":", 2)
+            if host not in ("127.0.0.1", "localhost"):
+                raise SystemExit(f"refusing a non-loopback vehicle address {address}")
+            # Our own ids, not MAVProxy's (255): the vehicles must never mistake us for it.
+            self.conns[int(sysid)] = mavutil.mavlink_connection(
+                f"udpout:{host}:{port}", source_system=250, source_component=191)
+        self.lock = threading.Lock()
+        # sysid -> {"z": latest NED z [m], "max_height_m", "armed": latest, "ever_armed"}
+        self.state = {sysid: {"z": None, "max_height_m": 0.0, "armed": None, "ever_armed": False}
+                      for sysid in self.conns}
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        mavlink = self.mavutil.mavlink
+        last_hello = 0.0
+        while self.running:
+            now = time.monotonic()
+            if now - last_hello >= 1.0:
+                for conn in self.conns.values():
+                    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                last_hello = now
+            quiet = True
+            for sysid, conn in self.conns.items():
+                m = conn.recv_match(blocking=False)
+                while m is not None:
+                    quiet = False
+                    if m.get_srcSystem() == sysid:
+                        self._note(sysid, m)
+                    m = conn.recv_match(blocking=False)
+            if quiet:
+                time.sleep(0.01)
+
+    def _note(self, sysid, m):
+        mavlink = self.mavutil.mavlink
+        with self.lock:
+            st = self.state[sysid]
+            if m.get_type() == "LOCAL_POSITION_NED":
+                st["z"] = m.z
+                st["max_height_m"] = max(st["max_height_m"], -m.z)
+            elif m.get_type() == "HEARTBEAT":
+                st["armed"] = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                st["ever_armed"] |= st["armed"]
+
+    def snapshot(self):
+        with self.lock:
+            return {sysid: dict(st) for sysid, st in self.state.items()}
+
+    def wait(self, what, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            snap = self.snapshot()
+            if predicate(snap):
+                return snap
+            time.sleep(0.05)
+        raise CheckFailed(f"{what} not within {timeout:.1f} s: {self.snapshot()}")
+
+    def close(self):
+        self.running = False
+        self.thread.join(2.0)
+        for conn in self.conns.values():
+            conn.close()
+
+
+def run_several(s, checks, observer):
+    """One MAVProxy, every vehicle on one udpin port: each seen under its own system id,
+    `vehicle N` switches between them, and an arm and takeoff of vehicle 2 moves only it."""
+    sysids = sorted(observer.conns)
+    chosen = 2 if 2 in sysids else sysids[1]
+
+    def check(name, fn):
+        run_check(checks, name, fn)
+
+    def detects_every_vehicle():
+        seen = {}
+        for sysid in sysids:
+            m = s.wait(rf"Detected vehicle {sysid}:1 on link (\d+)", 10.0)
+            seen[sysid] = int(m.group(1))
+        observer.wait("telemetry from every vehicle", lambda st: all(v["z"] is not None for v in st.values()), 5.0)
+        return {"links": seen}
+
+    def parameters_of_each_under_its_sysid():
+        # `vehicle N` makes N the target; MAVProxy then fetches N's parameters (MAVFTP NAK,
+        # then PARAM_REQUEST_LIST to N alone): `param status` counts N's, and `param show`
+        # shows N's own MAV_SYS_ID.
+        detail = {}
+        for sysid in sysids:
+            s.command(f"vehicle {sysid}", rf"Set vehicle {sysid} ")
+            started = time.monotonic()
+            deadline = started + PARAMS_WITHIN
+            while True:
+                have = s.command("param status", r"Have (\d+)/(\d+) params")
+                got, count = int(have.group(1)), int(have.group(2))
+                if got == count > 0:
+                    break
+                if time.monotonic() > deadline:
+                    raise CheckFailed(f"vehicle {sysid}: {have.group(0)} after {PARAMS_WITHIN} s")
+                time.sleep(0.2)
+            shown = s.command("param show MAV_SYS_ID", r"MAV_SYS_ID\s+([-\d.]+)")
+            if float(shown.group(1)) != sysid:
+                raise CheckFailed(f"vehicle {sysid}: {shown.group(0)}")
+            detail[sysid] = {"params": count, "after_switch_s": round(time.monotonic() - started, 2),
+                             "MAV_SYS_ID": float(shown.group(1))}
+        return detail
+
+    def arm_and_take_off_one():
+        s.command(f"vehicle {chosen}", rf"Set vehicle {chosen} ")
+        s.command("arm throttle", ack("COMPONENT_ARM_DISARM"))
+        s.command("long NAV_TAKEOFF 0 0 0 0 0 0 0", ack("NAV_TAKEOFF"))
+        alt = float(s.command("param show MIS_TAKEOFF_ALT", r"MIS_TAKEOFF_ALT\s+([-\d.]+)").group(1))
+        snap = observer.wait(f"vehicle {chosen} at MIS_TAKEOFF_ALT {alt} m",
+                             lambda st: st[chosen]["z"] is not None and abs(-st[chosen]["z"] - alt) < 0.15,
+                             wall(30.0))
+        # The others never armed and never left the ground.
+        others = {sysid: st for sysid, st in snap.items() if sysid != chosen}
+        moved = {sysid: st for sysid, st in others.items() if st["ever_armed"] or st["max_height_m"] > 0.05}
+        if moved:
+            raise CheckFailed(f"a command for vehicle {chosen} moved others: {moved}")
+        return {"flown": {chosen: round(-snap[chosen]["z"], 2)},
+                "stayed": {sysid: round(st["max_height_m"], 3) for sysid, st in others.items()}}
+
+    def land_the_one():
+        s.command("long NAV_LAND 0 0 0 0 0 0 0", ack("NAV_LAND"))
+        snap = observer.wait(f"vehicle {chosen} landed and disarmed",
+                             lambda st: st[chosen]["armed"] is False and abs(st[chosen]["z"]) < 0.15, wall(40.0))
+        others = {sysid: st for sysid, st in snap.items() if sysid != chosen}
+        moved = {sysid: st for sysid, st in others.items() if st["ever_armed"] or st["max_height_m"] > 0.05}
+        if moved:
+            raise CheckFailed(f"others moved: {moved}")
+        return {"landed_z_m": round(snap[chosen]["z"], 3)}
+
+    check("detects_every_vehicle_under_its_sysid", detects_every_vehicle)
+    check("vehicle_n_switches_target_and_parameters", parameters_of_each_under_its_sysid)
+    check("arm_and_takeoff_of_one_moves_only_it", arm_and_take_off_one)
+    check("nav_land_lands_and_disarms_only_it", land_the_one)
+
+
 def main():
     checks = []
     version = "?"
@@ -274,18 +455,31 @@ def main():
         version = dist_version("MAVProxy")
     except Exception:
         pass
+    if ARGS.gcs is not None:
+        host = ARGS.gcs.rsplit(":", 1)[0]
+        if host not in ("127.0.0.1", "localhost"):
+            raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
+        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 8
+    else:
+        master, target, expected = f"udpin:127.0.0.1:{ARGS.listen}", 1, 4
+    observer = Observer(ARGS.observe) if ARGS.listen is not None else None
     with tempfile.TemporaryDirectory(prefix="mavproxy-") as workdir:
-        s = Session(workdir)
+        s = Session(workdir, master, target)
         try:
-            run(s, checks)
+            if observer is None:
+                run(s, checks)
+            else:
+                run_several(s, checks, observer)
         except CheckFailed as err:
             print(f"FAILED {err}", file=sys.stderr, flush=True)
         finally:
             s.close()
+            if observer is not None:
+                observer.close()
             transcript = "\n".join(line for _, line in s.lines)
             print("--- MAVProxy transcript ---\n" + transcript, file=sys.stderr, flush=True)
     print(json.dumps({"mavproxy": version, "lines": len(s.lines)}), flush=True)
-    return 0 if checks and all(c["ok"] for c in checks) and len(checks) == 8 else 1
+    return 0 if checks and all(c["ok"] for c in checks) and len(checks) == expected else 1
 
 
 if __name__ == "__main__":

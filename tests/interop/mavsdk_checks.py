@@ -287,16 +287,22 @@ async def check_several_fly_at_once(ctx):
         await d.action.arm()
     for d in drones:
         await d.wait_for("armed", lambda d=d: d.armed is True, 3.0)
-    # Only the first takes off: the others must stay on the ground, armed (item 6).
-    await drones[0].action.takeoff()
-    await drones[0].wait_for("HOLD at altitude", lambda: drones[0].modes[-1] == FlightMode.HOLD
-                             and abs(-drones[0].ned[2] - drones[0].takeoff_alt) < 0.3, wall(30.0))
-    for d in drones[1:]:
-        expect(d.landed[-1] == LandedState.ON_GROUND and abs(d.ned[2]) < 0.2,
-               f"sysid {d.sysid} moved when {drones[0].sysid} took off: {d.ned}, {names(d.landed)}")
-    for d in drones[1:]:
+    # Only system 2 (or the first, with fewer) takes off: the others must stay on the ground,
+    # armed (item 6), by their own telemetry.
+    first = next((d for d in drones if d.sysid == 2), drones[0])
+    rest = [d for d in drones if d is not first]
+    await first.action.takeoff()
+    await first.wait_for("HOLD at altitude", lambda: first.modes[-1] == FlightMode.HOLD
+                         and abs(-first.ned[2] - first.takeoff_alt) < 0.3, wall(30.0))
+    stayed = {}
+    for d in rest:
+        expect(d.landed[-1] == LandedState.ON_GROUND and abs(d.ned[2]) < 0.2 and FlightMode.TAKEOFF not in d.modes,
+               f"sysid {d.sysid} moved when {first.sysid} took off: {d.ned}, {names(d.landed)}, {names(d.modes)}")
+        stayed[d.sysid] = round(d.ned[2], 3)
+    report("takeoff_of_one_moves_only_it", True, {"flown": first.sysid, "stayed_z_m": stayed}, time.monotonic())
+    for d in rest:
         await d.action.takeoff()
-    for d in drones[1:]:
+    for d in rest:
         await d.wait_for("HOLD at altitude", lambda d=d: d.modes[-1] == FlightMode.HOLD
                          and abs(-d.ned[2] - d.takeoff_alt) < 0.3, wall(30.0))
     for d in drones:

@@ -3,10 +3,12 @@
 client code (mavutil connections, its encoders, parameter and mode helpers), as a user's
 script or a ground station built on pymavlink would talk to it.
 
-    python pymavlink_checks.py --gcs 127.0.0.1:18570 --sysid 1 --group identity --mavlink 1
+    python pymavlink_checks.py --gcs 127.0.0.1:18570 --sysid 1 --item 3 --mavlink 1
 
-Prints one JSON line per check, `{"item": n, "name": s, "ok": bool, "detail": ...}`, and
-exits 0 only if every selected check passed. `--speed` must be the vehicle's `--speed`:
+`--item N` runs the checks of MAVLINK.md item N (with the checks it builds on first, such as
+entering OFFBOARD before flying type masks). Prints `{"item": n, "plan": [names]}` first,
+then one JSON line per check, `{"item": n, "name": s, "ok": bool, "detail": ...}` (the item a
+check belongs to), and exits 0 only if every planned check ran and passed. `--speed` must be the vehicle's `--speed`:
 the vehicle's rates and timeouts are in sim time, this script waits in wall time.
 
 MAVLink 1 (`--mavlink 1`, pymavlink's default) keeps every frame we send in MAVLink 1 for
@@ -28,7 +30,7 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--gcs", required=True, help="the vehicle's GCS link, HOST:PORT")
     parser.add_argument("--sysid", type=int, required=True, help="the vehicle's system id")
-    parser.add_argument("--group", action="append", default=[], help="a group of checks (repeatable)")
+    parser.add_argument("--item", type=int, action="append", default=[], help="a MAVLINK.md item (repeatable)")
     parser.add_argument("--checks", default="", help="comma-separated check names")
     parser.add_argument("--mavlink", type=int, choices=[1, 2], default=2, help="protocol we send in")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's --speed")
@@ -224,16 +226,11 @@ class Vehicle:
 
 
 CHECKS = {}
-# Checks of MAVLINK.md behaviour that the vehicle is known not to have yet: they run and
-# report, marked "xfail" with the reason, and do not fail the run (nor pass it if they fail).
-XFAIL = {}
 
 
-def check(item, name, xfail=None):
+def check(item, name):
     def register(fn):
         CHECKS[name] = (item, fn)
-        if xfail:
-            XFAIL[name] = xfail
         return fn
 
     return register
@@ -556,21 +553,57 @@ def ping(v):
     return detail
 
 
-@check(19, "no_mavftp")
-def no_ftp(v):
+# MAVFTP opcodes and error codes, from the MAVLink FTP specification.
+FTP_TERMINATE_SESSION, FTP_LIST_DIRECTORY, FTP_OPEN_FILE_RO, FTP_ACK, FTP_NAK = 1, 3, 4, 128, 129
+FTP_ERR_INVALID_SESSION, FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 4, 7, 10
+
+
+def ftp_send(v, seq, session, opcode, data=b"", target=None):
+    """One MAVFTP request: the 12-byte header (seq u16, session, opcode, size, req_opcode,
+    burst_complete, padding, offset u32), the data, zeros to 251 bytes."""
+    payload = struct.pack("<HBBBBBBI", seq, session, opcode, len(data), 0, 0, 0, 0) + data
+    payload = list(payload) + [0] * (251 - len(payload))
+    v.conn.mav.file_transfer_protocol_send(0, v.sysid if target is None else target, 1, payload)
+
+
+def ftp_reply(m):
+    seq, session, opcode, size, req_opcode, _, _, offset = struct.unpack("<HBBBBBBI", bytes(m.payload[:12]))
+    return {"seq": seq, "session": session, "opcode": opcode, "size": size, "req_opcode": req_opcode,
+            "data": list(m.payload[12:12 + size]), "to": (m.target_system, m.target_component)}
+
+
+@check(19, "mavftp_requests_get_a_nak_at_once")
+def ftp_nak(v):
     v.command(mavlink.MAV_CMD_REQUEST_MESSAGE, (148,))
     av = v.wait(1.0, "AUTOPILOT_VERSION")
     expect(av is not None, "no AUTOPILOT_VERSION")
     expect(not av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP, f"FTP offered: {av.capabilities:#x}")
-    # An FTP ListDirectory request: silence or a NAK both let MAVProxy fall back.
-    payload = [0] * 251
-    payload[3] = 3  # opcode ListDirectory
-    v.conn.mav.file_transfer_protocol_send(0, v.sysid, 1, payload)
-    reply = v.wait(1.0, "FILE_TRANSFER_PROTOCOL")
-    if reply is not None:
-        opcode = reply.payload[3]
-        expect(opcode == 129, f"FTP answered with opcode {opcode}, not a NAK")
-    return {"ftp_reply": None if reply is None else "NAK"}
+    detail = {}
+    # (label, seq, session, opcode, data, expected error): MAVProxy's parameter download
+    # first, then a listing, a session that does not exist and an opcode nobody defined.
+    for label, seq, session, opcode, data, error in [
+        ("OpenFileRO @PARAM/param.pck", 7, 3, FTP_OPEN_FILE_RO, b"@PARAM/param.pck?withdefaults=1", FTP_ERR_FILE_NOT_FOUND),
+        ("ListDirectory /", 65535, 200, FTP_LIST_DIRECTORY, b"/", FTP_ERR_FILE_NOT_FOUND),
+        ("TerminateSession", 12, 5, FTP_TERMINATE_SESSION, b"", FTP_ERR_INVALID_SESSION),
+        ("opcode 99", 1, 0, 99, b"", FTP_ERR_UNKNOWN_COMMAND),
+    ]:
+        sent = time.monotonic()
+        ftp_send(v, seq, session, opcode, data)
+        got = v.collect(0.5, {"FILE_TRANSFER_PROTOCOL"})
+        expect(len(got) == 1, f"{label}: {len(got)} replies")
+        t, m = got[0]
+        r = ftp_reply(m)
+        want = {"seq": (seq + 1) % 65536, "session": session, "opcode": FTP_NAK, "size": 1, "req_opcode": opcode,
+                "data": [error], "to": (GCS_SYSID, GCS_COMPID)}
+        expect({k: r[k] for k in want} == want, f"{label}: {r}, wanted {want}")
+        detail[label] = {"error": error, "ms": round((t - sent) * 1000, 1)}
+    # Not for us, or not a request: silence.
+    ftp_send(v, 20, 1, FTP_OPEN_FILE_RO, b"@PARAM/param.pck", target=v.sysid + 1)
+    expect(v.wait(0.5, "FILE_TRANSFER_PROTOCOL") is None, "an FTP request for another system was answered")
+    ftp_send(v, 21, 1, FTP_ACK)
+    expect(v.wait(0.5, "FILE_TRANSFER_PROTOCOL") is None, "an FTP ACK was answered")
+    detail["ignored"] = ["OpenFileRO for sysid+1", "an ACK"]
+    return detail
 
 
 # -- Parameters and missions (items 17, 18) -----------------------------------------------------
@@ -1014,6 +1047,129 @@ def acceleration_only(v):
         v.run(v.wall(4.0))  # back at the hold point before the next check
 
 
+@check(15, "position_velocity_mask_and_body_ned_frame")
+def position_velocity_and_body_ned(v):
+    expect(v.stream is not None, "not streaming (type_masks_fly must run first)")
+    detail = {}
+    # 0x09C0 position + velocity (+ yaw): 0.8 m east, at rest there, facing east, so that
+    # body axes differ from NED ones below.
+    here = local(v)
+    target = (here.x, here.y + 0.8, here.z)
+    east = math.pi / 2
+    v.stream = lambda: {"mask": 0x09C0, "x": target[0], "y": target[1], "z": target[2], "yaw": east}
+
+    def settled(m):
+        att = v.latest.get("ATTITUDE")
+        return (near(m, *target, 0.15) and math.hypot(m.vx, m.vy) < 0.1 and att is not None
+                and abs((att.yaw - east + math.pi) % (2 * math.pi) - math.pi) < 0.05)
+
+    expect(fly_until(v, 15.0, settled), f"0x09C0: at {local(v)} for {target}, {v.latest.get('ATTITUDE')}")
+    detail["0x09C0"] = {"reached_ned": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
+
+    # BODY_NED (8) velocity 0.6 m/s forward for 2 s of sim time: along the heading, level.
+    yaw = v.wait(1.0, "ATTITUDE").yaw  # NED, from north, clockwise
+    start = local(v)
+    v.stream = lambda: {"mask": 0x09C7, "frame": 8, "vx": 0.6, "vy": 0.0, "vz": 0.0, "yaw": east}
+    v.run(v.wall(2.0))
+    end = local(v)
+    dn, de = end.x - start.x, end.y - start.y
+    along = dn * math.cos(yaw) + de * math.sin(yaw)
+    across = -dn * math.sin(yaw) + de * math.cos(yaw)
+    expect(0.5 <= along <= 1.4 and abs(across) <= 0.2 and abs(end.z - start.z) <= 0.2,
+           f"BODY_NED 0.6 m/s forward at yaw {yaw:.2f} for 2 s: moved {along:.2f} along, {across:.2f} across, "
+           f"{end.z - start.z:.2f} down")
+    detail["BODY_NED 0x09C7"] = {"yaw_rad": round(yaw, 3), "along_m": round(along, 2), "across_m": round(across, 2)}
+
+    # Position hold again; then a frame we do not support (BODY_OFFSET_NED, 9) is refused
+    # with one STATUSTEXT and moves nothing.
+    hold_at = (end.x, end.y, end.z)
+    hold_stream = lambda: {"mask": 0x09F8, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2], "yaw": east}  # noqa: E731
+    v.stream = hold_stream
+    expect(fly_until(v, 15.0, lambda m: near(m, *hold_at, 0.2) and math.hypot(m.vx, m.vy) < 0.1), f"hold: {local(v)}")
+    sent = time.monotonic()
+    v.stream = None
+    for _ in range(4):
+        v.send_setpoint({"mask": 0x09F8, "frame": 9, "x": 5.0, "y": 0.0, "z": 0.0})
+        v.run(v.wall(0.075))
+    v.stream = hold_stream
+    v.run(v.wall(1.0))
+    texts = [t for _, t in v.texts_since(sent)]
+    expect(len(texts) == 1, f"frame 9: STATUSTEXTs {texts}")
+    expect(near(local(v), *hold_at, 0.2), f"frame 9 moved the vehicle: {local(v)}")
+    detail["frame 9 refused"] = texts[0]
+    return detail
+
+
+@check(15, "offboard_arm_and_climb")
+def offboard_climb(v):
+    hb = v.heartbeat()
+    expect(v.stream is not None and hb.custom_mode == OFFBOARD, f"not in OFFBOARD with a stream: {hb}")
+    start = local(v) or v.wait(1.0, "LOCAL_POSITION_NED")
+    ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+    expect(ack is not None and ack.result == ACCEPTED, f"arm in OFFBOARD: {ack}")
+    target = (start.x, start.y, -1.5)
+    v.stream = lambda: {"mask": 0x09F8, "x": target[0], "y": target[1], "z": target[2]}
+    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.15)), f"0x09F8 climb to 1.5 m: at {local(v)}")
+    return {"reached_ned": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
+
+
+def lose_setpoints(v, action, expected_mode):
+    """Sets COM_OBL_RC_ACT, stops the stream; the WARNING, when it came and the mode after."""
+    echo = v.set_param("COM_OBL_RC_ACT", action, mavlink.MAV_PARAM_TYPE_INT32)
+    expect(echo is not None and float_to_int_bytewise(echo.param_value) == action, f"COM_OBL_RC_ACT {action}: {echo}")
+    timeout = v.param("COM_OF_LOSS_T").param_value
+    v.run(0.3)
+    v.stream = None
+    stopped = v.last_setpoint_sent
+    warning = v.run(v.wall(timeout + 2.0),
+                    lambda m: m.get_type() == "STATUSTEXT" and m.severity <= mavlink.MAV_SEVERITY_WARNING)
+    expect(warning is not None, f"COM_OBL_RC_ACT {action}: no WARNING on setpoint loss")
+    after = (time.monotonic() - stopped) * v.speed
+    expect(timeout - 0.05 <= after <= timeout + 0.6, f"failsafe after {after:.2f} s of sim time, COM_OF_LOSS_T {timeout}")
+    shown = v.wait_mode(expected_mode, v.wall(1.0) + 0.5)
+    expect(shown is not None, f"COM_OBL_RC_ACT {action} but the mode is not {expected_mode}: {v.latest.get('HEARTBEAT')}")
+    return {"after_s_sim": round(after, 2), "warning": warning.text}
+
+
+@check(16, "setpoint_loss_position_hold_and_hold")
+def setpoint_loss_holds(v):
+    hb = v.heartbeat()
+    expect(v.stream is not None and hb.custom_mode == OFFBOARD, f"not flying in OFFBOARD: {hb}")
+    here = local(v)
+    target = (here.x, here.y, here.z)
+    detail = {}
+    for action, mode, label in [(0, POSCTL, "0 position hold"), (5, AUTO_LOITER, "5 hold")]:
+        detail[label] = lose_setpoints(v, action, mode)
+        v.run(v.wall(1.5))
+        m = local(v)
+        expect(near(m, *target, 0.3), f"{label}: did not hold, at {m} for {target}")
+        expect(v.armed(), f"{label}: disarmed in the air")
+        detail[label]["held_ned"] = [round(c, 2) for c in (m.x, m.y, m.z)]
+        # Back to OFFBOARD for the next action.
+        v.stream = lambda: {"mask": 0x09F8, "x": target[0], "y": target[1], "z": target[2]}
+        v.run(0.6)
+        ack, _ = v.ack(mavlink.MAV_CMD_DO_SET_MODE, (1, 6, 0))
+        expect(ack is not None and ack.result == ACCEPTED, f"{label}: OFFBOARD again: {ack}")
+        expect(v.wait_mode(OFFBOARD, v.wall(1.0) + 0.5) is not None, f"{label}: OFFBOARD not shown again")
+    return detail
+
+
+@check(16, "setpoint_loss_on_the_ground_with_action_7_disarms")
+def setpoint_loss_disarms(v):
+    expect(not v.armed(), "armed at the start (setpoint_loss_triggers_com_obl_rc_act lands first)")
+    v.stream = hold_here(v)
+    v.run(0.6)
+    ack, _ = v.ack(mavlink.MAV_CMD_DO_SET_MODE, (1, 6, 0))
+    expect(ack is not None and ack.result == ACCEPTED, f"OFFBOARD on the ground: {ack}")
+    ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+    expect(ack is not None and ack.result == ACCEPTED, f"arm in OFFBOARD on the ground: {ack}")
+    expect(v.armed(), "not armed")
+    detail = lose_setpoints(v, 7, POSCTL)
+    disarmed = v.wait(v.wall(1.0) + 0.5, "HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    expect(disarmed is not None, "COM_OBL_RC_ACT 7 on the ground but still armed")
+    return detail
+
+
 @check(16, "setpoint_loss_triggers_com_obl_rc_act")
 def setpoint_loss(v):
     hb = v.heartbeat()
@@ -1036,53 +1192,60 @@ def setpoint_loss(v):
     return {"after_s_sim": round(after, 2), "warning": warning.text, "then": landed_states(frames)}
 
 
-GROUPS = {
-    "identity": [
-        "input_in_our_protocol_version_is_accepted", "wire_mavlink2_from_s_c_with_sequence",
-        "heartbeat_fields_and_rate", "default_stream_rates", "sys_status_sensor_bits_and_prearm",
-        "global_and_local_position_agree", "set_message_interval_is_honoured",
-    ],
-    "commands": [
-        "input_in_our_protocol_version_is_accepted", "commands_for_other_targets_are_ignored",
+# What each MAVLINK.md item runs, in order: its own checks, after the ones it builds on.
+ITEMS = {
+    1: ["input_in_our_protocol_version_is_accepted", "wire_mavlink2_from_s_c_with_sequence"],
+    2: ["heartbeat_fields_and_rate"],
+    3: ["default_stream_rates", "set_message_interval_is_honoured"],
+    4: ["sys_status_sensor_bits_and_prearm", "refused_arming_is_rejected_with_a_reason_and_prearm_cleared"],
+    5: ["global_and_local_position_agree", "takeoff_loiter_land_and_auto_disarm"],
+    6: ["commands_for_other_targets_are_ignored"],
+    7: ["two_gcs_on_one_port_both_get_telemetry"],
+    8: [
         "one_ack_per_command_within_100ms_addressed_to_us", "unknown_commands_are_unsupported",
-        "a_resend_is_acknowledged_again_and_acts_once", "autopilot_version_on_request",
-        "home_position_on_request", "unsupported_message_requests_are_unsupported",
-        "ping_is_answered", "no_mavftp",
+        "a_resend_is_acknowledged_again_and_acts_once",
     ],
-    "params_missions": [
-        "input_in_our_protocol_version_is_accepted", "one_ack_per_command_within_100ms_addressed_to_us",
-        "two_gcs_on_one_port_both_get_telemetry",
+    9: ["autopilot_version_on_request", "home_position_on_request", "unsupported_message_requests_are_unsupported"],
+    10: ["arm_and_disarm_show_in_the_heartbeat", "refused_arming_is_rejected_with_a_reason_and_prearm_cleared"],
+    11: ["every_mode_by_do_set_mode"],
+    12: ["takeoff_loiter_land_and_auto_disarm"],
+    13: ["ping_is_answered"],
+    14: ["a_restarted_client_can_enter_offboard", "offboard_entry_needs_a_live_stream"],
+    15: [
+        "offboard_entry_needs_a_live_stream", "type_masks_fly", "acceleration_only_mask_accelerates",
+        "position_velocity_mask_and_body_ned_frame",
+    ],
+    16: [
+        "offboard_entry_needs_a_live_stream", "offboard_arm_and_climb", "setpoint_loss_position_hold_and_hold",
+        "setpoint_loss_triggers_com_obl_rc_act", "setpoint_loss_on_the_ground_with_action_7_disarms",
+    ],
+    17: [
         "param_request_list_count_and_indices", "param_read_by_name_and_index", "param_set_is_echoed",
-        "integers_are_bytewise", "mission_protocol_per_mission_type",
+        "integers_are_bytewise",
     ],
-    "flight": [
-        "arm_and_disarm_show_in_the_heartbeat", "refused_arming_is_rejected_with_a_reason_and_prearm_cleared",
-        "every_mode_by_do_set_mode", "takeoff_loiter_land_and_auto_disarm",
-    ],
-    "offboard": [
-        "a_restarted_client_can_enter_offboard", "offboard_entry_needs_a_live_stream", "type_masks_fly",
-        "acceleration_only_mask_accelerates", "setpoint_loss_triggers_com_obl_rc_act",
-    ],
+    18: ["mission_protocol_per_mission_type"],
+    19: ["mavftp_requests_get_a_nak_at_once"],
 }
 
 
 def main():
     if ARGS.list:
         for name, (item, _) in CHECKS.items():
-            print(json.dumps({"item": item, "name": name, "groups": [g for g, ns in GROUPS.items() if name in ns]}))
+            print(json.dumps({"item": item, "name": name, "run_for_items": [i for i, ns in ITEMS.items() if name in ns]}))
         return 0
     names = []
-    for group in ARGS.group:
-        if group not in GROUPS:
-            print(f"unknown group {group!r}; groups: {sorted(GROUPS)}", file=sys.stderr)
+    for item in ARGS.item:
+        if item not in ITEMS:
+            print(f"no checks for item {item}; items: {sorted(ITEMS)}", file=sys.stderr)
             return 2
-        names += GROUPS[group]
+        names += [n for n in ITEMS[item] if n not in names]
     names += [n for n in ARGS.checks.split(",") if n]
     unknown = [n for n in names if n not in CHECKS]
     if unknown or not names:
         print(f"unknown or no checks {unknown}; checks: {sorted(CHECKS)}", file=sys.stderr)
         return 2
 
+    print(json.dumps({"item": ARGS.item, "plan": names}), flush=True)
     v = Vehicle(ARGS.gcs, ARGS.sysid, ARGS.mavlink, ARGS.speed)
     hb = v.heartbeat(5.0)
     if hb is None:
@@ -1098,20 +1261,14 @@ def main():
             detail, ok = str(failure), False
         except Exception:  # a broken check is a failed check, with its traceback
             detail, ok = traceback.format_exc(), False
-        if not ok and name not in XFAIL:
+        if not ok:
             v.stream = None  # a broken check may leave a stream running: later checks start clean
         result = {"item": item, "name": name, "ok": ok, "seconds": round(time.monotonic() - started, 2),
                   "mavlink": ARGS.mavlink, "detail": detail}
-        if name in XFAIL:
-            result["xfail"] = XFAIL[name]
-        else:
-            all_ok &= ok
+        all_ok &= ok
         print(json.dumps(result, default=str), flush=True)
         if not ok:
-            label = "XFAIL (known vehicle deviation)" if name in XFAIL else "FAILED"
-            print(f"{label} {name} (item {item}): {detail}", file=sys.stderr, flush=True)
-        elif name in XFAIL:
-            print(f"XPASS {name} (item {item}): the known deviation is gone; drop its xfail", file=sys.stderr, flush=True)
+            print(f"FAILED {name} (item {item}): {detail}", file=sys.stderr, flush=True)
     return 0 if all_ok else 1
 
 

@@ -1,10 +1,12 @@
 //! The project's binaries as child processes: found (or built) beside the test executable,
-//! started on free loopback ports, and always ended, whatever the test does.
+//! started on free loopback ports, and always ended, whatever the test does; private copies
+//! to tell a test's processes apart, generated scenarios, ports free on several loopback
+//! addresses at once.
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
-use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::net::{IpAddr, SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
@@ -133,4 +135,56 @@ fn read_ready_line(stdout: ChildStdout) -> Result<Value, String> {
         Ok(None) | Err(mpsc::RecvTimeoutError::Disconnected) => Err("it exited before saying ready".into()),
         Err(mpsc::RecvTimeoutError::Timeout) => Err(format!("nothing within {READY_TIMEOUT:?}")),
     }
+}
+
+/// A copy of a workspace binary under a unique name in `dir`, so that a test can find
+/// exactly the processes started from it ([`processes_of`]).
+pub fn private_copy(name: &str, dir: &Path, as_name: &str) -> PathBuf {
+    let path = dir.join(as_name);
+    std::fs::copy(binary(name), &path)
+        .unwrap_or_else(|err| panic!("copying {name} to {}: {err}", path.display()));
+    path
+}
+
+/// PIDs of running processes whose command line starts with `binary` (Linux /proc).
+pub fn processes_of(binary: &Path) -> Vec<u32> {
+    let mut pids = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else { return pids };
+    for entry in entries.flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else { continue };
+        let first = cmdline.split(|b| *b == 0).next().unwrap_or_default();
+        if first == binary.as_os_str().as_encoded_bytes() {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// Writes `ground generate ring --vehicles N --seed S` to `path`.
+pub fn ring_scenario(vehicles: usize, seed: u64, path: &Path) {
+    let output = Command::new(binary("ground"))
+        .args(["generate", "ring", "--vehicles", &vehicles.to_string(), "--seed", &seed.to_string()])
+        .arg("--output")
+        .arg(path)
+        .output()
+        .expect("ground runs");
+    assert!(
+        output.status.success(),
+        "ground generate ring --vehicles {vehicles} --seed {seed} failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// A UDP port free on every one of `hosts` (loopback addresses) at once, so that vehicles on
+/// different addresses can share it as they would share PX4's ports on different machines.
+pub fn port_free_on_all(hosts: &[IpAddr]) -> u16 {
+    for _ in 0..100 {
+        let Some(first) = hosts.first() else { panic!("no hosts") };
+        let port = UdpSocket::bind((*first, 0)).and_then(|s| s.local_addr()).expect("a free port").port();
+        if hosts[1..].iter().all(|host| UdpSocket::bind((*host, port)).is_ok()) {
+            return port;
+        }
+    }
+    panic!("no UDP port free on all of {hosts:?} after 100 tries");
 }

@@ -71,7 +71,7 @@ fn run_group(group: &str, instances: &[u8]) -> Vec<Value> {
     run.assert_success(&format!("mavsdk_checks.py --group {group}"));
     let known: Vec<&&Value> = results.iter().filter(|r| r.get("xfail").is_some()).collect();
     eprintln!(
-        "MAVSDK {} group {group} with {} vehicle(s) at speed {SPEED}: {} checks passed in {:.1} s",
+        "interop: MAVSDK {} group {group} with {} vehicle(s) at speed {SPEED}: {} checks passed in {:.1} s",
         version.as_deref().unwrap_or("?"),
         instances.len(),
         results.len() - known.len(),
@@ -108,7 +108,8 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
 }
 
 /// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and
-/// takes commands meant for it alone (one takes off while the others stay on the ground).
+/// takes commands meant for it alone (system 2 arms and takes off while 1 and 3, armed, stay
+/// on the ground by their own telemetry; then they follow, and all land).
 #[test]
 fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
     let results = run_group("several", &[0, 1, 2]);
@@ -116,6 +117,11 @@ fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
     let mut ids: Vec<&String> = found.keys().collect();
     ids.sort();
     assert_eq!(ids, ["1", "2", "3"]);
+    let one = &check(&results, "takeoff_of_one_moves_only_it")["detail"];
+    assert_eq!(one["flown"], 2, "{one}");
+    let stayed: Vec<&String> = one["stayed_z_m"].as_object().unwrap().keys().collect();
+    assert_eq!(stayed, ["1", "3"], "{one}");
+    assert_eq!(check(&results, "several_fly_independently")["ok"], true);
 }
 
 /// The classic gRPC API and `mavsdk_server`, on a free port (it serves gRPC on every
@@ -158,7 +164,7 @@ fn mavsdk_grpc_and_mavsdk_server_fly_one_vehicle() {
     );
     run.assert_success("mavsdk_grpc_checks.py");
     eprintln!(
-        "mavsdk-grpc (mavsdk_server) at speed {SPEED}: {passed} checks passed in {:.1} s",
+        "interop: mavsdk-grpc (mavsdk_server) at speed {SPEED}: {passed} checks passed in {:.1} s",
         run.elapsed.as_secs_f64()
     );
     for r in &results {

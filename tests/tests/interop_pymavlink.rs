@@ -1,115 +1,208 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks MAVLINK.md's observable items against a `vehicle` process, one group of items per
-//! test and per vehicle so the groups run in parallel; `pymavlink_own_ground.py` flies two
-//! vehicles as a user's own pymavlink ground would, without ours.
+//! checks every MAVLINK.md item that can be seen from outside (1 to 19), one test per item,
+//! each against a vehicle of its own on free ports, so the items run in parallel;
+//! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
+//! without ours.
 //!
-//! The venv (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without
-//! PyPI these tests fail with pip's output rather than skip.
+//! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
+//! one to finish also prints how many of the 19 items this binary checked. The venv
+//! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
+//! these tests fail with pip's output rather than skip.
 
 use rendezvous_tests::process::VehicleProcess;
 use rendezvous_tests::python::{self, PythonEnv};
 use serde_json::Value;
 use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
-/// The longest one group may take (they take 3 to 30 s).
-const SCRIPT_TIMEOUT: Duration = Duration::from_secs(120);
-/// Flight groups run at three times real time (`--speed`); the script scales its waits.
+/// The longest one item's run may take (they take 2 to 40 s).
+const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
+/// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
+/// MAVLINK.md items 1 to 19, all checked here.
+const ITEMS: usize = 19;
+/// Items checked so far by this test binary.
+static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
-/// Runs the check script's `group` against a fresh vehicle and asserts every non-xfail result
-/// ok; returns the results.
-fn run_group(group: &str, mavlink: u8, speed: &str) -> Vec<Value> {
+/// How one MAVLINK.md item is checked: its title, the protocol versions the script speaks
+/// to the vehicle (one run each, MAVLink 1 as pymavlink and QGC start), and the speed.
+struct Item {
+    number: u64,
+    title: &'static str,
+    mavlink: &'static [u8],
+    speed: &'static str,
+}
+
+/// Runs the script's checks for `item` against a fresh vehicle, once per protocol version,
+/// and asserts that every planned check ran and passed.
+fn check_item(item: Item) {
     let env: PythonEnv = python::pymavlink();
-    let vehicle = VehicleProcess::spawn(&["--speed", speed]);
-    let args: Vec<String> = [
-        "--gcs",
-        &vehicle.gcs.to_string(),
-        "--sysid",
-        &vehicle.system_id.to_string(),
-        "--group",
-        group,
-        "--mavlink",
-        &mavlink.to_string(),
-        "--speed",
-        speed,
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    let run = env.run_script("pymavlink_checks.py", &args, SCRIPT_TIMEOUT);
-    let results = run.json_lines();
-    let failed: Vec<&Value> =
-        results.iter().filter(|r| r["ok"] != true && r.get("xfail").is_none()).collect();
-    let expected: Vec<&Value> = results.iter().filter(|r| r.get("xfail").is_some()).collect();
-    assert!(
-        failed.is_empty() && !results.is_empty(),
-        "group {group} (MAVLink {mavlink}): {} of {} checks failed:\n{}\n--- stderr ---\n{}",
-        failed.len(),
-        results.len(),
-        failed.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("\n"),
-        run.stderr
-    );
-    run.assert_success(&format!("pymavlink_checks.py --group {group}"));
-    let items: BTreeSet<u64> = results.iter().filter_map(|r| r["item"].as_u64()).collect();
-    eprintln!(
-        "pymavlink group {group} (MAVLink {mavlink}, speed {speed}): {} checks of MAVLINK.md items {items:?} \
-         passed in {:.1} s",
-        results.len() - expected.len(),
-        run.elapsed.as_secs_f64()
-    );
-    for r in &expected {
-        let state = if r["ok"] == true { "XPASS (drop its xfail)" } else { "xfail" };
-        eprintln!("  {state}: item {} {}: {}\n    {}", r["item"], r["name"], r["xfail"], r["detail"]);
+    let mut summary = Vec::new();
+    for &mavlink in item.mavlink {
+        let vehicle = VehicleProcess::spawn(&["--speed", item.speed]);
+        let args: Vec<String> = [
+            "--gcs",
+            &vehicle.gcs.to_string(),
+            "--sysid",
+            &vehicle.system_id.to_string(),
+            "--item",
+            &item.number.to_string(),
+            "--mavlink",
+            &mavlink.to_string(),
+            "--speed",
+            item.speed,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let run = env.run_script("pymavlink_checks.py", &args, SCRIPT_TIMEOUT);
+        drop(vehicle);
+        let lines = run.json_lines();
+        let plan: Vec<String> = lines
+            .iter()
+            .find_map(|l| l.get("plan").and_then(|p| serde_json::from_value(p.clone()).ok()))
+            .unwrap_or_default();
+        let results: Vec<&Value> = lines.iter().filter(|l| l.get("name").is_some()).collect();
+        let ran: Vec<&str> = results.iter().filter_map(|r| r["name"].as_str()).collect();
+        let failed: Vec<&&Value> = results.iter().filter(|r| r["ok"] != true).collect();
+        assert!(
+            !plan.is_empty() && ran == plan && failed.is_empty(),
+            "item {} ({}), MAVLink {mavlink}: planned {plan:?}, ran {ran:?}, {} failed:\n{}\n--- stderr ---\n{}",
+            item.number,
+            item.title,
+            failed.len(),
+            failed.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("\n"),
+            run.stderr
+        );
+        run.assert_success(&format!("pymavlink_checks.py --item {}", item.number));
+        // At least one check of the item itself, not only the ones it builds on.
+        let own = results.iter().filter(|r| r["item"].as_u64() == Some(item.number)).count();
+        assert!(own > 0, "item {}: no check of its own in {ran:?}", item.number);
+        summary.push(format!(
+            "MAVLink {mavlink}: {} checks in {:.1} s",
+            ran.len(),
+            run.elapsed.as_secs_f64()
+        ));
+        for r in &results {
+            eprintln!("  {r}");
+        }
     }
-    results
+    let done = ITEMS_CHECKED.fetch_add(1, Ordering::SeqCst) + 1;
+    eprintln!(
+        "interop: item {} ({}) checked with pymavlink at speed {}: {}",
+        item.number,
+        item.title,
+        item.speed,
+        summary.join("; ")
+    );
+    if done == ITEMS {
+        eprintln!("interop: pymavlink checked all {ITEMS} observable MAVLINK.md items (1 to 19)");
+    }
 }
 
-fn names(results: &[Value]) -> BTreeSet<String> {
-    results.iter().filter_map(|r| r["name"].as_str().map(str::to_owned)).collect()
+/// One test per MAVLINK.md item: `item!(test_name, number, title, [versions], speed)`.
+macro_rules! item {
+    ($(#[$doc:meta])* $name:ident, $number:expr, $title:expr, $mavlink:expr, $speed:expr) => {
+        $(#[$doc])*
+        #[test]
+        fn $name() {
+            check_item(Item { number: $number, title: $title, mavlink: $mavlink, speed: $speed });
+        }
+    };
 }
 
-/// Items 1 to 5 in MAVLink 1, as pymavlink (and QGC) start: the wire, the heartbeat, the
-/// default rates and SET_MESSAGE_INTERVAL, SYS_STATUS sensors, position consistency.
-#[test]
-fn identity_and_streams_in_mavlink_1() {
-    let results = run_group("identity", 1, "1");
-    assert!(names(&results).contains("set_message_interval_is_honoured"));
-}
-
-/// Items 1, 6, 8, 9, 13, 19 in MAVLink 1: targets, one ACK per command, unknown commands,
-/// AUTOPILOT_VERSION and HOME_POSITION on request, PING, no FTP.
-#[test]
-fn commands_and_addressing_in_mavlink_1() {
-    let results = run_group("commands", 1, "1");
-    assert!(names(&results).contains("ping_is_answered"));
-}
-
-/// Items 1, 7, 8, 17, 18 in MAVLink 2: one ACK per command, a second GCS on the same port,
-/// the parameter protocol (list, read by name and index, set, bytewise integers) and the
-/// mission protocol per mission_type.
-#[test]
-fn parameters_and_missions_in_mavlink_2() {
-    let results = run_group("params_missions", 2, "1");
-    assert!(names(&results).contains("mission_protocol_per_mission_type"));
-}
-
-/// Items 10, 11, 12 (with 4 and 5 along the way) in MAVLink 2 at three times real time:
-/// arming and its refusal (PREARM_CHECK cleared meanwhile), every PX4 mode by DO_SET_MODE,
-/// takeoff to AUTO.LOITER (position consistency at altitude), landing and automatic disarm.
-#[test]
-fn arming_modes_takeoff_and_landing() {
-    let results = run_group("flight", 2, FAST);
-    assert!(names(&results).contains("takeoff_loiter_land_and_auto_disarm"));
-}
-
-/// Items 14, 15, 16 in MAVLink 2 at three times real time: offboard entry, type masks flown,
-/// setpoint loss.
-#[test]
-fn offboard_entry_type_masks_and_setpoint_loss() {
-    let results = run_group("offboard", 2, FAST);
-    assert!(names(&results).contains("setpoint_loss_triggers_com_obl_rc_act"));
-}
+item!(
+    /// Every frame MAVLink 2 from S/C with consecutive sequence numbers; a command and a PING
+    /// in MAVLink 1 and in MAVLink 2 are both answered.
+    item_01_mavlink2_out_v1_and_v2_in, 1, "MAVLink 2 out, v1 and v2 in, sequence", &[1, 2], "1"
+);
+item!(
+    /// HEARTBEAT type, autopilot, base_mode, system_status, mavlink_version, PX4 custom mode
+    /// as pymavlink reads it, and 1 Hz.
+    item_02_heartbeat_fields_and_rate, 2, "HEARTBEAT fields and rate", &[1], "1"
+);
+item!(
+    /// The default rate of every stream; SET_MESSAGE_INTERVAL to 5 Hz, off and back.
+    item_03_default_rates_and_set_message_interval, 3, "default rates, SET_MESSAGE_INTERVAL", &[1], "1"
+);
+item!(
+    /// SYS_STATUS sensor bits present, enabled and healthy; PREARM_CHECK cleared while arming
+    /// would be refused.
+    item_04_sys_status_bits_and_prearm_check, 4, "SYS_STATUS sensor bits, PREARM_CHECK", &[1], "1"
+);
+item!(
+    /// GLOBAL_POSITION_INT against LOCAL_POSITION_NED and HOME_POSITION on the ground and
+    /// hovering after a takeoff.
+    item_05_global_position_matches_local, 5, "GLOBAL_POSITION_INT consistent with LOCAL_POSITION_NED", &[1], FAST
+);
+item!(
+    /// Commands and parameter requests for another system or component are ignored;
+    /// broadcasts are answered.
+    item_06_target_filtering, 6, "target filtering", &[1], "1"
+);
+item!(
+    /// A second GCS on the same port gets telemetry too.
+    item_07_two_gcs_on_one_port, 7, "two GCS on one port", &[2], "1"
+);
+item!(
+    /// One COMMAND_ACK within 100 ms addressed to the sender, COMMAND_LONG and COMMAND_INT;
+    /// UNSUPPORTED for unknown commands; a resend acknowledged again and acted on once.
+    item_08_one_ack_per_command, 8, "one ACK per command, UNSUPPORTED, resends", &[1, 2], "1"
+);
+item!(
+    /// AUTOPILOT_VERSION by REQUEST_MESSAGE and REQUEST_AUTOPILOT_CAPABILITIES, HOME_POSITION
+    /// by REQUEST_MESSAGE, unsupported message requests UNSUPPORTED.
+    item_09_autopilot_version_and_home_position, 9, "AUTOPILOT_VERSION, HOME_POSITION, unsupported requests", &[1], "1"
+);
+item!(
+    /// Arming and disarming shown by the HEARTBEAT; a refused arming with a reason.
+    item_10_arming_and_its_refusal, 10, "arming and its refusal", &[2], FAST
+);
+item!(
+    /// Every PX4 mode by DO_SET_MODE: the ones a vehicle without RC or missions can fly
+    /// accepted and shown, the rest refused with a reason; pymavlink's set_mode_px4.
+    item_11_every_mode_by_do_set_mode, 11, "every PX4 mode by DO_SET_MODE", &[2], FAST
+);
+item!(
+    /// NAV_TAKEOFF refused disarmed, then AUTO.TAKEOFF to AUTO.LOITER at MIS_TAKEOFF_ALT;
+    /// NAV_LAND through LANDING to ON_GROUND and an automatic disarm.
+    item_12_takeoff_land_and_auto_disarm, 12, "takeoff, land, auto-disarm", &[2], FAST
+);
+item!(
+    /// PING with target 0 answered with its seq and time_usec, addressed to the sender.
+    item_13_ping, 13, "PING", &[1], "1"
+);
+item!(
+    /// OFFBOARD refused without setpoints and with stale ones, accepted with a stream and
+    /// shown within 1 s; a restarted client with an earlier clock enters it too.
+    item_14_offboard_entry_rules, 14, "OFFBOARD entry rules, a restarted client", &[2], FAST
+);
+item!(
+    /// Type masks 0x09F8, 0x09C7, 0x0800, 0x0C3F and 0x09C0 flown in LOCAL_NED, 0x09C7 in
+    /// BODY_NED (along the heading); a partial mask, a NaN and an unsupported frame refused
+    /// without moving the vehicle.
+    item_15_type_masks, 15, "type masks flown, partial masks refused", &[2], FAST
+);
+item!(
+    /// Setpoint loss in OFFBOARD after COM_OF_LOSS_T: COM_OBL_RC_ACT 0 (position hold),
+    /// 5 (hold), 4 (land, then disarm) in the air and 7 (disarm) on the ground.
+    item_16_setpoint_loss_failsafe, 16, "setpoint-loss failsafe", &[2], FAST
+);
+item!(
+    /// PARAM_REQUEST_LIST count and indices within 2 s, reads by name and index, PARAM_SET
+    /// echoed, integers bytewise.
+    item_17_parameter_protocol, 17, "parameter protocol, bytewise integers", &[2], "1"
+);
+item!(
+    /// MISSION_REQUEST_LIST, MISSION_ACK and MISSION_CLEAR_ALL for each mission type.
+    item_18_mission_protocol, 18, "mission protocol per mission type", &[2], "1"
+);
+item!(
+    /// No FTP capability; every MAVFTP request for us answered at once with a NAK that says
+    /// why, others ignored.
+    item_19_mavftp_nak, 19, "no MAVFTP: a NAK at once", &[1], "1"
+);
 
 /// A user's own pymavlink ground flies instances 0 and 1 (system ids 1 and 2): arms both in
 /// OFFBOARD, streams each its setpoints, reads their telemetry, lands them.

@@ -1,0 +1,89 @@
+//! Vehicles as separate hosts: each `vehicle` bound to its own loopback address with the
+//! same ports (as PX4 SITL instance 0 on separate machines), the ground attached to them by
+//! address with `--vehicle-hosts`.
+
+use rendezvous_tests::process::{VehicleProcess, binary, port_free_on_all, ring_scenario};
+use serde_json::Value;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::process::{Command, Stdio};
+
+#[test]
+fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
+    let dir = std::env::temp_dir().join(format!("rendezvous-hosts-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let hosts: Vec<IpAddr> = (2..=4).map(|last| IpAddr::V4(Ipv4Addr::new(127, 0, 0, last))).collect();
+    // The same two ports on every host, free on all three (PX4's 18570 and 14580 would be
+    // the same, but a test takes free ports).
+    let gcs_port = port_free_on_all(&hosts);
+    let api_port = loop {
+        let port = port_free_on_all(&hosts);
+        if port != gcs_port {
+            break port;
+        }
+    };
+    let scenario_path = dir.join("ring-3.json");
+    ring_scenario(3, 7, &scenario_path);
+    let scenario: Value = serde_json::from_str(&std::fs::read_to_string(&scenario_path).unwrap()).unwrap();
+    let mut vehicles = Vec::new();
+    for (host, vehicle) in hosts.iter().zip(scenario["vehicles"].as_array().unwrap()) {
+        let start = &vehicle["waypoints_m"][0];
+        let spawn = format!("{},{},{}", start[0], start[1], start[2]);
+        let started = VehicleProcess::spawn(&[
+            "--bind-ip",
+            &host.to_string(),
+            "--gcs-port",
+            &gcs_port.to_string(),
+            "--api-port",
+            &api_port.to_string(),
+            "--sysid",
+            &vehicle["id"].to_string(),
+            "--spawn",
+            &spawn,
+        ]);
+        assert_eq!(started.api, SocketAddr::new(*host, api_port));
+        assert_eq!(started.gcs, SocketAddr::new(*host, gcs_port));
+        vehicles.push(started);
+    }
+    // The vehicles push to nobody: the ground greets each at its host and listens where the
+    // greeting came from.
+    let output = Command::new(binary("ground"))
+        .arg("fly")
+        .arg(&scenario_path)
+        .args(["--attach", "--vehicle-hosts", "127.0.0.2-4", "--vehicle-port", &api_port.to_string()])
+        .args(["--listen", "127.0.0.1:0", "--hold-s", "0.5"])
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .arg("--rrd")
+        .arg(dir.join("flight.rrd"))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "ground fly failed ({}):\n{}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["ending"], "completed");
+    // The generated ring's paths are rotations of one another, so their plans enter the
+    // arrival radius together (a few ms apart from the file's 0.1 mm rounding): the flown
+    // spread is the system's own.
+    let spread = report["arrival_spread_s"].as_f64().expect("every vehicle arrived");
+    let planned = report["planned_arrival_spread_s"].as_f64().unwrap();
+    assert!(planned <= 0.005, "planned arrival spread {planned} s");
+    assert!(spread <= 0.1, "arrival spread {spread} s (planned {planned} s)");
+    let flown: Vec<&Value> = report["vehicles"].as_array().unwrap().iter().collect();
+    assert_eq!(flown.len(), 3);
+    for v in flown {
+        assert_eq!(v["status"], "completed", "{v}");
+        assert!(v["tracking_rms_m"].as_f64().unwrap() <= 0.02, "{v}");
+        let late_s = v["arrival_time_s"].as_f64().unwrap() - v["planned_arrival_time_s"].as_f64().unwrap();
+        assert!(late_s.abs() <= 0.05, "vehicle {} arrives {late_s} s off its plan", v["id"]);
+    }
+    for vehicle in &mut vehicles {
+        assert!(vehicle.try_wait().is_none(), "the ground does not end vehicles it did not start");
+    }
+}
