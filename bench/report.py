@@ -5,7 +5,7 @@ Reads criterion's ``<criterion>/**/new/{benchmark,estimates}.json`` (median and 
 estimates with their 95 % confidence intervals, in ns), ``ours.json`` (what
 ``ground/benches/peer_problems.rs`` solved), the rotorpy peer's JSON
 (``bench/peer/rotorpy_minsnap.py``) and, optionally, ``rotorpy_simulate.py``'s JSON and the
-vehicle physics bench. Every criterion result used must be newer than ``--since`` (the start
+vehicle physics bench and the coordination bench. Every criterion result used must be newer than ``--since`` (the start
 of the run), so no number comes from an earlier run.
 
 Exit status: 0 when the report is written and consistent; 1 (after writing the report, with
@@ -33,6 +33,10 @@ COST_RTOL = 1e-6
 SEGMENT_TIME_RTOL = 1e-12
 PLANNER_CHAINS_FAST = [10, 100, 1000, 10000]
 PLANNER_CHAINS_CLARABEL = [10, 100, 1000]
+COORDINATION_TEAMS = [2, 10, 100, 1000]
+COORDINATION_PHASES = ["plan_all", "coordinate", "replan", "pipeline"]
+COORDINATION_FULL_MAX = 254  # plan_team runs on scenarios, which hold up to 254 vehicles
+TEAM_PHYSICS = 100  # vehicles in real_time_factor/track_circle_10s_100_vehicles
 PAPER_PROBLEM = "paper_uav1"
 ROTORPY_PAPER_COST = 37.120083  # bench/peer/README.md, 8 significant digits
 
@@ -234,6 +238,38 @@ def build(args) -> tuple[list[str], list[str]]:
         "",
     ]
 
+    # ------------------------------------------------------------------ coordination
+    coordination = None
+    if args.coordination:
+        coordination = {}
+        L += ["## Coordination at scale (`ground/benches/coordination.rs`)", ""]
+        L += [
+            "Generated rings (`ground generate ring`, seed 1) of N vehicles, rest to rest at",
+            "0.5 m/s, crazyflie limits. `plan_all`: every TP plans and every CM reports θ_i and Θ_i",
+            "(speed, acceleration, thrust and tilt bounds); `coordinate`: the CU's θ* = max;",
+            "`replan`: every TP rescales to θ*; `pipeline`: the three in a row. `plan_team` is",
+            "`ground plan` without I/O (adds model loading, limit checks and the closest approach",
+            "of every pair), for the scenarios a file can hold (N ≤ 254).",
+            "",
+        ]
+        rows = []
+        for n in COORDINATION_TEAMS:
+            cells = [str(n)]
+            for phase in COORDINATION_PHASES + ["plan_team"]:
+                if phase == "plan_team" and n > COORDINATION_FULL_MAX:
+                    cells.append("–")
+                    continue
+                r = need(crit, f"coordination/{phase}/{n}")
+                coordination[(phase, n)] = r
+                cells.append(fmt_ci(r))
+            cells.append(fmt_time(coordination[("pipeline", n)]["median"] / n))
+            rows.append(cells)
+        L += table(["vehicles"] + [f"`{p}`" for p in COORDINATION_PHASES] + ["`plan_team`",
+                                                                               "pipeline per vehicle"], rows)
+        pipe_exp = loglog_slope(COORDINATION_TEAMS, [coordination[("pipeline", n)]["median"]
+                                                     for n in COORDINATION_TEAMS])
+        L += ["", f"Growth exponent of `pipeline` in N, 2 to 1000 vehicles: **k = {pipe_exp:.2f}**.", ""]
+
     # ------------------------------------------------------------------ side by side
     L += [
         "## Side by side with rotorpy (`bench/problems.json`)",
@@ -339,14 +375,16 @@ def build(args) -> tuple[list[str], list[str]]:
         ctrl = need(crit, "control_update")
         hover = need(crit, "real_time_factor/hover_10s")
         track = need(crit, "real_time_factor/track_circle_10s")
-        veh = {"step": step, "hover": hover, "track": track}
+        team = need(crit, f"real_time_factor/track_circle_10s_{TEAM_PHYSICS}_vehicles")
+        veh = {"step": step, "hover": hover, "track": track, "team": team}
         L += ["## Vehicle physics and control (`vehicle/benches/physics.rs`)", ""]
         L += table(["case", "median [95 % CI]", "mean"], [
             [f"`{k}`", fmt_ci(r), fmt_time(r["mean"])]
             for k, r in [("physics_step_1khz", phys), ("control_update", ctrl),
                          ("physics_and_control_step_1khz", step),
                          ("real_time_factor/hover_10s", hover),
-                         ("real_time_factor/track_circle_10s", track)]
+                         ("real_time_factor/track_circle_10s", track),
+                         (f"real_time_factor/track_circle_10s_{TEAM_PHYSICS}_vehicles", team)]
         ])
         L.append("")
         rt_rows = []
@@ -354,7 +392,15 @@ def build(args) -> tuple[list[str], list[str]]:
             rtf = 10e9 / r["median"]
             rt_rows.append([f"`{k}`", f"{rtf:,.0f}×", f"[{10e9 / r['median_hi']:,.0f}×, "
                                                        f"{10e9 / r['median_lo']:,.0f}×]"])
-        L += ["Real-time factor = 10 s simulated at 1 kHz / median wall time:", ""]
+        # The team's factor counts the team's simulated seconds: N vehicles × 10 s each.
+        rtf = TEAM_PHYSICS * 10e9 / team["median"]
+        rt_rows.append([f"`track_circle_10s_{TEAM_PHYSICS}_vehicles` (per vehicle × {TEAM_PHYSICS})",
+                        f"{rtf:,.0f}×", f"[{TEAM_PHYSICS * 10e9 / team['median_hi']:,.0f}×, "
+                                        f"{TEAM_PHYSICS * 10e9 / team['median_lo']:,.0f}×]"])
+        team_rtf = 10e9 / team["median"]
+        L += ["Real-time factor = 10 s simulated at 1 kHz / median wall time; for the team of",
+              f"{TEAM_PHYSICS} vehicles stepped together in one process, the vehicle-seconds simulated",
+              f"per wall second (the team as a whole runs {team_rtf:,.0f}× real time):", ""]
         L += table(["flight", "real-time factor", "95 % CI"], rt_rows)
         L.append("")
 
@@ -406,6 +452,11 @@ def build(args) -> tuple[list[str], list[str]]:
     goal("paper problem with speed limit and corridor ≤ 2 ms", fmt_time(r), r <= 2e6)
     r = planner["chain/fast_path/1000"]["median"]
     goal("fast path at 1000 segments ≤ 5 ms", fmt_time(r), r <= 5e6)
+    r = planner["chain/fast_path/10000"]["median"] / 10000
+    goal("fast path at 10 000 segments ≈ 1 µs per segment (≤ 1.5 µs)", fmt_time(r), r <= 1.5e3)
+    if coordination is not None:
+        r = coordination[("pipeline", 100)]["median"]
+        goal("100 vehicles planned, coordinated and replanned ≤ 50 ms", fmt_time(r), r <= 50e6)
     if PAPER_PROBLEM in ratios:
         rf = ratios[PAPER_PROBLEM][0]
         goal(f"≥ 100× faster than rotorpy on the paper problem ({PAPER_PROBLEM}, fast path)",
@@ -439,6 +490,8 @@ def main(argv=None) -> int:
     ap.add_argument("--simulate", default=None)
     ap.add_argument("--vehicle", action="store_true",
                     help="include vehicle/benches/physics.rs results")
+    ap.add_argument("--coordination", action="store_true",
+                    help="include ground/benches/coordination.rs results")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     try:

@@ -5,8 +5,8 @@
 #
 # 1. bench/peer/setup.sh: the rotorpy venv (${RENDEZVOUS_VENV:-<repo>/.venv}).
 # 2. Checks that bench/problems.json is what bench/peer/make_problems.py writes.
-# 3. Builds, then runs, the criterion benches: ground `planner` and `peer_problems` (the
-#    latter also writes target/bench/ours.json), and vehicle `physics`.
+# 3. Builds, then runs, the criterion benches: ground `planner`, `peer_problems` (which also
+#    writes target/bench/ours.json) and `coordination`, and vehicle `physics`.
 # 4. Runs the rotorpy peer on the same problem file (rotorpy_minsnap.py) and its closed-loop
 #    simulation (rotorpy_simulate.py).
 # 5. bench/report.py (in the venv) reads criterion's estimates, ours.json and the peer's JSON
@@ -49,14 +49,14 @@ if ! cmp -s "$out/problems.regenerated.json" bench/problems.json; then
 fi
 
 log "building benches"
-cargo bench -p rendezvous-ground --bench planner --bench peer_problems --no-run
+cargo bench -p rendezvous-ground --bench planner --bench peer_problems --bench coordination --no-run
 # --- vehicle physics bench (vehicle/benches/physics.rs) -------------------------------------
 cargo bench -p rendezvous-vehicle --bench physics --no-run
 # --------------------------------------------------------------------------------------------
 
-log "ground benches: planner, peer_problems (criterion ${criterion_args[*]})"
-cargo bench -p rendezvous-ground --bench planner --bench peer_problems -- "${criterion_args[@]}" \
-    2>&1 | tee "$out/ground.log"
+log "ground benches: planner, peer_problems, coordination (criterion ${criterion_args[*]})"
+cargo bench -p rendezvous-ground --bench planner --bench peer_problems --bench coordination \
+    -- "${criterion_args[@]}" 2>&1 | tee "$out/ground.log"
 
 log "rotorpy MinSnap on bench/problems.json"
 "$py" bench/peer/rotorpy_minsnap.py bench/problems.json --indent 1 > "$out/rotorpy_minsnap.json"
@@ -82,5 +82,6 @@ log "writing BENCHMARKS.md"
     --peer "$out/rotorpy_minsnap.json" \
     --simulate "$out/rotorpy_simulate.json" \
     "${vehicle_flag[@]}" \
+    --coordination \
     --out "$repo/BENCHMARKS.md"
 log "done: BENCHMARKS.md ($(( $(date +%s) - started )) s)"
