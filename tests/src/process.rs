@@ -161,6 +161,28 @@ pub fn processes_of(binary: &Path) -> Vec<u32> {
     pids
 }
 
+/// Runs a `ground fly` command with `--report` and `--rrd` in `dir`, checks that it exited
+/// 0 (showing its output when not) and returns the report it wrote.
+pub fn fly_and_report(mut ground: Command, dir: &Path) -> Value {
+    let output = ground
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .arg("--rrd")
+        .arg(dir.join("flight.rrd"))
+        .stdin(Stdio::null())
+        .output()
+        .expect("ground runs");
+    assert!(
+        output.status.success(),
+        "{ground:?} failed ({}):\n{}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("ground fly writes its report");
+    serde_json::from_str(&text).expect("the report is JSON")
+}
+
 /// Writes `ground generate ring --vehicles N --seed S` to `path`.
 pub fn ring_scenario(vehicles: usize, seed: u64, path: &Path) {
     let output = Command::new(binary("ground"))

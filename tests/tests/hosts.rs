@@ -2,10 +2,10 @@
 //! same ports (as PX4 SITL instance 0 on separate machines), the ground attached to them by
 //! address with `--vehicle-hosts`.
 
-use rendezvous_tests::process::{VehicleProcess, binary, port_free_on_all, ring_scenario};
+use rendezvous_tests::process::{VehicleProcess, binary, fly_and_report, port_free_on_all, ring_scenario};
 use serde_json::Value;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 #[test]
 fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
@@ -46,27 +46,13 @@ fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
     }
     // The vehicles push to nobody: the ground greets each at its host and listens where the
     // greeting came from.
-    let output = Command::new(binary("ground"))
+    let mut ground = Command::new(binary("ground"));
+    ground
         .arg("fly")
         .arg(&scenario_path)
         .args(["--attach", "--vehicle-hosts", "127.0.0.2-4", "--vehicle-port", &api_port.to_string()])
-        .args(["--listen", "127.0.0.1:0", "--hold-s", "0.5"])
-        .arg("--report")
-        .arg(dir.join("report.json"))
-        .arg("--rrd")
-        .arg(dir.join("flight.rrd"))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "ground fly failed ({}):\n{}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+        .args(["--listen", "127.0.0.1:0", "--hold-s", "0.5"]);
+    let report = fly_and_report(ground, &dir);
     assert_eq!(report["ending"], "completed");
     // The generated ring's paths are rotations of one another, so their plans enter the
     // arrival radius together (a few ms apart from the file's 0.1 mm rounding): the flown

@@ -8,7 +8,7 @@ use rendezvous_common::link::{LinkConfig, MavLink};
 use rendezvous_common::proto::command::CommandAck;
 use rendezvous_common::signing::{SharedSigning, SigningKey};
 use rendezvous_tests::gcs::{GCS_COMPONENT_ID, GCS_SYSTEM_ID, command_long};
-use rendezvous_tests::process::binary;
+use rendezvous_tests::process::{binary, fly_and_report};
 use rendezvous_tests::python;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -240,28 +240,14 @@ fn a_bad_key_file_is_refused_by_name() {
 fn the_signed_ground_flies_the_papers_scenario() {
     let dir = scratch_dir("fly");
     let (key_path, _) = key_file(&dir);
-    let output = Command::new(binary("ground"))
+    let mut ground = Command::new(binary("ground"));
+    ground
         .args(["fly", "--free-ports", "--gcs-target", "none", "--speed", "2", "--hold-s", "1"])
         .arg("--vehicle-bin")
         .arg(binary("vehicle"))
         .arg("--signing-key")
-        .arg(&key_path)
-        .arg("--report")
-        .arg(dir.join("report.json"))
-        .arg("--rrd")
-        .arg(dir.join("flight.rrd"))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "ground fly --signing-key failed ({}):\n{}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+        .arg(&key_path);
+    let report = fly_and_report(ground, &dir);
     assert_eq!(report["ending"], "completed", "{report}");
     let spread = report["arrival_spread_s"].as_f64().unwrap();
     assert!(spread <= 0.15, "arrival spread {spread} s");

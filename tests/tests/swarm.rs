@@ -4,11 +4,11 @@
 
 use mavlink::Message as _;
 use mavlink::dialects::common::MavMessage;
-use rendezvous_tests::process::{binary, private_copy, processes_of, ring_scenario};
+use rendezvous_tests::process::{binary, fly_and_report, private_copy, processes_of, ring_scenario};
 use rendezvous_vehicle::telemetry::DEFAULT_RATES_HZ;
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("rendezvous-swarm-{}-{name}", std::process::id()));
@@ -27,28 +27,14 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     let scenario = dir.join("ring-10.json");
     ring_scenario(VEHICLES, 1, &scenario);
     let vehicle = private_copy("vehicle", &dir, "vehicle-under-test");
-    let output = Command::new(binary("ground"))
+    let mut ground = Command::new(binary("ground"));
+    ground
         .arg("fly")
         .arg(&scenario)
         .args(["--free-ports", "--gcs-target", "none", "--hold-s", "1"])
         .arg("--vehicle-bin")
-        .arg(&vehicle)
-        .arg("--report")
-        .arg(dir.join("report.json"))
-        .arg("--rrd")
-        .arg(dir.join("flight.rrd"))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "ground fly failed ({}):\n{}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+        .arg(&vehicle);
+    let report = fly_and_report(ground, &dir);
     assert_eq!(report["ending"], "completed");
     let vehicles = report["vehicles"].as_array().unwrap();
     assert_eq!(vehicles.len(), VEHICLES);
