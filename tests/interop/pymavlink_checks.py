@@ -858,6 +858,14 @@ def takeoff_land(v):
 
     expect(v.run(v.wall(30.0), until_loiter) is not None, f"never AUTO.LOITER; modes {seen_modes}")
     expect(AUTO_TAKEOFF in seen_modes, f"AUTO.TAKEOFF never shown: {seen_modes}")
+
+    # The landed state turns IN_AIR as the takeoff hands over to LOITER, so the 5 Hz
+    # EXTENDED_SYS_STATE that says so may come just after the HEARTBEAT that shows LOITER.
+    def until_in_air(m):
+        frames.append((time.monotonic(), m))
+        return m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == IN_AIR
+
+    v.run(v.wall(1.0), until_in_air)
     states = landed_states(frames)
     expect(TAKEOFF in states and IN_AIR in states[states.index(TAKEOFF):], f"landed states {states}")
     detail["takeoff_states"] = states
