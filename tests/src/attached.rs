@@ -57,7 +57,7 @@ impl ProxiedTeam {
         let vehicles = PAPER_VEHICLES
             .iter()
             .map(|&(instance, _, spawn_m)| {
-                let ground_listen = SocketAddr::from((Ipv4Addr::LOCALHOST, free_port()));
+                let ground_listen = SocketAddr::from((Ipv4Addr::LOCALHOST, crate::process::free_udp_port()));
                 let config = ProxyConfig::symmetric(ground_listen, faults, seed + u64::from(instance));
                 let proxy = FaultProxy::start(config).expect("the proxy starts on loopback");
                 let mut vehicle = ProxiedVehicle { instance, spawn_m, ground_listen, proxy, process: None };
@@ -98,11 +98,6 @@ impl ProxiedTeam {
             .collect::<Vec<_>>()
             .join("\n")
     }
-}
-
-/// A free loopback UDP port: bound, read and released (the ground binds it next).
-pub fn free_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0").expect("a free port").local_addr().expect("bound").port()
 }
 
 /// A fresh scratch directory for one test.

@@ -161,6 +161,11 @@ pub fn processes_of(binary: &Path) -> Vec<u32> {
     pids
 }
 
+/// A free loopback UDP port: bound, read and released, for a process to bind next.
+pub fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).expect("a free loopback port").port()
+}
+
 /// Runs a `ground fly` command with `--report` and `--rrd` in `dir`, checks that it exited
 /// 0 (showing its output when not) and returns the report it wrote.
 pub fn fly_and_report(mut ground: Command, dir: &Path) -> Value {

@@ -1,6 +1,6 @@
 //! `ground fly` end to end: the ground and real vehicle processes over loopback UDP.
 
-use rendezvous_tests::process::binary;
+use rendezvous_tests::process::{binary, free_udp_port};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -199,18 +199,13 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
     assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running");
 }
 
-/// A free loopback UDP port: bound, read and released (the vehicle or ground binds it next).
-fn free_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
 #[test]
 fn the_ground_attaches_to_vehicles_that_are_already_running() {
     use rendezvous_tests::process::VehicleProcess;
     let dir = scratch_dir("attach");
     // The paper's vehicles, started by hand at their first waypoints, pushing their API
     // telemetry where the ground will listen.
-    let ports = [free_port(), free_port()];
+    let ports = [free_udp_port(), free_udp_port()];
     let _first = VehicleProcess::spawn(&[
         "--instance",
         "0",

@@ -14,10 +14,9 @@
 //! The venv (`target/interop-venv-mavproxy`: pymavlink and MAVProxy, pinned) is made once;
 //! without PyPI this test fails with pip's output rather than skip.
 
-use rendezvous_tests::process::VehicleProcess;
+use rendezvous_tests::process::{VehicleProcess, free_udp_port};
 use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
-use std::net::UdpSocket;
 use std::time::Duration;
 
 /// The session takes about 15 s.
@@ -102,8 +101,7 @@ fn a_mavproxy_session_connects_reads_parameters_and_flies() {
 #[test]
 fn one_mavproxy_sees_three_vehicles_and_flies_only_the_chosen_one() {
     let env = python::mavproxy();
-    let port =
-        UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).expect("a free loopback port").port();
+    let port = free_udp_port();
     let target = format!("127.0.0.1:{port}");
     let vehicles: Vec<VehicleProcess> = (0..3u8)
         .map(|i| {

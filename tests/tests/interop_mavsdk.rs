@@ -9,21 +9,16 @@
 //! The venvs (`target/interop-venv-mavsdk`, `target/interop-venv-mavsdk-grpc`, pinned) are
 //! made once; without PyPI these tests fail with pip's output rather than skip.
 
-use rendezvous_tests::process::VehicleProcess;
+use rendezvous_tests::process::{VehicleProcess, free_udp_port};
 use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
-use std::net::{TcpListener, UdpSocket};
+use std::net::TcpListener;
 use std::time::Duration;
 
 /// The longest one run may take (they take 8 to 20 s).
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
 /// Sim seconds per wall second for the vehicles (and the script's waits).
 const SPEED: &str = "2";
-
-/// A loopback UDP port free a moment ago, for MAVSDK to listen on.
-fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).expect("a free loopback port").port()
-}
 
 /// Runs the script's `group` against `vehicles`, all pushing to one MAVSDK port; asserts
 /// every check but the known deviations passed and returns the results.

@@ -8,6 +8,8 @@ use rendezvous_tests::attached::{
     scratch_dir,
 };
 use rendezvous_tests::proxy::FaultModel;
+use std::path::Path;
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 fn runtime() -> tokio::runtime::Runtime {
@@ -26,29 +28,43 @@ fn inside_fence(home_m: [f64; 3], p: [f64; 3]) -> bool {
     (dx * dx + dy * dy).sqrt() <= FENCE_RADIUS_M && p[2] - home_m[2] <= FENCE_HEIGHT_M
 }
 
+/// The paper's two vehicles with the geofence and `extra_params` (JSON members) in their
+/// parameter file, behind perfect proxies, and an attached ground flying them.
+fn team_in_flight(dir: &Path, seed: u64, extra_params: &str) -> (ProxiedTeam, Child) {
+    let params = dir.join("params.json");
+    std::fs::write(
+        &params,
+        format!(
+            r#"{{"GF_MAX_HOR_DIST": {FENCE_RADIUS_M}, "GF_MAX_VER_DIST": {FENCE_HEIGHT_M}{extra_params}}}"#
+        ),
+    )
+    .unwrap();
+    let team = ProxiedTeam::paper_with(FaultModel::PERFECT, seed, &["--params", params.to_str().unwrap()]);
+    let ground = team.ground_fly(dir, &[]).stdout(std::process::Stdio::null()).spawn().unwrap();
+    (team, ground)
+}
+
+/// Waits until both vehicles are mid-flight (OFFBOARD, over a metre up), then SIGKILLs the
+/// ground: the watcher of their GCS links, and when the ground died.
+async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (Watcher, Instant) {
+    let mut watcher = Watcher::new(team.vehicles.iter().map(|v| v.process().gcs).collect()).await;
+    let flying = |seen: &[Seen]| {
+        seen.iter()
+            .all(|s| s.mode() == Some((MODE_OFFBOARD, true)) && s.position_m().is_some_and(|p| p[2] > 1.0))
+    };
+    assert!(watcher.until(Duration::from_secs(30), flying).await, "never mid-flight");
+    ground.kill().unwrap();
+    let killed = Instant::now();
+    let _ = ground.wait();
+    (watcher, killed)
+}
+
 #[test]
 fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down() {
     let dir = scratch_dir("killed-ground");
-    let params = dir.join("fence.json");
-    std::fs::write(
-        &params,
-        format!(r#"{{"GF_MAX_HOR_DIST": {FENCE_RADIUS_M}, "GF_MAX_VER_DIST": {FENCE_HEIGHT_M}}}"#),
-    )
-    .unwrap();
-    let team = ProxiedTeam::paper_with(FaultModel::PERFECT, 1, &["--params", params.to_str().unwrap()]);
-    let mut ground = team.ground_fly(&dir, &[]).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let (team, ground) = team_in_flight(&dir, 1, "");
     runtime().block_on(async {
-        let mut watcher = Watcher::new(team.vehicles.iter().map(|v| v.process().gcs).collect()).await;
-        // Mid-flight: both in OFFBOARD and over a metre up.
-        let flying = |seen: &[Seen]| {
-            seen.iter().all(|s| {
-                s.mode() == Some((MODE_OFFBOARD, true)) && s.position_m().is_some_and(|p| p[2] > 1.0)
-            })
-        };
-        assert!(watcher.until(Duration::from_secs(30), flying).await, "never mid-flight");
-        ground.kill().unwrap();
-        let killed = Instant::now();
-        let _ = ground.wait();
+        let (mut watcher, killed) = kill_the_ground_mid_flight(&team, ground).await;
         let warned = |seen: &[Seen]| {
             seen.iter()
                 .all(|s| s.texts.iter().any(|(at, text)| *at > killed && text.contains("Offboard lost")))
@@ -126,27 +142,10 @@ fn a_killed_ground_with_a_landing_failsafe_holds_then_lands_by_itself() {
     // COM_OBL_RC_ACT 4 (land) with COM_FAIL_ACT_T: hold that long, then land, as PX4 does.
     const FAILSAFE_DELAY_S: f64 = 2.0;
     let dir = scratch_dir("killed-ground-failsafe");
-    let params = dir.join("failsafe.json");
-    std::fs::write(
-        &params,
-        format!(
-            r#"{{"GF_MAX_HOR_DIST": {FENCE_RADIUS_M}, "GF_MAX_VER_DIST": {FENCE_HEIGHT_M}, "COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": {FAILSAFE_DELAY_S}}}"#
-        ),
-    )
-    .unwrap();
-    let team = ProxiedTeam::paper_with(FaultModel::PERFECT, 2, &["--params", params.to_str().unwrap()]);
-    let mut ground = team.ground_fly(&dir, &[]).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let failsafe = format!(r#", "COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": {FAILSAFE_DELAY_S}"#);
+    let (team, ground) = team_in_flight(&dir, 2, &failsafe);
     runtime().block_on(async {
-        let mut watcher = Watcher::new(team.vehicles.iter().map(|v| v.process().gcs).collect()).await;
-        let flying = |seen: &[Seen]| {
-            seen.iter().all(|s| {
-                s.mode() == Some((MODE_OFFBOARD, true)) && s.position_m().is_some_and(|p| p[2] > 1.0)
-            })
-        };
-        assert!(watcher.until(Duration::from_secs(30), flying).await, "never mid-flight");
-        ground.kill().unwrap();
-        let killed = Instant::now();
-        let _ = ground.wait();
+        let (mut watcher, killed) = kill_the_ground_mid_flight(&team, ground).await;
         let holding = |seen: &[Seen]| seen.iter().all(|s| s.mode() == Some((MODE_AUTO_LOITER, true)));
         assert!(watcher.until(Duration::from_secs(3), holding).await, "no failsafe hold");
         let held_s = killed.elapsed().as_secs_f64();
