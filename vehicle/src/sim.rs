@@ -491,8 +491,14 @@ impl Sim {
         }
         let dt_s = self.step.as_secs_f64();
         let rotors = match demand {
-            Demand::Off => [0.0; 4],
-            Demand::Idle => [self.idle_radps; 4],
+            Demand::Off => {
+                self.controller.pause();
+                [0.0; 4]
+            }
+            Demand::Idle => {
+                self.controller.pause();
+                [self.idle_radps; 4]
+            }
             Demand::Track(sp) => self.controller.update(self.quad.state(), &sp, dt_s),
         };
         let wind = self.wind.advance(dt_s);

@@ -350,6 +350,33 @@ fn tracks_a_lemniscate() {
 }
 
 #[test]
+fn a_250_hz_position_loop_tracks_as_well_as_one_at_the_physics_rate() {
+    // The position loop at 250 Hz (the default) against the same loop on every 1 kHz step:
+    // the outer loop's bandwidth is a few rad/s, so a 4 ms hold of its output must not
+    // change the tracking by more than a small fraction of the error itself.
+    for name in ["crazyflie", "quad500"] {
+        for (label, reference, duration_s) in [
+            ("smoothstep", waypoint_smoothstep as fn(f64) -> [Vector3<f64>; 4], 13.0),
+            ("lemniscate", lemniscate, 20.0),
+        ] {
+            let every_step = ControllerConfig { position_period_s: 0.0, ..ControllerConfig::default() };
+            let (rms_1khz, max_1khz) = tracking_error(name, every_step, reference, duration_s, true);
+            let (rms_250hz, max_250hz) =
+                tracking_error(name, ControllerConfig::default(), reference, duration_s, true);
+            println!(
+                "{name} {label}: RMS {:.3} mm at 1 kHz, {:.3} mm at 250 Hz; max {:.3} / {:.3} mm",
+                rms_1khz * 1e3,
+                rms_250hz * 1e3,
+                max_1khz * 1e3,
+                max_250hz * 1e3
+            );
+            assert!(rms_250hz <= rms_1khz * 1.1 + 2e-4, "{name} {label}: RMS {rms_250hz} vs {rms_1khz} m");
+            assert!(max_250hz <= max_1khz * 1.1 + 5e-4, "{name} {label}: max {max_250hz} vs {max_1khz} m");
+        }
+    }
+}
+
+#[test]
 fn takes_off_from_the_ground_and_lands_back() {
     let m = model("crazyflie");
     let mut quad = Quadrotor::new(m.clone());

@@ -80,6 +80,18 @@ pub(crate) fn attitude_target_sin_cos(
     }
 }
 
+/// [N] The collective thrust the attitude target of `acceleration_mps2` [m/s², ENU, without
+/// gravity] asks of a vehicle of `mass_kg` [kg] now at `attitude`: the force projected on
+/// its present body z, as [`attitude_target`] computes it.
+pub fn collective_thrust_n(
+    mass_kg: f64,
+    acceleration_mps2: &Vector3<f64>,
+    attitude: &UnitQuaternion<f64>,
+) -> f64 {
+    let force_n = (acceleration_mps2 + Vector3::new(0.0, 0.0, GRAVITY_MPS2)) * mass_kg;
+    force_n.dot(&super::body_z(attitude)).max(0.0)
+}
+
 /// The unit quaternion of the rotation matrix `m`: nalgebra's
 /// `UnitQuaternion::from_rotation_matrix` (the same branches on the trace and diagonal), with
 /// one division where it takes three.

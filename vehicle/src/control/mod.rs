@@ -8,7 +8,10 @@
 //! - [`mixer`]: thrust and torques → rotor speeds, saturating yaw first.
 //!
 //! [`Controller`] chains them; every stage is public for tests and for modes that enter the
-//! chain part-way (attitude setpoints, for instance).
+//! chain part-way (attitude setpoints, for instance). As in PX4, the outer loop runs slower
+//! than the inner one: position and flatness at [`ControllerConfig::position_period_s`]
+//! (250 Hz by default), attitude and mixer on every update (the physics rate), with the
+//! collective thrust re-projected on the present body z each time.
 
 pub mod attitude;
 pub mod flatness;
@@ -139,7 +142,18 @@ pub struct ControllerConfig {
     pub limits: Limits,
     /// Add the model's airframe drag at the velocity setpoint as feedforward.
     pub drag_feedforward: bool,
+    /// [s] Period of the position loop (position → acceleration → attitude target); the
+    /// attitude loop runs on every update. 0 runs both on every update.
+    pub position_period_s: f64,
 }
+
+/// [s] The default position loop period: 250 Hz, PX4's attitude-estimate rate in SITL, a
+/// quarter of the 1 kHz physics. Ten times faster than the position loop's bandwidth
+/// (a few rad/s), so holding its output for 4 ms costs no tracking accuracy.
+pub const DEFAULT_POSITION_PERIOD_S: f64 = 0.004;
+
+/// [s] The longest position loop period accepted.
+pub const MAX_POSITION_PERIOD_S: f64 = 0.05;
 
 impl Default for ControllerConfig {
     fn default() -> Self {
@@ -148,6 +162,7 @@ impl Default for ControllerConfig {
             attitude: AttitudeGains::default(),
             limits: Limits::default(),
             drag_feedforward: true,
+            position_period_s: DEFAULT_POSITION_PERIOD_S,
         }
     }
 }
@@ -213,6 +228,12 @@ impl ControllerConfig {
             l.max_thrust_fraction > 0.0 && l.max_thrust_fraction <= 1.0,
             "in (0, 1]",
         )?;
+        check(
+            "position_period_s",
+            self.position_period_s,
+            (0.0..=MAX_POSITION_PERIOD_S).contains(&self.position_period_s),
+            &format!("in [0, {MAX_POSITION_PERIOD_S}]"),
+        )?;
         Ok(())
     }
 }
@@ -247,6 +268,11 @@ pub struct Controller {
     /// every update.
     last: ControlOutput,
     has_last: bool,
+    /// [s] Time since the position loop last ran.
+    since_position_s: f64,
+    /// The next update runs the position loop whatever the time (after a reset, an
+    /// attitude-only update or a pause).
+    position_due: bool,
 }
 
 impl Controller {
@@ -286,6 +312,8 @@ impl Controller {
                 },
             },
             has_last: false,
+            since_position_s: 0.0,
+            position_due: true,
         }
     }
 
@@ -298,6 +326,13 @@ impl Controller {
         self.position.reset();
         self.held_yaw_rad = None;
         self.has_last = false;
+        self.position_due = true;
+    }
+
+    /// The vehicle is not being flown by this controller for now (motors off or idling):
+    /// the next update starts with a fresh position loop run instead of an old target.
+    pub fn pause(&mut self) {
+        self.position_due = true;
     }
 
     /// The intermediate results of the last update.
@@ -306,7 +341,10 @@ impl Controller {
     }
 
     /// Rotor speed commands [rad/s] that fly `state` toward `setpoint`; `dt_s` [s] is the
-    /// time since the last update (for the integral and for yaw-rate setpoints).
+    /// time since the last update (for the integral and for yaw-rate setpoints). The
+    /// position loop reads `setpoint` only when it runs (every
+    /// [`ControllerConfig::position_period_s`]); between runs the attitude loop tracks its
+    /// last attitude target.
     pub fn update(&mut self, state: &State, setpoint: &Setpoint, dt_s: f64) -> [f64; 4] {
         let dt_s = if dt_s.is_finite() && dt_s > 0.0 { dt_s } else { 0.0 };
         let yaw_rate_radps = setpoint.yaw_rate().unwrap_or(0.0);
@@ -321,7 +359,21 @@ impl Controller {
                 *held
             }
         };
-        let acceleration_mps2 = self.position.update(state, setpoint, dt_s);
+        self.since_position_s += dt_s;
+        // Run when the next update would be later past the period than this one is short of it.
+        let position_runs =
+            self.position_due || self.since_position_s + 0.5 * dt_s >= self.config.position_period_s;
+        if !position_runs {
+            // Between position loop runs: the last attitude target, with its force projected
+            // on the body z of now.
+            let mut attitude_target = self.last.attitude_target;
+            attitude_target.collective_thrust_n =
+                flatness::collective_thrust_n(self.mass_kg, &self.last.acceleration_mps2, &state.attitude);
+            return self.track_attitude(state, self.last.acceleration_mps2, attitude_target);
+        }
+        let acceleration_mps2 = self.position.update(state, setpoint, self.since_position_s);
+        self.since_position_s = 0.0;
+        self.position_due = false;
         if yaw_rad.to_bits() != self.yaw_sin_cos.0.to_bits() {
             self.yaw_sin_cos = (yaw_rad, yaw_rad.sin_cos());
         }
@@ -338,6 +390,7 @@ impl Controller {
 
     /// Rotor speed commands [rad/s] for an attitude target directly (attitude modes).
     pub fn update_attitude(&mut self, state: &State, target: &AttitudeTarget) -> [f64; 4] {
+        self.position_due = true;
         self.track_attitude(state, Vector3::zeros(), *target)
     }
 
@@ -385,7 +438,9 @@ mod tests {
     #[test]
     fn without_yaw_the_heading_is_held_and_turned_by_the_yaw_rate() {
         let m = crazyflie();
-        let mut ctrl = Controller::new(&m);
+        // The position loop on every update, so that every update shows its heading.
+        let every_update = ControllerConfig { position_period_s: 0.0, ..Default::default() };
+        let mut ctrl = Controller::with_config(&m, every_update).unwrap();
         let mut state = flying_state();
         let yaw0 = state.yaw_rad();
         ctrl.update(&state, &Setpoint::velocity(Vector3::zeros()), 1e-3);
@@ -405,6 +460,81 @@ mod tests {
         assert!((commanded_yaw(&ctrl) + 1.0).abs() < 1e-9);
         ctrl.update(&state, &Setpoint::velocity(Vector3::zeros()), 1e-3);
         assert!((commanded_yaw(&ctrl) - (yaw0 + 0.3)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_position_loop_runs_every_period_and_the_attitude_loop_every_update() {
+        let m = crazyflie();
+        let mut ctrl = Controller::new(&m);
+        assert_eq!(ctrl.config().position_period_s, DEFAULT_POSITION_PERIOD_S);
+        let sp = Setpoint::hold(Vector3::new(1.2, 2.1, 3.1), 0.3);
+        let mut state = flying_state();
+        let mut ran = Vec::new();
+        let mut torques = Vec::new();
+        let mut last_acceleration = None;
+        for i in 0..12 {
+            // A vehicle that moves and turns on every update.
+            state.position_m.x += 0.001;
+            state.attitude = UnitQuaternion::from_euler_angles(0.05 + 0.001 * i as f64, -0.03, 0.7);
+            ctrl.update(&state, &sp, 1e-3);
+            let out = *ctrl.last_output().unwrap();
+            if last_acceleration != Some(out.acceleration_mps2) {
+                ran.push(i);
+            }
+            last_acceleration = Some(out.acceleration_mps2);
+            torques.push(out.torque_nm);
+            // Between runs the thrust is the held force on the body z of now: the whole
+            // flatness map at the held acceleration and the present attitude.
+            let expected =
+                flatness::attitude_target(m.mass_kg, &out.acceleration_mps2, 0.3, 0.0, None, &state.attitude);
+            assert!((out.attitude_target.collective_thrust_n - expected.collective_thrust_n).abs() < 1e-15);
+            assert!(out.attitude_target.attitude.angle_to(&expected.attitude) < 1e-12);
+        }
+        // 1 kHz updates, 250 Hz position loop: the first update, then every fourth.
+        assert_eq!(ran, [0, 4, 8]);
+        assert!(torques.windows(2).all(|w| w[0] != w[1]), "the attitude loop runs on every update");
+
+        // A reset, an attitude-only update and a pause each make the next update a run.
+        for interrupt in 0..3 {
+            ctrl.update(&state, &sp, 1e-3);
+            match interrupt {
+                0 => ctrl.reset(),
+                1 => {
+                    let target = ctrl.last_output().unwrap().attitude_target;
+                    ctrl.update_attitude(&state, &target);
+                }
+                _ => ctrl.pause(),
+            }
+            state.position_m.x += 0.01;
+            let before = ctrl.last_output().map(|o| o.acceleration_mps2);
+            ctrl.update(&state, &sp, 1e-3);
+            assert_ne!(before, Some(ctrl.last_output().unwrap().acceleration_mps2), "interrupt {interrupt}");
+        }
+    }
+
+    #[test]
+    fn the_integral_advances_by_the_time_between_position_loop_runs() {
+        // The same error held for 40 ms gives the same integral whether the position loop
+        // ran every millisecond or every fourth.
+        let m = crazyflie();
+        let mut config = ControllerConfig::default();
+        config.position.ki_xy_per_s3 = 2.0;
+        let state = flying_state();
+        let sp = Setpoint::hold(Vector3::new(1.5, 2.0, 3.0), 0.7);
+        let acceleration_after = |config: ControllerConfig, period_s: f64| {
+            let mut ctrl =
+                Controller::with_config(&m, ControllerConfig { position_period_s: period_s, ..config })
+                    .unwrap();
+            for _ in 0..41 {
+                ctrl.update(&state, &sp, 1e-3);
+            }
+            ctrl.last_output().unwrap().acceleration_mps2
+        };
+        let (every, split) =
+            (acceleration_after(config, 0.0), acceleration_after(config, DEFAULT_POSITION_PERIOD_S));
+        assert!((every - split).norm() < 1e-12, "{every} vs {split}");
+        config.position.ki_xy_per_s3 = 0.0;
+        assert!((acceleration_after(config, 0.0) - every).norm() > 1e-3, "the integral matters here");
     }
 
     #[test]
