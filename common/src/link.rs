@@ -8,6 +8,8 @@
 //! Each peer has its own outgoing sequence, so every receiver sees numbers increasing by
 //! one (MAVLINK.md item 1) even when some frames go to one peer only (acks).
 //! Input: MAVLink 1 and 2. Output: MAVLink 2. Hostile input is counted, never fatal.
+//! [`MavLink::send_batch`] packs what several messages say to one address into as few
+//! datagrams as fit ([`DatagramPacker`]); a receive hands over every frame of a datagram.
 //!
 //! Signing (MAVLINK.md item 20, [`MavLink::with_signing`]): while a key is set every frame
 //! sent is signed, and a received frame that is unsigned, wrongly signed or replayed is
@@ -36,6 +38,10 @@ pub const DEFAULT_PEER_TIMEOUT: Duration = Duration::from_secs(10);
 pub const DEFAULT_MAX_PEERS: usize = 64;
 /// The largest UDP payload: a datagram is never cut short.
 const MAX_DATAGRAM_LEN: usize = 65_535;
+/// The most bytes [`MavLink::send_batch`] packs into one datagram: below the 1232-byte UDP
+/// payload of the smallest IPv6 MTU (1280), so a batch is never fragmented on any path.
+/// A MAVLink 2 frame is at most 280 bytes: four always fit.
+pub const MAX_BATCH_DATAGRAM_LEN: usize = 1200;
 
 /// Settings of one link.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -48,6 +54,10 @@ pub struct LinkConfig {
     pub push_targets: Vec<SocketAddr>,
     pub peer_timeout: Duration,
     pub max_peers: usize,
+    /// [bytes] Receive buffer to ask the kernel for (SO_RCVBUF; Linux caps it at
+    /// `net.core.rmem_max`); `None` keeps the system default. A socket that many senders
+    /// share needs room for the datagrams that arrive while its task waits for a core.
+    pub recv_buffer_bytes: Option<usize>,
 }
 
 impl LinkConfig {
@@ -58,7 +68,13 @@ impl LinkConfig {
             push_targets: Vec::new(),
             peer_timeout: DEFAULT_PEER_TIMEOUT,
             max_peers: DEFAULT_MAX_PEERS,
+            recv_buffer_bytes: None,
         }
+    }
+
+    pub fn recv_buffer_bytes(mut self, bytes: usize) -> Self {
+        self.recv_buffer_bytes = Some(bytes);
+        self
     }
 
     pub fn push_target(mut self, addr: SocketAddr) -> Self {
@@ -191,6 +207,8 @@ pub struct LinkStats {
     /// Receive errors that were skipped (e.g. ICMP port-unreachable reported on Windows).
     pub recv_errors: u64,
     pub frames_sent: u64,
+    /// Datagrams those frames left in ([`MavLink::send_batch`] packs several into one).
+    pub datagrams_sent: u64,
     pub send_errors: u64,
     pub peers_expired: u64,
     pub peers_evicted: u64,
@@ -199,6 +217,56 @@ pub struct LinkStats {
     /// Datagrams whose every frame failed the signature checks (their sender does not
     /// become a peer).
     pub datagrams_refused_by_signing: u64,
+}
+
+/// Who a frame of a [`MavLink::send_batch`] goes to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recipient {
+    /// Every peer and push target, as [`MavLink::send_to_all`].
+    All,
+    /// One address, peer or not, as [`MavLink::send_to`].
+    One(SocketAddr),
+}
+
+/// Encoded frames packed into datagrams per address, each address's frames in the order
+/// given; a datagram holds at most `limit` bytes (or one frame, if a frame is larger).
+#[derive(Debug)]
+pub struct DatagramPacker {
+    limit: usize,
+    /// The datagram being filled for each address, with its frame count.
+    open: Vec<(SocketAddr, Vec<u8>, usize)>,
+    full: Vec<(SocketAddr, Vec<u8>, usize)>,
+}
+
+impl DatagramPacker {
+    pub fn new(limit: usize) -> Self {
+        DatagramPacker { limit, open: Vec::new(), full: Vec::new() }
+    }
+
+    /// Appends `frame` to `addr`'s datagram, starting a new one if it would not fit.
+    pub fn push(&mut self, addr: SocketAddr, frame: &[u8]) {
+        let index = match self.open.iter().position(|(a, ..)| *a == addr) {
+            Some(i) => i,
+            None => {
+                self.open.push((addr, Vec::with_capacity(self.limit), 0));
+                self.open.len() - 1
+            }
+        };
+        let (_, bytes, frames) = &mut self.open[index];
+        if *frames > 0 && bytes.len() + frame.len() > self.limit {
+            self.full.push((addr, std::mem::replace(bytes, Vec::with_capacity(self.limit)), *frames));
+            *frames = 0;
+        }
+        bytes.extend_from_slice(frame);
+        *frames += 1;
+    }
+
+    /// Every datagram with its address and frame count: an address's datagrams in the
+    /// order of their frames.
+    pub fn finish(mut self) -> Vec<(SocketAddr, Vec<u8>, usize)> {
+        self.full.extend(self.open.into_iter().filter(|(_, _, frames)| *frames > 0));
+        self.full
+    }
 }
 
 /// The valid frames of one datagram and who sent it.
@@ -242,7 +310,10 @@ impl std::fmt::Debug for RecvBuffer {
 impl MavLink {
     pub async fn bind(config: LinkConfig) -> Result<Self, LinkError> {
         let bind_err = |source| LinkError::Bind { addr: config.bind, source };
-        let socket = UdpSocket::bind(config.bind).await.map_err(bind_err)?;
+        let socket = match config.recv_buffer_bytes {
+            None => UdpSocket::bind(config.bind).await.map_err(bind_err)?,
+            Some(bytes) => bind_with_recv_buffer(config.bind, bytes).map_err(bind_err)?,
+        };
         let local_addr = socket.local_addr().map_err(bind_err)?;
         Ok(MavLink {
             socket,
@@ -289,6 +360,13 @@ impl MavLink {
 
     pub fn stats(&self) -> LinkStats {
         self.state().stats
+    }
+
+    /// Datagrams the kernel dropped at this socket because its receive buffer was full,
+    /// where the system tells (Linux: /proc/net/udp); `None` elsewhere.
+    pub fn kernel_drops(&self) -> Option<u64> {
+        let table = if self.local_addr.is_ipv4() { "/proc/net/udp" } else { "/proc/net/udp6" };
+        socket_drops(&std::fs::read_to_string(table).ok()?, self.local_addr)
     }
 
     /// The next datagram holding at least one valid frame; others are counted and skipped.
@@ -398,8 +476,76 @@ impl MavLink {
                 }
             }
         }
-        self.state().stats.frames_sent += sent as u64;
+        let mut s = self.state();
+        s.stats.frames_sent += sent as u64;
+        s.stats.datagrams_sent += sent as u64;
+        drop(s);
         Ok(sent)
+    }
+
+    /// Sends `messages` in order, each to its [`Recipient`], with the frames for one address
+    /// packed into as few datagrams of at most [`MAX_BATCH_DATAGRAM_LEN`] bytes as they fit
+    /// in: what a pacing loop produced in one wake-up goes out in one datagram per peer
+    /// instead of one per message. Every address receives its frames in the order given,
+    /// with its own sequence. A message that cannot be encoded is skipped (the first such
+    /// error is returned once the rest are sent), and a failed send to one address does not
+    /// stop the others. Returns how many frames were sent.
+    pub async fn send_batch<'m, M: Outgoing + 'm>(
+        &self,
+        messages: impl IntoIterator<Item = (Recipient, &'m M)>,
+    ) -> Result<usize, LinkError> {
+        let mut first_error = None;
+        let datagrams = {
+            let mut s = self.state();
+            s.expire(Instant::now());
+            let mut packer = DatagramPacker::new(MAX_BATCH_DATAGRAM_LEN);
+            let State { peers, other_sequence, .. } = &mut *s;
+            for (recipient, message) in messages {
+                let mut pack =
+                    |addr: SocketAddr, sequence: &mut Sequence| match self.encode(sequence.peek(), message) {
+                        Ok(bytes) => {
+                            packer.push(addr, &bytes);
+                            sequence.next_value();
+                        }
+                        Err(e) => {
+                            first_error.get_or_insert(LinkError::Encode(e));
+                        }
+                    };
+                match recipient {
+                    Recipient::All => {
+                        for p in &mut peers.peers {
+                            pack(p.addr, &mut p.sequence);
+                        }
+                    }
+                    Recipient::One(addr) => {
+                        let sequence = peers.sequence_mut(addr).unwrap_or(&mut *other_sequence);
+                        pack(addr, sequence);
+                    }
+                }
+            }
+            packer.finish()
+        };
+        let (mut frames_sent, mut datagrams_sent) = (0, 0);
+        for (addr, bytes, frames) in &datagrams {
+            match self.socket.send_to(bytes, addr).await {
+                Ok(_) => {
+                    frames_sent += frames;
+                    datagrams_sent += 1;
+                }
+                Err(e) => {
+                    self.state().stats.send_errors += 1;
+                    tracing::debug!(%addr, error = %e, "UDP send failed");
+                }
+            }
+        }
+        let mut s = self.state();
+        s.stats.frames_sent += frames_sent as u64;
+        s.stats.datagrams_sent += datagrams_sent;
+        drop(s);
+        match first_error {
+            Some(e) => Err(e),
+            None => Ok(frames_sent),
+        }
     }
 
     /// Sends `message` to one address (a reply), peer or not.
@@ -414,7 +560,9 @@ impl MavLink {
         };
         match self.socket.send_to(&bytes, addr).await {
             Ok(_) => {
-                self.state().stats.frames_sent += 1;
+                let mut s = self.state();
+                s.stats.frames_sent += 1;
+                s.stats.datagrams_sent += 1;
                 Ok(())
             }
             Err(source) => {
@@ -436,6 +584,46 @@ impl State {
         let n = self.peers.expire(now);
         self.stats.peers_expired += n as u64;
     }
+}
+
+/// A non-blocking UDP socket bound to `addr` with a receive buffer of (up to) `bytes`: the
+/// kernel grants at most its limit, and a smaller grant is logged, not an error.
+fn bind_with_recv_buffer(addr: SocketAddr, bytes: usize) -> io::Result<UdpSocket> {
+    let socket = socket2::Socket::new(socket2::Domain::for_address(addr), socket2::Type::DGRAM, None)?;
+    socket.set_recv_buffer_size(bytes)?;
+    // Linux reports twice what was granted (the bookkeeping overhead it adds).
+    let granted = socket.recv_buffer_size()?;
+    if granted < bytes {
+        tracing::info!(
+            requested = bytes,
+            granted,
+            "UDP receive buffer smaller than asked for (the system's limit: net.core.rmem_max on Linux)"
+        );
+    }
+    socket.set_nonblocking(true)?;
+    socket.bind(&addr.into())?;
+    UdpSocket::from_std(socket.into())
+}
+
+/// The `drops` of the socket bound to `local` in a Linux /proc/net/udp (or udp6) table,
+/// whose local addresses are the address's 32-bit words in hex, each as the machine reads
+/// it, then the port in hex; a socket bound to the unspecified address matches too.
+pub fn socket_drops(table: &str, local: SocketAddr) -> Option<u64> {
+    let words = |octets: &[u8]| -> String {
+        octets.chunks(4).map(|w| format!("{:08X}", u32::from_ne_bytes([w[0], w[1], w[2], w[3]]))).collect()
+    };
+    let (ours, any) = match local.ip() {
+        std::net::IpAddr::V4(ip) => (words(&ip.octets()), words(&[0; 4])),
+        std::net::IpAddr::V6(ip) => (words(&ip.octets()), words(&[0; 16])),
+    };
+    let port = format!("{:04X}", local.port());
+    table.lines().skip(1).find_map(|line| {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        let (address, socket_port) = fields.get(1)?.split_once(':')?;
+        let matches = socket_port.eq_ignore_ascii_case(&port)
+            && (address.eq_ignore_ascii_case(&ours) || address.eq_ignore_ascii_case(&any));
+        if matches { fields.last()?.parse().ok() } else { None }
+    })
 }
 
 /// Errors a UDP receive can report for an earlier send (ICMP unreachable), not for the
@@ -533,6 +721,144 @@ mod tests {
         }
         assert_eq!(b_seqs, [0, 1, 2]);
         assert_eq!(link.stats().frames_sent, 7);
+    }
+
+    #[test]
+    fn the_packer_keeps_each_addresss_order_and_its_datagrams_within_the_limit() {
+        let (a, b) = (addr(1), addr(2));
+        let mut packer = DatagramPacker::new(10);
+        // Frames are single bytes naming their order: a gets 0..7, b gets 100..103, with
+        // one frame longer than the limit.
+        for i in 0..7u8 {
+            packer.push(a, &[i; 3][..1 + usize::from(i % 3)]);
+            if i < 3 {
+                packer.push(b, &[100 + i]);
+            }
+        }
+        packer.push(b, &[103; 12]);
+        let datagrams = packer.finish();
+        for (_, bytes, frames) in &datagrams {
+            assert!(bytes.len() <= 10 || *frames == 1, "{bytes:?}");
+        }
+        let joined =
+            |to| -> Vec<u8> { datagrams.iter().filter(|d| d.0 == to).flat_map(|d| d.1.clone()).collect() };
+        assert_eq!(joined(a), [0, 1, 1, 2, 2, 2, 3, 4, 4, 5, 5, 5, 6]);
+        assert_eq!(joined(b), [[100, 101, 102].as_slice(), &[103; 12]].concat());
+        // 13 bytes to a fit in two datagrams of ≤ 10 (frames are not split); b needs two.
+        let count = |to| datagrams.iter().filter(|d| d.0 == to).count();
+        assert_eq!((count(a), count(b)), (2, 2));
+        let frames: usize = datagrams.iter().map(|d| d.2).sum();
+        assert_eq!(frames, 11);
+    }
+
+    #[tokio::test]
+    async fn a_batch_packs_frames_per_peer_in_order_with_each_peers_sequence() {
+        let link = link(|c| c).await;
+        let (a, b) = (client().await, client().await);
+        for peer in [&a, &b] {
+            peer.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+            recv_within(&link).await;
+        }
+        let a_addr = a.local_addr().unwrap();
+        let ack = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        // Ten to all, a reply to `a` in the middle, and one to an address that is no peer.
+        let stranger = client().await;
+        let messages: Vec<(Recipient, MavMessage)> = (0..10)
+            .map(|i| (Recipient::All, system_time(i)))
+            .chain([(Recipient::One(a_addr), ack.clone())])
+            .chain((10..12).map(|i| (Recipient::All, system_time(i))))
+            .chain([(Recipient::One(stranger.local_addr().unwrap()), system_time(99))])
+            .collect();
+        let sent = link.send_batch(messages.iter().map(|(to, m)| (*to, m))).await.unwrap();
+        assert_eq!(sent, 12 + 1 + 12 + 1);
+        let mut a_frames = Vec::new();
+        let mut a_datagrams = 0;
+        while a_frames.len() < 13 {
+            let d = recv_datagram(&a).await;
+            a_datagrams += 1;
+            a_frames.extend(d.frames);
+        }
+        let mut b_frames = Vec::new();
+        while b_frames.len() < 12 {
+            b_frames.extend(recv_datagram(&b).await.frames);
+        }
+        let a_messages: Vec<_> = a_frames.iter().map(|f| f.message.clone().unwrap()).collect();
+        let expected: Vec<MavMessage> = messages.iter().take(13).map(|(_, m)| m.clone()).collect();
+        assert_eq!(a_messages, expected, "a's frames in the order given, its reply included");
+        let b_messages: Vec<_> = b_frames.iter().map(|f| f.message.clone().unwrap()).collect();
+        assert_eq!(b_messages, (0..12).map(system_time).collect::<Vec<_>>());
+        // Each peer's own sequence, with no gap in b's for a's reply.
+        assert!(a_frames.iter().map(|f| f.sequence).eq(0..13));
+        assert!(b_frames.iter().map(|f| f.sequence).eq(0..12));
+        // SYSTEM_TIME is 23 bytes framed, so 13 frames fit in one datagram of 1200.
+        assert_eq!(a_datagrams, 1);
+        assert_eq!(recv_datagram(&stranger).await.frames[0].message, Some(system_time(99)));
+        let stats = link.stats();
+        assert_eq!((stats.frames_sent, stats.datagrams_sent), (26, 3));
+    }
+
+    #[tokio::test]
+    async fn a_large_batch_is_split_into_datagrams_no_longer_than_the_limit() {
+        let link = link(|c| c).await;
+        let a = client().await;
+        a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        recv_within(&link).await;
+        let text = crate::proto::build::statustext(
+            mavlink::dialects::common::MavSeverity::MAV_SEVERITY_INFO,
+            &"x".repeat(50),
+        );
+        let messages = vec![text; 40];
+        link.send_batch(messages.iter().map(|m| (Recipient::All, m))).await.unwrap();
+        let (mut frames, mut datagrams) = (0, 0);
+        let mut buf = vec![0u8; MAX_DATAGRAM_LEN];
+        while frames < 40 {
+            let (n, _) =
+                tokio::time::timeout(Duration::from_secs(2), a.recv_from(&mut buf)).await.unwrap().unwrap();
+            assert!(n <= MAX_BATCH_DATAGRAM_LEN, "{n} bytes");
+            frames += decode_datagram(&buf[..n]).frames.len();
+            datagrams += 1;
+        }
+        // Each frame is 63 bytes (12 of framing, a 51-byte payload once the zero extension
+        // fields are cut): 19 fit in 1200 bytes, so 40 take three datagrams.
+        assert_eq!(frames, 40);
+        assert_eq!(datagrams, 3);
+    }
+
+    #[test]
+    fn socket_drops_are_read_from_the_kernels_table_by_address_and_port() {
+        let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops\n\
+            \x20 101: 0100007F:3039 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4242 2 0000000000000000 17\n\
+            \x20 102: 00000000:303A 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4243 2 0000000000000000 5\n";
+        let ne = |ip: [u8; 4]| format!("{:08X}", u32::from_ne_bytes(ip));
+        // The sample table is written as a little-endian machine prints it.
+        let table = table.replace("0100007F", &ne([127, 0, 0, 1]));
+        assert_eq!(socket_drops(&table, "127.0.0.1:12345".parse().unwrap()), Some(17));
+        assert_eq!(socket_drops(&table, "127.0.0.1:12346".parse().unwrap()), Some(5), "bound to 0.0.0.0");
+        assert_eq!(socket_drops(&table, "127.0.0.2:12345".parse().unwrap()), None);
+        assert_eq!(socket_drops(&table, "127.0.0.1:1".parse().unwrap()), None);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[tokio::test]
+    async fn the_kernel_counts_exactly_the_datagrams_a_full_buffer_dropped() {
+        // A socket with the smallest receive buffer, not read while 500 datagrams arrive:
+        // what it then holds plus what the kernel says it dropped is all that was sent.
+        let link = MavLink::bind(LinkConfig::new(LOOPBACK.parse().unwrap(), 1, 1).recv_buffer_bytes(1))
+            .await
+            .unwrap();
+        assert_eq!(link.kernel_drops(), Some(0));
+        let sender = std::net::UdpSocket::bind(LOOPBACK).unwrap();
+        let frame = heartbeat_bytes(false);
+        for _ in 0..500 {
+            sender.send_to(&frame, link.local_addr()).unwrap();
+        }
+        let mut held = 0;
+        while tokio::time::timeout(Duration::from_millis(100), link.recv()).await.is_ok() {
+            held += 1;
+        }
+        let dropped = link.kernel_drops().unwrap();
+        assert!(dropped > 0, "a 1-byte buffer (the kernel's minimum) holds fewer than 500");
+        assert_eq!(held + dropped, 500);
     }
 
     #[tokio::test]

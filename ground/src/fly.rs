@@ -128,6 +128,9 @@ pub struct FlyOutcome {
     pub flying_until_s: f64,
     /// The ground process's own CPU time over the flight, where /proc can tell.
     pub ground_cpu: Option<ProcessCpu>,
+    /// Datagrams the kernel dropped at the ground's sockets (full receive buffers), where
+    /// the system tells.
+    pub ground_socket_drops: Option<u64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -209,6 +212,18 @@ impl RawSample {
 struct Connected {
     links: Vec<Arc<MavLink>>,
     peers: Vec<Peer>,
+}
+
+/// [bytes] The receive buffer asked for each of the ground's sockets. A hundred vehicles
+/// send several thousand datagrams a second to one socket, and the system default (about
+/// 200 KiB on Linux, where a small datagram takes about a kilobyte of it) holds a few tens
+/// of milliseconds of them: a ground task kept off the cores longer than that, on a machine
+/// the vehicles share, would lose telemetry. 4 MiB holds about a second; Linux grants up to
+/// `net.core.rmem_max`.
+const GROUND_RECV_BUFFER_BYTES: usize = 4 << 20;
+
+fn ground_link_config(bind: SocketAddr) -> LinkConfig {
+    LinkConfig::new(bind, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID).recv_buffer_bytes(GROUND_RECV_BUFFER_BYTES)
 }
 
 /// How often the executor runs: twice per setpoint period in wall time, so that no
@@ -399,6 +414,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             Err(err) => tracing::warn!("Rerun recording: {err}"),
         }
     }
+    let ground_socket_drops = links.iter().map(|link| link.kernel_drops()).sum();
     let ground_cpu = process_cpu_s("self")
         .map(|cpu_s| ProcessCpu { cpu_s, wall_s: command_started.elapsed().as_secs_f64() });
     let log = flight_log(scenario, &team, &peers, &mission, &ending, start_s, &plans);
@@ -413,6 +429,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         links,
         flying_until_s,
         ground_cpu,
+        ground_socket_drops,
     })
 }
 
@@ -467,9 +484,7 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
             // One socket for every vehicle: their API links all push here, and frames are
             // told apart by system id.
             let bind = SocketAddr::from((Ipv4Addr::LOCALHOST, 0));
-            let link = MavLink::bind(LinkConfig::new(bind, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID))
-                .await
-                .map_err(FlyError::SharedLink)?;
+            let link = MavLink::bind(ground_link_config(bind)).await.map_err(FlyError::SharedLink)?;
             let link = Arc::new(sign(link, 0));
             let api_target = link.local_addr().to_string();
             links.push(link);
@@ -523,7 +538,7 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
                 let link_index = match existing {
                     Some(existing) => existing,
                     None => {
-                        let link = MavLink::bind(LinkConfig::new(at, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID))
+                        let link = MavLink::bind(ground_link_config(at))
                             .await
                             .map_err(|source| FlyError::Link { id: vehicle.id, source })?;
                         links.push(Arc::new(sign(link, links.len())));

@@ -329,7 +329,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         outcome.time_to_first_setpoint_s,
         started.elapsed().as_secs_f64(),
     )
-    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu);
+    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops);
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());

@@ -239,6 +239,9 @@ pub struct FlightReport {
     pub wall_time_s: f64,
     /// The ground process's CPU time over its run, where /proc can tell.
     pub ground_cpu: Option<ProcessCpu>,
+    /// Datagrams the kernel dropped at the ground's sockets because their receive buffers
+    /// were full (Linux /proc/net/udp); null where the system cannot tell.
+    pub ground_socket_drops: Option<u64>,
     pub vehicles: Vec<VehicleFlightSummary>,
 }
 
@@ -300,6 +303,7 @@ impl FlightReport {
             time_to_first_setpoint_s,
             wall_time_s,
             ground_cpu: None,
+            ground_socket_drops: None,
             vehicles: log
                 .vehicles
                 .iter()
@@ -339,8 +343,10 @@ impl FlightReport {
         links: &[LinkLog],
         flying_until_s: f64,
         ground_cpu: Option<ProcessCpu>,
+        ground_socket_drops: Option<u64>,
     ) -> Self {
         self.ground_cpu = ground_cpu;
+        self.ground_socket_drops = ground_socket_drops;
         for vehicle in &mut self.vehicles {
             let Some(link) = links.iter().find(|l| l.vehicle_id == vehicle.id) else { continue };
             vehicle.telemetry_hz =
@@ -427,6 +433,9 @@ impl FlightReport {
         }
         if let Some(load) = self.ground_cpu.and_then(|c| c.load()) {
             let _ = write!(line, ", ground CPU {:.1} %", load * 100.0);
+        }
+        if let Some(dropped) = self.ground_socket_drops.filter(|&d| d > 0) {
+            let _ = write!(line, ", {dropped} datagrams dropped by the kernel (receive buffer full)");
         }
         Some(line)
     }

@@ -12,7 +12,8 @@
 //! load is the 1-minute load average before the run; vehicle CPU is utime + stime of each
 //! vehicle process from /proc over its life, per wall second (mean and worst); telemetry is
 //! the delivered rate of every default stream of every vehicle against its configured rate
-//! (the share within 10 % and the worst); setpoints are sent per second of flight (lowest
+//! (the share within 10 % and the worst); ground socket drops are the datagrams the kernel
+//! dropped at the ground's sockets for want of receive buffer (/proc/net/udp); setpoints are sent per second of flight (lowest
 //! vehicle); latency is from sending a setpoint to receiving the first LOCAL_POSITION_NED
 //! computed after it (mean over vehicles, worst p95); spread is the arrival spread (and the
 //! plans' own); |Δ arrival| is the largest difference between a vehicle's arrival and its
@@ -181,9 +182,9 @@ fn swarm_table(dir: &Path, vehicle: &Path, sizes: &[usize]) {
     println!("### `ground fly` with N vehicle processes at real time (ring scenarios, seed {RING_SEED})");
     println!();
     println!(
-        "| N | load | ending | vehicle CPU % mean / max | ground CPU % | telemetry within 10 % | worst stream | setpoints Hz (lowest) | latency ms mean / p95 | spread ms (planned) | max \\|Δ arrival\\| ms | RMS cm (max) | final cm (max) | first setpoint s | wall s |"
+        "| N | load | ending | vehicle CPU % mean / max | ground CPU % | ground socket drops | telemetry within 10 % | worst stream | setpoints Hz (lowest) | latency ms mean / p95 | spread ms (planned) | max \\|Δ arrival\\| ms | RMS cm (max) | final cm (max) | first setpoint s | wall s |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &n in sizes {
         let scenario: PathBuf = dir.join(format!("ring-{n}.json"));
         ring_scenario(n, RING_SEED, &scenario);
@@ -195,11 +196,12 @@ fn swarm_table(dir: &Path, vehicle: &Path, sizes: &[usize]) {
             .map(|(cpu, wall)| cpu / wall);
         let (within, worst_ratio, worst_name) = telemetry(&report);
         println!(
-            "| {n} | {load:.2} | {} | {} / {} | {} | {:.1} % | {worst_name} at {:.0} % | {} | {} / {} | {} ({}) | {} | {} | {} | {} | {wall_s:.1} |",
+            "| {n} | {load:.2} | {} | {} / {} | {} | {} | {:.1} % | {worst_name} at {:.0} % | {} | {} / {} | {} ({}) | {} | {} | {} | {} | {wall_s:.1} |",
             report["ending"].as_str().unwrap_or("?"),
             show(mean(&report, cpu), 100.0, 2),
             show(worst(&report, cpu, f64::max), 100.0, 2),
             show(ground_cpu, 100.0, 1),
+            show(number(&report["ground_socket_drops"]), 1.0, 0),
             within * 100.0,
             worst_ratio * 100.0,
             show(worst(&report, |v| number(&v["setpoint_hz"]), f64::min), 1.0, 1),

@@ -7,7 +7,9 @@ use rendezvous_common::proto::build::gcs_heartbeat;
 use rendezvous_common::proto::command::{CommandAck, CommandLong};
 use rendezvous_common::proto::encode::{Outgoing, RawMessage};
 use rendezvous_common::proto::wire::Frame;
+use std::collections::VecDeque;
 use std::net::SocketAddr;
+use std::sync::Mutex;
 use std::time::Duration;
 use tokio::time::Instant;
 
@@ -17,6 +19,10 @@ pub const GCS_COMPONENT_ID: u8 = 190;
 
 pub struct TestGcs {
     link: MavLink,
+    /// Frames received but not yet looked at: a datagram may hold several, and a wait that
+    /// finds what it wants in one leaves the frames after it for the next wait, as a
+    /// stream parser (pymavlink, QGroundControl) does.
+    pending: Mutex<VecDeque<(SocketAddr, Frame)>>,
 }
 
 impl TestGcs {
@@ -24,7 +30,22 @@ impl TestGcs {
     pub async fn bind() -> TestGcs {
         let bind: SocketAddr = "127.0.0.1:0".parse().unwrap();
         let link = MavLink::bind(LinkConfig::new(bind, GCS_SYSTEM_ID, GCS_COMPONENT_ID)).await.expect("bind");
-        TestGcs { link }
+        TestGcs { link, pending: Mutex::new(VecDeque::new()) }
+    }
+
+    fn pending(&self) -> std::sync::MutexGuard<'_, VecDeque<(SocketAddr, Frame)>> {
+        self.pending.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The next frame with its sender, from what is pending or else the next datagram.
+    async fn next_frame(&self, deadline: Instant) -> Option<(SocketAddr, Frame)> {
+        loop {
+            if let Some(next) = self.pending().pop_front() {
+                return Some(next);
+            }
+            let received = tokio::time::timeout_at(deadline, self.link.recv()).await.ok()?.ok()?;
+            self.pending().extend(received.frames.into_iter().map(|frame| (received.from, frame)));
+        }
     }
 
     pub fn local_addr(&self) -> SocketAddr {
@@ -40,7 +61,8 @@ impl TestGcs {
         self.send(to, &gcs_heartbeat()).await;
     }
 
-    /// The first (sender, frame) for which `pick` returns something, within `timeout`.
+    /// The first (sender, frame) for which `pick` returns something, within `timeout`; the
+    /// frames before it are passed over, those after it stay for the next wait.
     pub async fn wait_for<T>(
         &self,
         timeout: Duration,
@@ -48,16 +70,16 @@ impl TestGcs {
     ) -> Option<T> {
         let deadline = Instant::now() + timeout;
         loop {
-            let received = tokio::time::timeout_at(deadline, self.link.recv()).await.ok()?.ok()?;
-            if let Some(found) = received.frames.iter().find_map(|frame| pick(received.from, frame)) {
+            let (from, frame) = self.next_frame(deadline).await?;
+            if let Some(found) = pick(from, &frame) {
                 return Some(found);
             }
         }
     }
 
-    /// Every frame received during `duration`, with its sender.
+    /// Every frame received during `duration` (and any still pending), with its sender.
     pub async fn collect(&self, duration: Duration) -> Vec<(SocketAddr, Frame)> {
-        let mut frames = Vec::new();
+        let mut frames: Vec<_> = self.pending().drain(..).collect();
         let deadline = Instant::now() + duration;
         while let Ok(Ok(received)) = tokio::time::timeout_at(deadline, self.link.recv()).await {
             frames.extend(received.frames.into_iter().map(|frame| (received.from, frame)));

@@ -273,8 +273,10 @@ async fn signed_takeoff(key: &SigningKey, vehicle: &Vehicle) {
         let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
         let ack = loop {
             let received = tokio::time::timeout_at(deadline, link.recv()).await.expect("an ACK").unwrap();
-            if let Some(ack) =
-                received.frames.iter().find_map(CommandAck::from_frame).filter(|a| a.command == command)
+            if let Some(ack) = received
+                .frames
+                .iter()
+                .find_map(|f| CommandAck::from_frame(f).filter(|a| a.command == command))
             {
                 break ack;
             }

@@ -2,7 +2,8 @@
 //!
 //! Sim time advances in fixed steps; the shell runs as many steps as the wall clock times the
 //! speed factor asks for, hands each step every frame received since the previous one, and
-//! sends what the step returns. Everything that decides anything lives in [`Sim`].
+//! sends what the steps return, packed into as few datagrams per peer as fit. Everything
+//! that decides anything lives in [`Sim`].
 //!
 //! Pacing: one receiver task per link keeps a receive pending; the loop wakes every
 //! [`WAKEUP_PERIOD`] of wall time (not every 1 ms step) or when a datagram arrives, and runs
@@ -16,7 +17,7 @@
 //! whose commands go unanswered learns why.
 
 use crate::sim::{Destination, Incoming, Outbound, SigningChange, Sim};
-use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Received};
+use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Received, Recipient};
 use rendezvous_common::proto::build::statustext;
 use rendezvous_common::signing::{SharedSigning, SigningStats};
 use std::future::Future;
@@ -243,17 +244,22 @@ impl Pacer {
 
 impl RunningLinks {
     /// Runs the steps due by `now`, the first with the frames received since the last step.
+    /// What the steps return is sent together once they have run (they take microseconds),
+    /// packed into as few datagrams per peer as fit.
     async fn run_due(&self, sim: &mut Sim, pacer: &mut Pacer, inbox: &mut Vec<Incoming<Peer>>, now: Instant) {
+        let mut outbox = Vec::new();
         for _ in 0..pacer.due(now) {
-            let outbox = sim.tick(inbox);
+            let step_outbox = sim.tick(inbox);
             inbox.clear();
-            // Before sending: what the tick says about the change goes out under the new key.
             if let Some(change) = sim.take_signing_change() {
+                // What earlier steps said goes out under the old key, this step's under the new.
+                self.send(std::mem::take(&mut outbox)).await;
                 self.apply_signing(change);
             }
-            self.send(outbox).await;
+            outbox.extend(step_outbox);
             pacer.steps_done += 1;
         }
+        self.send(outbox).await;
         self.report_refusals(now).await;
     }
 
@@ -290,25 +296,21 @@ impl RunningLinks {
         }
     }
 
+    /// Sends `outbox` in order: on every link what goes to all, on its own link a reply.
     async fn send(&self, outbox: Vec<Outbound<Peer>>) {
-        for outbound in outbox {
-            let result = match &outbound.to {
-                Destination::All => {
-                    let mut last = Ok(());
-                    for link in &self.links {
-                        if let Err(err) = link.send_to_all(&outbound.message).await {
-                            last = Err(err);
-                        }
-                    }
-                    last
+        if outbox.is_empty() {
+            return;
+        }
+        for (index, link) in self.links.iter().enumerate() {
+            let on_this_link = outbox.iter().filter_map(|outbound| match outbound.to {
+                Destination::All => Some((Recipient::All, &outbound.message)),
+                Destination::Peer((link, addr)) if link == index => {
+                    Some((Recipient::One(addr), &outbound.message))
                 }
-                Destination::Peer((link, addr)) => match self.links.get(*link) {
-                    Some(link) => link.send_to(*addr, &outbound.message).await,
-                    None => Ok(()),
-                },
-            };
-            if let Err(err) = result {
-                tracing::debug!(message_id = outbound.message.message_id(), "send failed: {err}");
+                Destination::Peer(_) => None,
+            });
+            if let Err(err) = link.send_batch(on_this_link).await {
+                tracing::debug!(link = index, "send failed: {err}");
             }
         }
     }
