@@ -425,10 +425,11 @@ def build(args) -> tuple[list[str], list[str]]:
             ours_rtf = 10e9 / veh["track"]["median"]
             theirs_rtf = sim["real_time_factor"]["median"]
             L += [
-                "Side by side: ours is the `track_circle_10s` flight (1 kHz, physics + control",
-                "every step); rotorpy flies its paper path at its default 100 Hz. The ratio of",
-                "real-time factors compares simulated seconds per wall second, even though ours",
-                "takes ten times as many steps per simulated second.",
+                "Side by side: ours is the `track_circle_10s` flight (physics and attitude loop",
+                "at 1 kHz, position loop at 250 Hz, as the vehicle flies); rotorpy flies its",
+                "paper path at its default 100 Hz (physics and its SE(3) controller). The ratio",
+                "of real-time factors compares simulated seconds per wall second, even though",
+                "ours takes ten times as many physics steps per simulated second.",
                 "",
             ]
             L += table(["", "ours", "rotorpy", "ratio"], [

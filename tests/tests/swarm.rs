@@ -45,6 +45,10 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     let planned = f(&report["planned_arrival_spread_s"]);
     assert!(planned <= 0.005, "planned arrival spread {planned} s");
     assert!(spread <= 0.1, "arrival spread {spread} s (planned {planned} s)");
+    // The ground's socket had room for everything the vehicles sent.
+    if cfg!(target_os = "linux") {
+        assert_eq!(report["ground_socket_drops"], 0, "datagrams dropped at the ground's socket");
+    }
     for v in vehicles {
         assert_eq!(v["status"], "completed", "{v}");
         // Each arrives when its plan says, to within a few telemetry periods.
