@@ -147,9 +147,10 @@ pub struct ControllerConfig {
     pub position_period_s: f64,
 }
 
-/// [s] The default position loop period: 250 Hz, PX4's attitude-estimate rate in SITL, a
-/// quarter of the 1 kHz physics. Ten times faster than the position loop's bandwidth
-/// (a few rad/s), so holding its output for 4 ms costs no tracking accuracy.
+/// [s] The default position loop period: 250 Hz, a quarter of the 1 kHz physics (PX4 too
+/// runs its position controller slower than its attitude and rate loops). Holding the
+/// output for 4 ms delays it by 2 ms on average, under a degree of phase at the position
+/// loop's 5–6 rad/s, so tracking loses nothing measurable (see the closed-loop tests).
 pub const DEFAULT_POSITION_PERIOD_S: f64 = 0.004;
 
 /// [s] The longest position loop period accepted.
