@@ -256,9 +256,10 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// The last line on stdout, for scripts and tests: what each link refused and why.
-/// `{"event":"stopped","system_id":1,"sim_time_s":f,"signing":bool,
-///   "links":{"gcs":{"datagrams_received":n,"refused":{"unsigned":n,"bad_signature":n,
-///   "replayed":n,"stale_new_stream":n},"accepted_signed":n},...}}`
+/// `{"event":"stopped","system_id":1,"sim_time_s":f,"signing":bool,"param_lists_refused":n,
+///   "links":{"gcs":{"datagrams_received":n,"datagrams_sent":n,"frames_sent":n,
+///   "refused":{"unsigned":n,"bad_signature":n,"replayed":n,"stale_new_stream":n},
+///   "accepted_signed":n},...}}`
 fn stopped_line(stopped: &Stopped) -> serde_json::Value {
     let links: serde_json::Map<String, serde_json::Value> = stopped
         .link_stats
@@ -267,6 +268,8 @@ fn stopped_line(stopped: &Stopped) -> serde_json::Value {
             let s = &stats.signing;
             let link = serde_json::json!({
                 "datagrams_received": stats.datagrams_received,
+                "datagrams_sent": stats.datagrams_sent,
+                "frames_sent": stats.frames_sent,
                 "accepted_signed": s.accepted,
                 "refused": {
                     "unsigned": s.unsigned,
@@ -283,6 +286,7 @@ fn stopped_line(stopped: &Stopped) -> serde_json::Value {
         "system_id": stopped.sim.address().system_id,
         "sim_time_s": stopped.sim.now().as_secs_f64(),
         "signing": stopped.sim.signing(),
+        "param_lists_refused": stopped.sim.param_lists_refused(),
         "links": links,
     })
 }

@@ -309,6 +309,50 @@ pub struct Sim {
     /// accepted SETUP_SIGNING).
     signing: bool,
     signing_change: Option<SigningChange>,
+    /// How many PARAM_REQUEST_LISTs may still be answered now.
+    param_lists: RequestBudget,
+}
+
+/// Full parameter lists answered per second of sim time, in all, and how many may come at
+/// once. Each answer is every parameter (24 PARAM_VALUE, about 900 bytes) for a 14-byte
+/// request, sent to whatever address the request came from: unbounded, a flood of requests
+/// with a forged source would make the vehicle a 60-fold amplifier toward that address. Ten
+/// a second is far beyond what tools connecting at once ask for (one list each, a retry
+/// after seconds); signing closes the door altogether.
+pub const PARAM_LISTS_PER_S: f64 = 10.0;
+pub const PARAM_LIST_BURST: u32 = 10;
+
+/// A token bucket on the sim clock: `capacity` requests at once, refilled at `per_s`.
+#[derive(Debug, Clone)]
+struct RequestBudget {
+    /// Requests that may be answered now (fractional while refilling).
+    tokens: f64,
+    capacity: f64,
+    /// [1/s]
+    per_s: f64,
+    refilled_at: SimTime,
+    refused: u64,
+}
+
+impl RequestBudget {
+    fn new(capacity: u32, per_s: f64) -> Self {
+        let capacity = f64::from(capacity);
+        RequestBudget { tokens: capacity, capacity, per_s, refilled_at: SimTime::ZERO, refused: 0 }
+    }
+
+    /// Takes one request's worth at `now` if there is one; counts a refusal otherwise.
+    fn take(&mut self, now: SimTime) -> bool {
+        let elapsed_s = now.saturating_since(self.refilled_at).as_secs_f64();
+        self.tokens = (self.tokens + elapsed_s * self.per_s).min(self.capacity);
+        self.refilled_at = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            self.refused += 1;
+            false
+        }
+    }
 }
 
 impl Sim {
@@ -356,6 +400,7 @@ impl Sim {
             extra_notices: Vec::new(),
             signing: config.signing,
             signing_change: None,
+            param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
         })
     }
 
@@ -365,6 +410,11 @@ impl Sim {
     }
 
     /// Sim time now: the start of the next tick.
+    /// PARAM_REQUEST_LISTs left unanswered for want of budget ([`PARAM_LISTS_PER_S`]).
+    pub fn param_lists_refused(&self) -> u64 {
+        self.param_lists.refused
+    }
+
     pub fn now(&self) -> SimTime {
         self.now
     }
@@ -613,7 +663,9 @@ impl Sim {
         }
         let reply = |m: MavMessage| Outbound { to: to_sender(), message: OutMessage::Mav(m) };
         match message {
-            MavMessage::PARAM_REQUEST_LIST(_) => {
+            // Beyond the budget a request goes unanswered (to the last arm); the requester
+            // retries, as it does for a lost one.
+            MavMessage::PARAM_REQUEST_LIST(_) if self.param_lists.take(self.now) => {
                 out.extend((0..self.params.count()).filter_map(|i| self.param_value(i)).map(reply));
             }
             MavMessage::PARAM_REQUEST_READ(r) => {
@@ -938,6 +990,28 @@ impl Sim {
         };
         self.autopilot.set_home(home);
         MavResult::MAV_RESULT_ACCEPTED
+    }
+}
+
+#[cfg(test)]
+mod request_budget_tests {
+    use super::*;
+
+    #[test]
+    fn a_burst_then_the_rate_and_never_more_than_the_burst_saved_up() {
+        let at = |ms: u64| SimTime::ZERO + SimDuration::from_millis(ms);
+        let mut budget = RequestBudget::new(3, 10.0);
+        let granted = |budget: &mut RequestBudget, now, n| (0..n).filter(|_| budget.take(now)).count();
+        assert_eq!(granted(&mut budget, at(0), 5), 3, "the burst");
+        assert_eq!(budget.refused, 2);
+        // 10 a second: one every 100 ms.
+        assert_eq!(granted(&mut budget, at(99), 1), 0);
+        assert_eq!(granted(&mut budget, at(100), 2), 1);
+        assert_eq!(granted(&mut budget, at(350), 5), 2, "two and a half earned, two whole");
+        assert_eq!(granted(&mut budget, at(400), 1), 1, "the half kept, another half earned");
+        // A long silence saves up the burst, no more.
+        assert_eq!(granted(&mut budget, at(60_000), 10), 3);
+        assert_eq!(budget.refused, 2 + 1 + 1 + 3 + 7);
     }
 }
 

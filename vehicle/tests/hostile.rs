@@ -16,6 +16,7 @@ use rendezvous_common::proto::Px4Mode;
 use rendezvous_vehicle::autopilot::MAX_TAKEOFF_ALTITUDE_M;
 use rendezvous_vehicle::fuzzing::{self, MutationFlags, fresh_vehicle, loitering_vehicle, run_program};
 use rendezvous_vehicle::params::Param;
+use rendezvous_vehicle::sim::{PARAM_LIST_BURST, PARAM_LISTS_PER_S};
 use rendezvous_vehicle::telemetry::ids;
 use rendezvous_vehicle::{Incoming, Sim};
 use std::sync::OnceLock;
@@ -481,7 +482,7 @@ fn unknown_and_unhandled_messages_are_ignored() {
 }
 
 #[test]
-fn a_flood_of_param_request_lists_costs_a_bounded_amount_per_request() {
+fn a_flood_of_param_request_lists_is_answered_within_its_budget() {
     let mut h = hovering(true);
     let n = h.sim.params().count();
     let list = msg(&MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
@@ -493,13 +494,19 @@ fn a_flood_of_param_request_lists_costs_a_bounded_amount_per_request() {
     for _ in 0..50 {
         inbox.push(list.clone());
     }
-    // 50 requests in every tick for a second: 50 000 of them, what a flood delivers.
+    // 50 requests in every tick for a second: 50 000 of them, what a flood delivers. Full
+    // lists are answered within the budget only: the burst, then the rate.
+    let mut lists_answered = 0;
     for _ in 0..1000 {
         let out = h.tick(inbox.clone());
         let values = mav(&out).into_iter().filter(|m| matches!(m, MavMessage::PARAM_VALUE(_))).count();
-        assert!(values <= inbox.len() * n, "{values} PARAM_VALUE for {} requests", inbox.len());
-        assert!(out.len() <= inbox.len() * n + fuzzing::MAX_UNPROMPTED_PER_TICK);
+        assert_eq!(values % n, 0, "whole lists only");
+        lists_answered += values / n;
+        assert!(out.len() <= values + fuzzing::MAX_UNPROMPTED_PER_TICK);
     }
+    let budget = PARAM_LIST_BURST as usize + PARAM_LISTS_PER_S as usize;
+    assert!((budget - 1..=budget).contains(&lists_answered), "{lists_answered} lists in 1 s");
+    assert_eq!(h.sim.param_lists_refused(), 50_000 - lists_answered as u64);
     assert!((h.sim.position_enu_m() - before).norm() < 0.05, "the hover holds through it");
     assert_eq!(h.sim.mode(), Px4Mode::Offboard, "the setpoint stream got through the flood");
     assert!(h.sim.state().is_finite());
