@@ -409,12 +409,12 @@ impl Sim {
         self.address
     }
 
-    /// Sim time now: the start of the next tick.
     /// PARAM_REQUEST_LISTs left unanswered for want of budget ([`PARAM_LISTS_PER_S`]).
     pub fn param_lists_refused(&self) -> u64 {
         self.param_lists.refused
     }
 
+    /// Sim time now: the start of the next tick.
     pub fn now(&self) -> SimTime {
         self.now
     }
