@@ -586,6 +586,32 @@ impl State {
     }
 }
 
+/// The pause after a failed receive in [`receive_into`]: a socket that keeps failing must
+/// not spin.
+const RECEIVE_ERROR_BACKOFF: Duration = Duration::from_millis(10);
+
+/// Receives on `link` until `to` closes, handing on every datagram with a valid frame
+/// tagged with `tag` (which link it came in on); the task a shell runs per socket.
+pub async fn receive_into<T: Copy>(
+    link: std::sync::Arc<MavLink>,
+    tag: T,
+    to: tokio::sync::mpsc::Sender<(T, Received)>,
+) {
+    loop {
+        match link.recv().await {
+            Ok(received) => {
+                if to.send((tag, received)).await.is_err() {
+                    return;
+                }
+            }
+            Err(err) => {
+                tracing::warn!(link = %link.local_addr(), "receive failed: {err}");
+                tokio::time::sleep(RECEIVE_ERROR_BACKOFF).await;
+            }
+        }
+    }
+}
+
 /// A non-blocking UDP socket bound to `addr` with a receive buffer of (up to) `bytes`: the
 /// kernel grants at most its limit, and a smaller grant is logged, not an error.
 fn bind_with_recv_buffer(addr: SocketAddr, bytes: usize) -> io::Result<UdpSocket> {
@@ -795,6 +821,24 @@ mod tests {
         assert_eq!(recv_datagram(&stranger).await.frames[0].message, Some(system_time(99)));
         let stats = link.stats();
         assert_eq!((stats.frames_sent, stats.datagrams_sent), (26, 3));
+    }
+
+    #[tokio::test]
+    async fn a_message_that_cannot_be_encoded_is_skipped_and_the_rest_still_sent() {
+        use crate::proto::encode::RawMessage;
+        let link = link(|c| c).await;
+        let a = client().await;
+        a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
+        recv_within(&link).await;
+        let heartbeat = RawMessage { message_id: 0, payload: vec![0; 9] };
+        let unknown = RawMessage { message_id: 60_000, payload: vec![1; 4] };
+        let messages = [&heartbeat, &unknown, &heartbeat];
+        let result = link.send_batch(messages.into_iter().map(|m| (Recipient::All, m))).await;
+        assert!(matches!(result, Err(LinkError::Encode(EncodeError::UnknownMessage(60_000)))), "{result:?}");
+        let frames = recv_datagram(&a).await.frames;
+        // Both heartbeats, with no sequence number spent on the one that was skipped.
+        assert_eq!(frames.iter().map(|f| (f.message_id, f.sequence)).collect::<Vec<_>>(), [(0, 0), (0, 1)]);
+        assert_eq!(link.stats().frames_sent, 2);
     }
 
     #[tokio::test]

@@ -20,7 +20,7 @@ use mavlink::dialects::common::{
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rendezvous_common::frames;
-use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received};
+use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received, receive_into};
 use rendezvous_common::proto::command::{CommandAck, CommandLong};
 use rendezvous_common::proto::encode::RawMessage;
 use rendezvous_common::signing::{SharedSigning, SigningKey};
@@ -249,7 +249,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let receivers: Vec<_> = links
         .iter()
         .enumerate()
-        .map(|(index, link)| tokio::spawn(receive_forever(index, link.clone(), received_tx.clone())))
+        .map(|(index, link)| tokio::spawn(receive_into(link.clone(), index, received_tx.clone())))
         .collect();
     drop(received_tx);
     let names = peers
@@ -718,25 +718,6 @@ async fn send(
     let Some(address) = peer.address else { return };
     if let Err(err) = links[peer.link].send_to(address, message).await {
         tracing::warn!(vehicle = peer.id, "send failed: {err}");
-    }
-}
-
-/// Receives on one link until the flight ends, handing every datagram with a valid frame to
-/// the event loop.
-async fn receive_forever(index: usize, link: Arc<MavLink>, to_loop: mpsc::Sender<(usize, Received)>) {
-    loop {
-        match link.recv().await {
-            Ok(received) => {
-                if to_loop.send((index, received)).await.is_err() {
-                    return;
-                }
-            }
-            Err(err) => {
-                tracing::warn!(link = %link.local_addr(), "receive failed: {err}");
-                // A socket that keeps failing must not spin.
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-        }
     }
 }
 

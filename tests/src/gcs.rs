@@ -52,6 +52,11 @@ impl TestGcs {
         self.link.local_addr()
     }
 
+    /// The link's counters (datagrams received among them).
+    pub fn stats(&self) -> rendezvous_common::link::LinkStats {
+        self.link.stats()
+    }
+
     pub async fn send(&self, to: SocketAddr, message: &impl Outgoing) {
         self.link.send_to(to, message).await.expect("send on loopback");
     }

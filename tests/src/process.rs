@@ -46,6 +46,30 @@ pub struct VehicleProcess {
 }
 
 impl VehicleProcess {
+    /// Vehicles of `instances`, spawned 3 m apart along x (instance i at x = 3i), at
+    /// `speed`, every one pushing its `link` (`gcs` or `api`) to `target`: several vehicles
+    /// on one tool's port, as PX4 SITL does it.
+    pub fn spawn_in_a_row(instances: &[u8], speed: &str, link: &str, target: &str) -> Vec<VehicleProcess> {
+        let target_flag = format!("--{link}-target");
+        instances
+            .iter()
+            .map(|&i| {
+                let instance = i.to_string();
+                let spawn = format!("{},0,0", 3 * u32::from(i));
+                VehicleProcess::spawn(&[
+                    "--instance",
+                    &instance,
+                    "--spawn",
+                    &spawn,
+                    "--speed",
+                    speed,
+                    &target_flag,
+                    target,
+                ])
+            })
+            .collect()
+    }
+
     /// Starts a vehicle on free loopback ports that pushes to nobody; `extra` adds flags or
     /// replaces those defaults.
     pub fn spawn(extra: &[&str]) -> VehicleProcess {

@@ -1,6 +1,6 @@
 //! `ground fly` end to end: the ground and real vehicle processes over loopback UDP.
 
-use rendezvous_tests::process::{binary, free_udp_port};
+use rendezvous_tests::process::{binary, free_udp_port, processes_of};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -42,20 +42,6 @@ fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
         .args(extra)
         .stdin(Stdio::null());
     command
-}
-
-/// PIDs of running processes whose command line starts with `binary`.
-fn processes_of(binary: &Path) -> Vec<u32> {
-    let mut pids = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else { continue };
-        let first = cmdline.split(|b| *b == 0).next().unwrap_or_default();
-        if first == binary.as_os_str().as_encoded_bytes() {
-            pids.push(pid);
-        }
-    }
-    pids
 }
 
 fn report(dir: &Path) -> Value {

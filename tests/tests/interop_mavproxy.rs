@@ -103,22 +103,7 @@ fn one_mavproxy_sees_three_vehicles_and_flies_only_the_chosen_one() {
     let env = python::mavproxy();
     let port = free_udp_port();
     let target = format!("127.0.0.1:{port}");
-    let vehicles: Vec<VehicleProcess> = (0..3u8)
-        .map(|i| {
-            let instance = i.to_string();
-            let spawn = format!("{},0,0", 3 * u32::from(i));
-            VehicleProcess::spawn(&[
-                "--instance",
-                &instance,
-                "--spawn",
-                &spawn,
-                "--speed",
-                SPEED,
-                "--gcs-target",
-                &target,
-            ])
-        })
-        .collect();
+    let vehicles = VehicleProcess::spawn_in_a_row(&[0, 1, 2], SPEED, "gcs", &target);
     let ids: Vec<u8> = vehicles.iter().map(|v| v.system_id).collect();
     assert_eq!(ids, [1, 2, 3]);
     let mut args = vec!["--listen".to_string(), port.to_string(), "--speed".into(), SPEED.into()];

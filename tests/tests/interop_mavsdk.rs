@@ -26,23 +26,7 @@ fn run_group(group: &str, instances: &[u8]) -> Vec<Value> {
     let env = python::mavsdk();
     let port = free_udp_port();
     let target = format!("127.0.0.1:{port}");
-    let vehicles: Vec<VehicleProcess> = instances
-        .iter()
-        .map(|&i| {
-            let instance = i.to_string();
-            let spawn = format!("{},0,0", 3 * u32::from(i));
-            VehicleProcess::spawn(&[
-                "--instance",
-                &instance,
-                "--spawn",
-                &spawn,
-                "--speed",
-                SPEED,
-                "--api-target",
-                &target,
-            ])
-        })
-        .collect();
+    let vehicles = VehicleProcess::spawn_in_a_row(instances, SPEED, "api", &target);
     let mut args = vec!["--port".to_string(), port.to_string(), "--speed".into(), SPEED.into()];
     args.extend(["--group".into(), group.into()]);
     for v in &vehicles {

@@ -28,6 +28,24 @@ fn inside_fence(home_m: [f64; 3], p: [f64; 3]) -> bool {
     (dx * dx + dy * dy).sqrt() <= FENCE_RADIUS_M && p[2] - home_m[2] <= FENCE_HEIGHT_M
 }
 
+/// Every position each vehicle reported was inside its fence.
+fn assert_inside_their_fences(watcher: &Watcher) {
+    for (index, seen) in watcher.seen.iter().enumerate() {
+        let home = PAPER_VEHICLES[index].2;
+        assert!(
+            seen.positions_m.iter().all(|&(_, p)| inside_fence(home, p)),
+            "vehicle {} left its fence",
+            index + 1
+        );
+    }
+}
+
+/// Every vehicle disarmed and on the ground.
+fn all_down(seen: &[Seen]) -> bool {
+    seen.iter()
+        .all(|s| s.mode().is_some_and(|(_, armed)| !armed) && s.position_m().is_some_and(|p| p[2] < 0.05))
+}
+
 /// The paper's two vehicles with the geofence and `extra_params` (JSON members) in their
 /// parameter file, behind perfect proxies, and an attached ground flying them.
 fn team_in_flight(dir: &Path, seed: u64, extra_params: &str) -> (ProxiedTeam, Child) {
@@ -115,21 +133,9 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
         println!("ground land: {} in {:.1} s: {stdout}", output.status, landing.elapsed().as_secs_f64());
         assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
         assert!(stdout.contains("vehicle 1: landed") && stdout.contains("vehicle 2: landed"), "{stdout}");
-        let down = |seen: &[Seen]| {
-            seen.iter().all(|s| {
-                s.mode().is_some_and(|(_, armed)| !armed) && s.position_m().is_some_and(|p| p[2] < 0.05)
-            })
-        };
-        assert!(watcher.until(Duration::from_secs(3), down).await, "not down after ground land");
+        assert!(watcher.until(Duration::from_secs(3), all_down).await, "not down after ground land");
         // Down where they held, still inside their fences.
-        for (index, seen) in watcher.seen.iter().enumerate() {
-            let home = PAPER_VEHICLES[index].2;
-            assert!(
-                seen.positions_m.iter().all(|&(_, p)| inside_fence(home, p)),
-                "vehicle {} left its fence",
-                index + 1
-            );
-        }
+        assert_inside_their_fences(&watcher);
     });
 }
 
@@ -166,20 +172,8 @@ fn a_killed_ground_with_a_landing_failsafe_holds_then_lands_by_itself() {
             assert!(texts.iter().any(|t| t.contains("landing in 2.0 s")), "{texts:?}");
         }
         // Down and disarmed by itself (COM_DISARM_LAND), inside the fence throughout.
-        let down = |seen: &[Seen]| {
-            seen.iter().all(|s| {
-                s.mode().is_some_and(|(_, armed)| !armed) && s.position_m().is_some_and(|p| p[2] < 0.05)
-            })
-        };
-        assert!(watcher.until(Duration::from_secs(15), down).await, "not down by itself");
-        for (index, seen) in watcher.seen.iter().enumerate() {
-            let home = PAPER_VEHICLES[index].2;
-            assert!(
-                seen.positions_m.iter().all(|&(_, p)| inside_fence(home, p)),
-                "vehicle {} left its fence",
-                index + 1
-            );
-        }
+        assert!(watcher.until(Duration::from_secs(15), all_down).await, "not down by itself");
+        assert_inside_their_fences(&watcher);
     });
 }
 

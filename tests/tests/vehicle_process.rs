@@ -45,12 +45,27 @@ async fn heartbeat_and_telemetry_arrive_at_their_rates_in_mavlink_2() {
     // Skip the first half second: the vehicle learns of us with our hello.
     gcs.collect(Duration::from_millis(500)).await;
     let window = Duration::from_secs(4);
+    let datagrams_before = gcs.stats().datagrams_received;
     let frames = gcs.collect(window).await;
+    let datagrams = gcs.stats().datagrams_received - datagrams_before;
     let from_vehicle: Vec<_> =
         frames.iter().filter(|(from, _)| *from == vehicle.gcs).map(|(_, f)| f).collect();
+    // What one wake-up produces leaves in one datagram: the four 50 Hz streams fall due at
+    // the same step, so a datagram carries four frames or more on average.
+    let seconds = window.as_secs_f64();
+    println!(
+        "telemetry: {:.1} frames/s in {:.1} datagrams/s ({:.2} frames per datagram)",
+        from_vehicle.len() as f64 / seconds,
+        datagrams as f64 / seconds,
+        from_vehicle.len() as f64 / datagrams as f64
+    );
+    assert!(
+        from_vehicle.len() as f64 >= 3.5 * datagrams as f64,
+        "{} frames in {datagrams} datagrams",
+        from_vehicle.len()
+    );
 
     let count = |id: u32| from_vehicle.iter().filter(|f| f.message_id == id).count() as f64;
-    let seconds = window.as_secs_f64();
     let heartbeats = count(0);
     assert!((3.0..=5.0).contains(&heartbeats), "{heartbeats} heartbeats in {seconds} s");
     for (id, rate_hz) in [(32, 50.0), (30, 50.0), (33, 50.0), (245, 5.0), (1, 1.0)] {

@@ -26,12 +26,12 @@
 //! reports as a crash.
 
 use mavlink::dialects::common::{
-    COMMAND_INT_DATA, HEARTBEAT_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_REQUEST_LIST_DATA,
-    MavAutopilot, MavCmd, MavFrame, MavMessage, MavMissionType, MavModeFlag, MavParamType, MavState, MavType,
-    PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PositionTargetTypemask,
-    SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    COMMAND_INT_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd,
+    MavFrame, MavMessage, MavMissionType, MavParamType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA,
+    PARAM_SET_DATA, PositionTargetTypemask, SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::{MavHeader, Message, calculate_crc};
+use rendezvous_common::proto::build::gcs_heartbeat;
 use rendezvous_common::proto::wire::{IFLAG_SIGNED, STX_V1, STX_V2, is_known_message};
 use rendezvous_common::proto::{CommandLong, Encoder, decode_datagram};
 
@@ -123,14 +123,7 @@ pub fn templates() -> Vec<MavMessage> {
         })
     };
     vec![
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_GCS,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        }),
+        gcs_heartbeat(),
         command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         command(MavCmd::MAV_CMD_NAV_TAKEOFF, [nan, 0.0, 0.0, nan, nan, nan, nan]),

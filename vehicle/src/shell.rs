@@ -17,7 +17,7 @@
 //! whose commands go unanswered learns why.
 
 use crate::sim::{Destination, Incoming, Outbound, SigningChange, Sim};
-use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Received, Recipient};
+use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Recipient, receive_into};
 use rendezvous_common::proto::build::statustext;
 use rendezvous_common::signing::{SharedSigning, SigningStats};
 use std::future::Future;
@@ -131,9 +131,7 @@ impl BoundLinks {
         let receivers: Vec<_> = links
             .iter()
             .enumerate()
-            .map(|(index, link)| {
-                tokio::spawn(receive_forever(index, specs[index].name, link.clone(), received_tx.clone()))
-            })
+            .map(|(index, link)| tokio::spawn(receive_into(link.clone(), index, received_tx.clone())))
             .collect();
         drop(received_tx);
         let shell = RunningLinks { links, signing, refusals: Default::default() };
@@ -316,36 +314,9 @@ impl RunningLinks {
     }
 }
 
-/// Receives on one link until the pacing loop ends, handing every datagram with a valid
-/// frame to it.
-async fn receive_forever(
-    index: usize,
-    name: &'static str,
-    link: Arc<MavLink>,
-    to_pacer: mpsc::Sender<(usize, Received)>,
-) {
-    loop {
-        match link.recv().await {
-            Ok(received) => {
-                if to_pacer.send((index, received)).await.is_err() {
-                    return;
-                }
-            }
-            Err(err) => {
-                tracing::warn!(link = name, "receive failed: {err}");
-                // A socket that keeps failing must not spin.
-                tokio::time::sleep(ERROR_BACKOFF).await;
-            }
-        }
-    }
-}
-
 /// Datagrams received but not yet taken by the pacing loop; when full, the receivers wait
 /// and the sockets' own buffers take (and under a flood, drop) the rest.
 const RECEIVE_QUEUE_DATAGRAMS: usize = 256;
-
-/// The pause after a failed receive.
-const ERROR_BACKOFF: Duration = Duration::from_millis(10);
 
 #[cfg(test)]
 mod refusal_report_tests {
