@@ -7,12 +7,16 @@
 //!   decoding (MAVLink 1 and 2, raw COMMAND_LONG/INT), MAVLink 2 encoding, target filtering.
 //! - [`link`]: the async UDP endpoint: a bounded set of peers, each with its own sequence,
 //!   MAVLink 1 and 2 in, MAVLink 2 out, optionally signed and checked with [`signing`].
+//! - [`px4`]: PX4 SITL's port layout (instance i binds 18570 + i and 14580 + i).
+//! - [`process`]: logging and SIGINT/SIGTERM handling, the same in both binaries.
 //! - [`signing`]: MAVLink 2 signing: the key (from a hex file), signing sent frames with
 //!   strictly increasing timestamps, and refusing unsigned, wrongly signed and replayed
 //!   frames, all with time as an argument.
 
 pub mod frames;
 pub mod link;
+pub mod process;
 pub mod proto;
+pub mod px4;
 pub mod signing;
 pub mod time;

@@ -8,7 +8,7 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use rendezvous_ground::plan::{EndState, PlanRequest, Solver, Trajectory, plan_with, time_alloc};
+use rendezvous_ground::planning::plan::{EndState, PlanRequest, Solver, Trajectory, plan_with, time_alloc};
 use serde::Deserialize;
 use serde_json::{Value, json};
 use std::hint::black_box;
@@ -112,7 +112,7 @@ fn write_ours(problems: &[Problem], requests: &[PlanRequest]) {
         }));
     }
     let doc = json!({
-        "planner": "rendezvous_ground::plan::plan_with",
+        "planner": "rendezvous_ground::planning::plan::plan_with",
         "problems_file": problems_path().display().to_string(),
         "conventions": {
             "poly_degree": 7,

@@ -5,7 +5,7 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rendezvous_ground::plan::{Corridor, PlanRequest, Solver, plan, plan_with, time_alloc};
+use rendezvous_ground::planning::plan::{Corridor, PlanRequest, Solver, plan, plan_with, time_alloc};
 use std::hint::black_box;
 
 fn paper(uav: usize) -> PlanRequest {

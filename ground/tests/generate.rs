@@ -1,8 +1,10 @@
 //! `ground generate ring`: deterministic files that parse, plan and keep their vehicles apart.
 
-use rendezvous_ground::generate::{RING_MIN_SEPARATION_M, RingSettings, ring, ring_geometry, ring_json};
+use rendezvous_ground::planning::team::plan_team;
 use rendezvous_ground::scenario::Scenario;
-use rendezvous_ground::team::plan_team;
+use rendezvous_ground::scenario::generate::{
+    RING_MIN_SEPARATION_M, RingSettings, ring, ring_geometry, ring_json,
+};
 use std::process::Command;
 
 fn distance_m(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -127,7 +129,7 @@ fn generated_rings_plan_coordinate_and_keep_their_separation() {
 }
 
 /// When a plan comes within `radius_m` of its end for good, on a 1 ms grid. [s]
-fn entry_time_s(plan: &rendezvous_ground::plan::Trajectory, radius_m: f64) -> f64 {
+fn entry_time_s(plan: &rendezvous_ground::planning::plan::Trajectory, radius_m: f64) -> f64 {
     let end_s = plan.total_time_s();
     let target = plan.eval(end_s).position_m;
     let steps = (end_s / 1e-3).ceil() as usize;

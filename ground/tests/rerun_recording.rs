@@ -6,11 +6,13 @@
 //! of `Scenario::paper()` flown with a known offset, sampled at 50 Hz.
 
 use nalgebra::{UnitQuaternion, Vector3};
-use rendezvous_ground::flight_log::{FlightLog, TrackSample, VehicleLog, VehicleOutcome};
-use rendezvous_ground::plan::FlatState;
+use rendezvous_ground::mission::flight_log::{FlightLog, TrackSample, VehicleLog, VehicleOutcome};
+use rendezvous_ground::output::recording::{
+    FLUSH_TIMEOUT, LiveViewer, Recorder, TRACK_PERIOD_S, entity_paths,
+};
+use rendezvous_ground::planning::plan::FlatState;
+use rendezvous_ground::planning::team::{TeamPlan, plan_team};
 use rendezvous_ground::scenario::Scenario;
-use rendezvous_ground::team::{TeamPlan, plan_team};
-use rendezvous_ground::viz::{FLUSH_TIMEOUT, LiveViewer, Recorder, TRACK_PERIOD_S, entity_paths};
 use std::collections::BTreeSet;
 use std::fs::File;
 use std::io::Read as _;

@@ -1,10 +1,10 @@
-//! A bounded run of the scenario fuzz harness (`rendezvous_ground::fuzzing`, which
+//! A bounded run of the scenario fuzz harness (`rendezvous_ground::scenario::fuzzing`, which
 //! `fuzz/` runs for hours): the shipped scenarios mutated as text and as JSON values
 //! (absurd numbers, wrong types, fields dropped or duplicated, truncations, byte flips),
 //! each refused with an error naming the file or parsed and planned without a panic.
 
 use proptest::prelude::*;
-use rendezvous_ground::fuzzing::{Verdict, scenario_bytes};
+use rendezvous_ground::scenario::fuzzing::{Verdict, scenario_bytes};
 use serde_json::Value;
 use std::path::PathBuf;
 

@@ -2,7 +2,7 @@
 //! sampled every physics step as the setpoint of the vehicle's tracking controller (TT).
 
 use nalgebra::Vector3;
-use rendezvous_ground::plan::Trajectory;
+use rendezvous_ground::planning::plan::Trajectory;
 use rendezvous_vehicle::{Controller, Quadrotor, Setpoint, VehicleModel};
 
 /// What one flight measured.

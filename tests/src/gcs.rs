@@ -128,5 +128,5 @@ impl TestGcs {
 pub fn command_long(target: u8, command: u16, params: [f32; 7]) -> RawMessage {
     let message =
         CommandLong { target_system: target, target_component: 1, command, confirmation: 0, params };
-    RawMessage { message_id: 76, payload: message.to_payload().to_vec() }
+    message.to_raw()
 }

@@ -252,7 +252,7 @@ fn a_vehicle_under_a_50k_per_second_flood_keeps_its_rates_clock_memory_and_answe
             confirmation,
             params: [0.0; 7],
         };
-        let raw = rendezvous_common::proto::RawMessage { message_id: 76, payload: c.to_payload().to_vec() };
+        let raw = c.to_raw();
         sequence = sequence.wrapping_add(1);
         client.send_to(&encoder.encode(sequence, &raw).unwrap(), vehicle.gcs).expect("send");
     };

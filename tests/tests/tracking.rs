@@ -2,9 +2,9 @@
 //! flown by the vehicle's PD + feedforward controller on the Crazyflie model at 1 kHz.
 
 use nalgebra::Vector3;
-use rendezvous_ground::plan::Trajectory;
+use rendezvous_ground::planning::plan::Trajectory;
+use rendezvous_ground::planning::team::plan_team;
 use rendezvous_ground::scenario::{CoordinationConfig, Scenario};
-use rendezvous_ground::team::plan_team;
 use rendezvous_tests::flight::fly_plan;
 use rendezvous_vehicle::VehicleModel;
 

@@ -220,7 +220,7 @@ pub fn frame_bytes(message: &MavMessage, v1: bool, sequence: u8) -> Vec<u8> {
 /// A COMMAND_LONG for any command number, built raw (the crate's enum lacks many).
 pub fn command_bytes(command: u16, params: [f32; 7], target_system: u8) -> Vec<u8> {
     let c = CommandLong { target_system, target_component: 1, command, confirmation: 0, params };
-    let raw = rendezvous_common::proto::RawMessage { message_id: 76, payload: c.to_payload().to_vec() };
+    let raw = c.to_raw();
     Encoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID).encode(0, &raw).unwrap_or_default()
 }
 

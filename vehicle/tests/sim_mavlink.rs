@@ -615,7 +615,7 @@ proptest! {
     ) {
         let mut sim = flying().clone();
         let c = rendezvous_common::proto::CommandLong { target_system: 1, target_component: 1, command, confirmation, params };
-        let bytes = Encoder::new(GCS_SYS, GCS_COMP).encode(0, &RawMessage { message_id: 76, payload: c.to_payload().to_vec() }).unwrap();
+        let bytes = Encoder::new(GCS_SYS, GCS_COMP).encode(0, &c.to_raw()).unwrap();
         let inbox = vec![rendezvous_vehicle::Incoming::new(GCS, decode_datagram(&bytes).frames.remove(0))];
         let out = sim.tick(&inbox);
         prop_assert_eq!(out.iter().filter(|o| matches!(o.message, OutMessage::Ack(_))).count(), 1);

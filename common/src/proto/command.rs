@@ -78,6 +78,10 @@ impl CommandLong {
         b[32] = self.confirmation;
         b
     }
+
+    pub fn to_raw(&self) -> RawMessage {
+        RawMessage { message_id: COMMAND_LONG_ID, payload: self.to_payload().to_vec() }
+    }
 }
 
 /// COMMAND_INT (75). Wire: param1..4 f32 @0..16, x i32 @16, y i32 @20, z f32 @24,

@@ -1,32 +1,17 @@
-//! `ground land`: brings running vehicles down, for instance after the ground that flew
-//! them died and they fell back to their offboard-loss action (holding in the air).
-//!
-//! - [`Lander`]: the pure part. Events and the clock in, NAV_LAND commands out: every
-//!   vehicle heard armed is told to land (again each [`LandConfig::command_timeout_s`]
-//!   until it accepts), and counts as down once its HEARTBEAT shows it disarmed or its
-//!   EXTENDED_SYS_STATE shows it on the ground after accepting; past
-//!   [`LandConfig::timeout_s`] the vehicles still up are named with what they last did.
-//! - [`land`]: the async shell: one MAVLink link per vehicle, addressed as `ground fly
-//!   --attach` addresses them.
+//! The lander of `ground land`, pure: it brings running vehicles down, for instance after
+//! the ground that flew them died and they fell back to their offboard-loss action
+//! (holding in the air). Events and the clock in, NAV_LAND commands out: every vehicle
+//! heard armed is told to land (again each [`LandConfig::command_timeout_s`] until it
+//! accepts), and counts as down once its HEARTBEAT shows it disarmed or its
+//! EXTENDED_SYS_STATE shows it on the ground after accepting; past [`LandConfig::timeout_s`]
+//! the vehicles still up are named with what they last did. The shell is
+//! [`crate::shell::land`].
 
-use crate::fly::{GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
-use crate::mission::CMD_LAND;
-use mavlink::dialects::common::{MavLandedState, MavMessage, MavModeFlag};
-use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received};
-use rendezvous_common::proto::build::gcs_heartbeat;
-use rendezvous_common::proto::command::{CommandAck, CommandLong};
-use rendezvous_common::proto::encode::RawMessage;
-use rendezvous_common::signing::SharedSigning;
-use std::net::SocketAddr;
-use std::time::Duration;
-use tokio::time::Instant;
+use mavlink::dialects::common::{MavCmd, MavResult};
 
-/// MAV_RESULT_ACCEPTED.
-const ACCEPTED: u8 = 0;
-/// How often the shell wakes to run the lander. [s]
-const TICK_S: f64 = 0.02;
-/// How often the shell greets every vehicle with a GCS HEARTBEAT. [s]
-const GREETING_PERIOD_S: f64 = 1.0;
+/// NAV_LAND's number, the only command the lander sends.
+pub const CMD_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
+const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
 
 /// Timings, in seconds of the ground's clock.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -199,145 +184,6 @@ impl Lander {
             .collect();
         Some(Err(LandTimeout { timeout_s: self.config.timeout_s, waiting }))
     }
-}
-
-/// One vehicle to land: its system id, where to listen for it, and its own address if known
-/// (greeted, so that it answers us even if it pushes elsewhere).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LandTarget {
-    pub system_id: u8,
-    pub listen: SocketAddr,
-    pub vehicle: Option<SocketAddr>,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum LandError {
-    #[error("ground link for vehicle {id}: {source}")]
-    Link {
-        id: u8,
-        #[source]
-        source: LinkError,
-    },
-    #[error(transparent)]
-    Timeout(#[from] LandTimeout),
-}
-
-struct Peer {
-    id: u8,
-    link: MavLink,
-    address: Option<SocketAddr>,
-}
-
-/// Lands every target; `Ok` with how each came down, in target order.
-pub async fn land(targets: &[LandTarget], config: LandConfig) -> Result<Vec<Down>, LandError> {
-    land_with_signing(targets, config, SharedSigning::default()).await
-}
-
-/// [`land`] with MAVLink 2 signing (MAVLINK.md item 20): while `signing` holds a key every
-/// frame sent is signed and unsigned or wrongly signed ones are refused.
-pub async fn land_with_signing(
-    targets: &[LandTarget],
-    config: LandConfig,
-    signing: SharedSigning,
-) -> Result<Vec<Down>, LandError> {
-    let mut peers = Vec::with_capacity(targets.len());
-    for (link_id, target) in (0u8..).zip(targets) {
-        let link = MavLink::bind(LinkConfig::new(target.listen, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID))
-            .await
-            .map_err(|source| LandError::Link { id: target.system_id, source })?
-            .with_signing(signing.clone(), link_id);
-        peers.push(Peer { id: target.system_id, link, address: target.vehicle });
-    }
-    let names = peers
-        .iter()
-        .map(|p| match p.address {
-            Some(addr) => format!("vehicle {} at {addr}", p.id),
-            None => format!("vehicle {} (listening on {})", p.id, p.link.local_addr()),
-        })
-        .collect();
-    let start = Instant::now();
-    let clock_s = || start.elapsed().as_secs_f64();
-    let mut lander = Lander::new(config, names, 0.0);
-    let mut events = Vec::new();
-    let mut next_greeting_s = 0.0;
-    let mut ticker = tokio::time::interval(Duration::from_secs_f64(TICK_S));
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            received = recv_any(&peers) => {
-                if let Ok((index, received)) = received {
-                    take_frames(&mut peers[index], index, &received, &mut events);
-                }
-            }
-            _ = ticker.tick() => {
-                let now_s = clock_s();
-                if now_s >= next_greeting_s {
-                    next_greeting_s = now_s + GREETING_PERIOD_S;
-                    for peer in &peers {
-                        send(peer, &gcs_heartbeat()).await;
-                    }
-                }
-                for command in lander.update(now_s, &std::mem::take(&mut events)) {
-                    let peer = &peers[command.vehicle];
-                    let message = CommandLong {
-                        target_system: peer.id,
-                        target_component: 1,
-                        command: CMD_LAND,
-                        confirmation: command.confirmation,
-                        params: [f32::NAN; 7],
-                    };
-                    tracing::info!(vehicle = peer.id, "commanding NAV_LAND");
-                    send(peer, &RawMessage { message_id: 76, payload: message.to_payload().to_vec() }).await;
-                }
-                match lander.outcome(now_s) {
-                    Some(Ok(down)) => return Ok(down),
-                    Some(Err(timeout)) => return Err(timeout.into()),
-                    None => {}
-                }
-            }
-        }
-    }
-}
-
-fn take_frames(peer: &mut Peer, index: usize, received: &Received, events: &mut Vec<LandEvent>) {
-    for frame in &received.frames {
-        // Only the vehicle's autopilot: a link may also hear other systems.
-        if frame.system_id != peer.id || frame.component_id != 1 {
-            continue;
-        }
-        peer.address.get_or_insert(received.from);
-        if let Some(ack) = CommandAck::from_frame(frame) {
-            events.push(LandEvent::Ack { vehicle: index, command: ack.command, result: ack.result });
-            continue;
-        }
-        match &frame.message {
-            Some(MavMessage::HEARTBEAT(h)) => events.push(LandEvent::Heartbeat {
-                vehicle: index,
-                armed: h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
-            }),
-            Some(MavMessage::EXTENDED_SYS_STATE(s)) => events.push(LandEvent::OnGround {
-                vehicle: index,
-                on_ground: s.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND,
-            }),
-            _ => {}
-        }
-    }
-}
-
-async fn send(peer: &Peer, message: &impl rendezvous_common::proto::encode::Outgoing) {
-    let Some(address) = peer.address else { return };
-    if let Err(err) = peer.link.send_to(address, message).await {
-        tracing::warn!(vehicle = peer.id, "send failed: {err}");
-    }
-}
-
-/// The next datagram on any vehicle's link.
-async fn recv_any(peers: &[Peer]) -> Result<(usize, Received), LinkError> {
-    let receives = peers
-        .iter()
-        .enumerate()
-        .map(|(index, peer)| Box::pin(async move { peer.link.recv().await.map(|r| (index, r)) }));
-    futures::future::select_all(receives).await.0
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 //!
 //! Everything here is pure: reports in, a decision out.
 
-use crate::plan::Trajectory;
+use crate::planning::plan::Trajectory;
 
 /// Standard gravity. [m/s²]
 pub const GRAVITY_MPS2: f64 = 9.81;

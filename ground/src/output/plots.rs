@@ -14,9 +14,7 @@
 //! (`ground/assets/fonts`), so neither the build nor a run needs fontconfig, freetype or a
 //! system font.
 
-use crate::flight_log::{FlightLog, TrackSample, VehicleLog, VehicleOutcome};
-use crate::scenario::Scenario;
-use crate::team::TeamPlan;
+use crate::mission::flight_log::{FlightLog, TrackSample, VehicleLog};
 use nalgebra::Vector3;
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::element::DashedPathElement;
@@ -32,7 +30,7 @@ pub const TIME_SERIES_SIZE_PX: (u32, u32) = (1200, 1100);
 
 /// DejaVu Sans (Bitstream Vera licence, DejaVu changes public domain: see
 /// `ground/assets/fonts/LICENSE-DejaVu.txt`).
-const FONT_TTF: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+const FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// The family plotters asks for by default (mesh labels, captions).
 const FONT_FAMILY: &str = "sans-serif";
 
@@ -82,26 +80,6 @@ fn write_figures_inspected(
         written.push(path);
     }
     Ok(written)
-}
-
-/// A plan-only flight log of a planned team (no samples): what `ground plan --plots`
-/// draws.
-pub fn planned_log(team: &TeamPlan, scenario: &Scenario) -> FlightLog {
-    let vehicles = team
-        .vehicles
-        .iter()
-        .map(|plan| VehicleLog {
-            vehicle_id: plan.vehicle_id,
-            theta_s: plan.report.theta_s,
-            arrival_offset_s: plan.report.arrival_offset_s,
-            waypoints_m: plan.coordinated.waypoints_m().to_vec(),
-            plan: plan.coordinated.clone(),
-            samples: Vec::new(),
-            measured_until_s: f64::INFINITY,
-            outcome: VehicleOutcome::InProgress,
-        })
-        .collect();
-    FlightLog { scenario: scenario.name.clone(), theta_star_s: team.theta_star_s, vehicles }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -836,12 +814,14 @@ fn draw_time_series(root: &Area, log: &FlightLog, index: usize, quantity: Quanti
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::team::plan_team;
+    use crate::mission::flight_log::VehicleOutcome;
+    use crate::planning::team::plan_team;
+    use crate::scenario::Scenario;
 
     fn paper_log() -> FlightLog {
         let scenario = Scenario::paper();
         let team = plan_team(&scenario).expect("the paper scenario plans");
-        planned_log(&team, &scenario)
+        FlightLog::of_team(&scenario.name, &team)
     }
 
     /// The paper log flown: samples at 50 Hz that lag the plan a little and wobble, a

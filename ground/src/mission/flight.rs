@@ -8,17 +8,18 @@
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
 //! falls silent or dies fails the mission: the others hold where they are, then land.
 
-use crate::plan::{FlatState, Trajectory};
+use crate::planning::plan::{FlatState, Trajectory};
+use mavlink::dialects::common::{MavCmd, MavResult};
 use nalgebra::Vector3;
+use rendezvous_common::proto::Px4Mode;
 
-/// PX4's custom mode for OFFBOARD (main mode 6).
-pub const OFFBOARD_CUSTOM_MODE: u32 = 6 << 16;
-/// MAV_CMD numbers the executor sends.
-pub const CMD_ARM_DISARM: u16 = 400;
-pub const CMD_SET_MODE: u16 = 176;
-pub const CMD_LAND: u16 = 21;
-/// MAV_RESULT_ACCEPTED.
-const ACCEPTED: u8 = 0;
+/// PX4's custom mode for OFFBOARD.
+pub const OFFBOARD_CUSTOM_MODE: u32 = Px4Mode::Offboard.custom_mode();
+/// The MAV_CMD numbers the executor sends.
+pub const CMD_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
+pub const CMD_SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
+pub use crate::mission::landing::CMD_LAND;
+const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
 
 /// Timings of the executor, in mission-clock seconds (sim seconds).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -690,7 +691,16 @@ fn arm_params(arm: bool) -> [f32; 7] {
 
 /// DO_SET_MODE: custom mode enabled, main mode OFFBOARD.
 fn offboard_params() -> [f32; 7] {
-    [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    let mode = Px4Mode::Offboard;
+    [
+        f32::from(rendezvous_common::proto::mode::MODE_FLAG_CUSTOM_MODE_ENABLED),
+        f32::from(mode.main_mode()),
+        f32::from(mode.sub_mode()),
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    ]
 }
 
 fn command_name(command: u16) -> String {
@@ -705,7 +715,7 @@ fn command_name(command: u16) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plan::{PlanRequest, plan};
+    use crate::planning::plan::{PlanRequest, plan};
 
     const DT: f64 = 0.01;
 

@@ -1,17 +1,21 @@
-//! Scenario files.
+//! Scenario files: the types, parsing and validation here; [`generate`] writes seeded
+//! scenarios, [`fuzzing`] is the file harness the fuzz target and the tests share.
 //!
 //! A scenario is JSON in the paper's world frame (ENU, metres, seconds, z up). Parsing is
 //! strict: unknown fields, wrong types and out-of-range numbers are rejected, and every error
 //! names the file, the JSON path of the offending value (`vehicles[1].waypoints_m[3]`) and,
 //! where the JSON itself is at fault, the line and column.
 
-use crate::plan::MIN_SEGMENT_LENGTH_M;
+pub mod fuzzing;
+pub mod generate;
+
+use crate::planning::plan::MIN_SEGMENT_LENGTH_M;
 use serde::Deserialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// The paper's two-vehicle scenario, as shipped in `scenarios/paper-two-uav.json`.
-pub const PAPER_SCENARIO_JSON: &str = include_str!("../../scenarios/paper-two-uav.json");
+pub const PAPER_SCENARIO_JSON: &str = include_str!("../../../scenarios/paper-two-uav.json");
 /// The name under which the embedded paper scenario reports itself in errors.
 pub const PAPER_SCENARIO_SOURCE: &str = "scenarios/paper-two-uav.json (embedded)";
 

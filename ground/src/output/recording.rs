@@ -30,9 +30,9 @@
 //!
 //! The flush calls block: from async code, call [`Recorder::finish`] in `spawn_blocking`.
 
-use crate::flight_log::{FlightLog, TrackSample};
-use crate::plan::{FlatState, Trajectory};
-use crate::team::TeamPlan;
+use crate::mission::flight_log::{FlightLog, TrackSample};
+use crate::planning::plan::{FlatState, Trajectory};
+use crate::planning::team::TeamPlan;
 use nalgebra::{UnitQuaternion, Vector3};
 use rerun::external::re_uri::ProxyUri;
 use rerun::sink::{FileSink, GrpcSink, LogSink};

@@ -5,11 +5,11 @@
 //! answers θ*; each TP replans to it. Then the team's plans are checked against the
 //! vehicles' limits and against each other (closest approach).
 
-use crate::coord::{
+use crate::planning::coordination::{
     Capabilities, CoordinationDecision, CoordinationError, CoordinationFunction, CoordinationManager,
     CoordinationReport, CoordinationUnit,
 };
-use crate::plan::{
+use crate::planning::plan::{
     self, Corridor, EndState, LimitNorm, Limits, PlanError, PlanRequest, PlannerSettings, Solver, Trajectory,
     time_alloc,
 };
@@ -472,8 +472,8 @@ mod tests {
 
     #[test]
     fn the_pruned_closest_approach_search_finds_the_brute_force_minimum() {
-        let settings = crate::generate::RingSettings::new(12, 3);
-        let team = plan_team(&crate::generate::ring(&settings).unwrap()).unwrap();
+        let settings = crate::scenario::generate::RingSettings::new(12, 3);
+        let team = plan_team(&crate::scenario::generate::ring(&settings).unwrap()).unwrap();
         let plans: Vec<(u8, &Trajectory)> =
             team.vehicles.iter().map(|v| (v.vehicle_id, &v.coordinated)).collect();
         let closest = closest_approach(&plans).unwrap();

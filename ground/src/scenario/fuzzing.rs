@@ -6,8 +6,8 @@
 //! promises; a small enough valid scenario is then planned, and a plan that comes back must
 //! be finite everywhere. Any violation panics, which is what a fuzzer reports as a crash.
 
+use crate::planning::team::plan_team;
 use crate::scenario::{Scenario, ScenarioError};
-use crate::team::plan_team;
 use rendezvous_vehicle::VehicleModel;
 
 /// The source name errors must carry.

@@ -1,8 +1,8 @@
 //! What the ground reports: the plan as JSON and as a table.
 
-use crate::flight_log::{LatencySummary, LinkLog, ProcessCpu};
-use crate::plan::{AxisCosts, Trajectory};
-use crate::team::TeamPlan;
+use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu};
+use crate::planning::plan::{AxisCosts, Trajectory};
+use crate::planning::team::TeamPlan;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -279,17 +279,17 @@ pub struct VehicleFlightSummary {
 
 impl FlightReport {
     pub fn of(
-        log: &crate::flight_log::FlightLog,
-        ending: &crate::mission::Ending,
+        log: &crate::mission::flight_log::FlightLog,
+        ending: &crate::mission::flight::Ending,
         arrival_radius_m: f64,
         speed: f64,
         time_to_first_setpoint_s: Option<f64>,
         wall_time_s: f64,
     ) -> FlightReport {
-        use crate::flight_log::VehicleOutcome;
+        use crate::mission::flight_log::VehicleOutcome;
         let (ending_label, reason) = match ending {
-            crate::mission::Ending::Completed => ("completed", None),
-            crate::mission::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
+            crate::mission::flight::Ending::Completed => ("completed", None),
+            crate::mission::flight::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
         };
         FlightReport {
             scenario: log.scenario.clone(),

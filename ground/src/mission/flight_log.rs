@@ -3,7 +3,8 @@
 //! [`LinkLog`]: what each vehicle's link carried (telemetry per stream, setpoints and their
 //! latency) and what its process cost, for the report's link measures.
 
-use crate::plan::{FlatState, Trajectory};
+use crate::planning::plan::{FlatState, Trajectory};
+use crate::planning::team::{TeamPlan, VehiclePlan};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -66,6 +67,20 @@ pub struct VehicleLog {
 }
 
 impl VehicleLog {
+    /// A vehicle's coordinated plan with nothing flown yet (no samples, in progress).
+    pub fn of_plan(plan: &VehiclePlan) -> VehicleLog {
+        VehicleLog {
+            vehicle_id: plan.vehicle_id,
+            theta_s: plan.report.theta_s,
+            arrival_offset_s: plan.report.arrival_offset_s,
+            waypoints_m: plan.coordinated.waypoints_m().to_vec(),
+            plan: plan.coordinated.clone(),
+            samples: Vec::new(),
+            measured_until_s: f64::INFINITY,
+            outcome: VehicleOutcome::InProgress,
+        }
+    }
+
     /// The plan at a mission time (held at its end after it finishes).
     pub fn planned(&self, mission_time_s: f64) -> FlatState {
         self.plan.eval(mission_time_s.max(0.0))
@@ -169,7 +184,7 @@ impl FlightLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plan::{PlanRequest, plan};
+    use crate::planning::plan::{PlanRequest, plan};
 
     /// A 2 s rest-to-rest move along x from 0 to 1 m.
     fn log(samples: &[(f64, f64)]) -> VehicleLog {
@@ -251,6 +266,18 @@ pub struct FlightLog {
     /// θ*, absent without coordination. [s]
     pub theta_star_s: Option<f64>,
     pub vehicles: Vec<VehicleLog>,
+}
+
+impl FlightLog {
+    /// A planned team with nothing flown yet: what `ground plan --plots` draws, and what a
+    /// flight fills in.
+    pub fn of_team(scenario: &str, team: &TeamPlan) -> FlightLog {
+        FlightLog {
+            scenario: scenario.to_owned(),
+            theta_star_s: team.theta_star_s,
+            vehicles: team.vehicles.iter().map(VehicleLog::of_plan).collect(),
+        }
+    }
 }
 
 /// How one telemetry stream of one vehicle reached the ground.

@@ -1,0 +1,250 @@
+//! Each command of `ground`, run: where files go by default, how long to wait for the
+//! vehicles, and which exit status an ending gives.
+
+use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, RingArgs};
+use anyhow::Context as _;
+use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
+use rendezvous_common::signing::SharedSigning;
+use rendezvous_ground::mission::flight::{Ending, MissionConfig};
+use rendezvous_ground::mission::flight_log::FlightLog;
+use rendezvous_ground::mission::landing::{Down, LandConfig};
+use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
+use rendezvous_ground::output::report::{FlightReport, PlanSummary};
+use rendezvous_ground::planning::team::plan_team;
+use rendezvous_ground::scenario::generate::ring_json;
+use rendezvous_ground::scenario::{Scenario, ScenarioError};
+use rendezvous_ground::shell::fly::{FlyOptions, fly};
+use rendezvous_ground::shell::land::{LandTarget, land_with_signing};
+use rendezvous_ground::shell::vehicles::{SigningKeyFile, VehicleSource};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Exit status for input the user has to fix (a bad scenario, an infeasible plan, bad
+/// generator settings), as for a bad command line.
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit status of a flight that did not complete (a vehicle failed, Ctrl-C).
+const EXIT_FLIGHT_FAILED: u8 = 1;
+
+/// How long `ground fly` waits for every vehicle's HEARTBEAT and position, plus a little for
+/// each vehicle (wall). [s]
+const CONNECT_TIMEOUT_WALL_S: f64 = 15.0;
+const CONNECT_TIMEOUT_PER_VEHICLE_WALL_S: f64 = 0.1;
+
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Plan { scenario, json, plots } => plan(scenario.as_deref(), json, plots.as_deref()),
+        Command::Fly(args) => fly_command(args),
+        Command::Land(args) => land_command(&args),
+        Command::Generate { kind: GenerateKind::Ring(args) } => generate_ring(&args),
+    }
+}
+
+/// `ground plan`: the plan as a table or JSON, and the figures if asked.
+fn plan(scenario: Option<&Path>, json: bool, plots: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let scenario = load(scenario)?;
+    let team = plan_team(&scenario).with_context(|| format!("planning scenario {}", scenario.name))?;
+    let summary = PlanSummary::of(&scenario.name, &team);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", summary.to_table());
+    }
+    if let Some(dir) = plots {
+        write_figures(&FlightLog::of_team(&scenario.name, &team), dir)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let scenario = load(args.scenario.as_deref())?;
+    let signing =
+        args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
+    let source = if args.attach {
+        let (listen, vehicles) = resolve(&args.addresses, scenario.vehicles.len())?;
+        VehicleSource::Attach { listen, vehicles }
+    } else {
+        let binary = match &args.vehicle_bin {
+            Some(path) => path.clone(),
+            None => std::env::current_exe()
+                .context("locating this executable")?
+                .with_file_name(format!("vehicle{}", std::env::consts::EXE_SUFFIX)),
+        };
+        VehicleSource::Spawn { binary, free_ports: args.free_ports, gcs_target: args.gcs_target.clone() }
+    };
+    let mission = MissionConfig {
+        setpoint_rate_hz: scenario.setpoint_rate_hz,
+        hold_after_s: args.hold_s,
+        land: !args.no_land,
+        // Processes start and bind in wall time, so the wait for them is wall time too, a
+        // little longer for each vehicle.
+        connect_timeout_s: (CONNECT_TIMEOUT_WALL_S
+            + CONNECT_TIMEOUT_PER_VEHICLE_WALL_S * scenario.vehicles.len() as f64)
+            * args.speed,
+        ..MissionConfig::default()
+    };
+    let rrd = args.rrd.clone().unwrap_or_else(|| default_run_file(&scenario.name));
+    let report_path = args.report.clone().unwrap_or_else(|| rrd.with_extension("json"));
+    let viewer = match (&args.connect, args.spawn) {
+        (Some(url), _) => Some(LiveViewer::Connect(url.clone())),
+        (None, true) => Some(LiveViewer::Spawn(ViewerSpawn::from_env())),
+        (None, false) => None,
+    };
+    let arrival_radius_m = scenario.arrival_radius_m;
+    let options = FlyOptions {
+        scenario,
+        source,
+        speed: args.speed,
+        mission,
+        print_plan: true,
+        rrd: rrd.clone(),
+        viewer,
+        signing,
+    };
+
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let outcome = runtime.block_on(fly(options, rendezvous_common::process::interrupted()))?;
+
+    let report = FlightReport::of(
+        &outcome.log,
+        &outcome.ending,
+        arrival_radius_m,
+        args.speed,
+        outcome.time_to_first_setpoint_s,
+        started.elapsed().as_secs_f64(),
+    )
+    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops);
+    print!("{}", report.to_table());
+    write_json(&report_path, &report)?;
+    println!("report: {}", report_path.display());
+    println!("recording: {}", rrd.display());
+    if let Some(dir) = &args.plots {
+        write_figures(&outcome.log, dir)?;
+    }
+    Ok(match outcome.ending {
+        Ending::Completed => ExitCode::SUCCESS,
+        Ending::Aborted { .. } => ExitCode::from(EXIT_FLIGHT_FAILED),
+    })
+}
+
+/// `runs/<scenario>-<UTC stamp>.rrd`, the stamp one that sorts and is a valid file name
+/// everywhere: 2026-12-13T06-28-00Z.
+fn default_run_file(scenario: &str) -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string().replace(':', "-");
+    Path::new("runs").join(format!("{scenario}-{stamp}.rrd"))
+}
+
+/// One listen address per vehicle (PX4's push ports by default) and each vehicle's own
+/// address where given.
+fn resolve(
+    addresses: &AttachAddresses,
+    vehicles: usize,
+) -> anyhow::Result<(Vec<SocketAddr>, Vec<Option<SocketAddr>>)> {
+    let any_port = |port| SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), port);
+    if let Some(hosts) = &addresses.vehicle_hosts {
+        if hosts.hosts.len() != vehicles {
+            anyhow::bail!(
+                "--vehicle-hosts {} names {} hosts for {vehicles} vehicles",
+                hosts.text,
+                hosts.hosts.len()
+            );
+        }
+        let listen =
+            if addresses.listen.is_empty() { vec![any_port(0); vehicles] } else { addresses.listen.clone() };
+        let vehicle = |host| Some(SocketAddr::new(IpAddr::V4(host), addresses.vehicle_port));
+        return Ok((listen, hosts.hosts.iter().copied().map(vehicle).collect()));
+    }
+    let listen = if addresses.listen.is_empty() {
+        (0..vehicles)
+            .map(|i| port_of(API_TARGET_BASE_PORT, i).map(any_port))
+            .collect::<Option<Vec<_>>>()
+            .context("too many vehicles for PX4's port layout: pass --listen")?
+    } else {
+        addresses.listen.clone()
+    };
+    let mut vehicle_addrs: Vec<Option<SocketAddr>> =
+        addresses.vehicle_addrs.iter().copied().map(Some).collect();
+    vehicle_addrs.resize(vehicles, None);
+    Ok((listen, vehicle_addrs))
+}
+
+/// `ground generate ring`: the scenario on stdout or in `--output`; bad settings exit with 2.
+fn generate_ring(args: &RingArgs) -> anyhow::Result<ExitCode> {
+    let text = match ring_json(&args.settings()) {
+        Ok(text) => text,
+        Err(err) => {
+            eprintln!("error: generate ring: {err}");
+            return Ok(ExitCode::from(EXIT_BAD_INPUT));
+        }
+    };
+    match &args.output {
+        Some(path) => {
+            create_parent(path)?;
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        }
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `ground land --attach`: every vehicle down, or exit 1 naming those still up.
+fn land_command(args: &LandArgs) -> anyhow::Result<ExitCode> {
+    let scenario = load(args.scenario.as_deref())?;
+    let signing_key =
+        args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
+    let signing = SharedSigning::new(signing_key.map(|file| file.key));
+    let (listen, addresses) = resolve(&args.addresses, scenario.vehicles.len())?;
+    if listen.len() != scenario.vehicles.len() {
+        anyhow::bail!(
+            "--attach needs one listen address per vehicle: {} given for {} vehicles",
+            listen.len(),
+            scenario.vehicles.len()
+        );
+    }
+    let targets: Vec<LandTarget> = scenario
+        .vehicles
+        .iter()
+        .zip(listen.iter().zip(&addresses))
+        .map(|(vehicle, (&listen, &address))| LandTarget { system_id: vehicle.id, listen, vehicle: address })
+        .collect();
+    let config = LandConfig { timeout_s: args.timeout_s, ..LandConfig::default() };
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let down = runtime.block_on(land_with_signing(&targets, config, signing))?;
+    for (target, down) in targets.iter().zip(down) {
+        let how = match down {
+            Down::AlreadyDisarmed => "already disarmed",
+            Down::Landed => "landed",
+        };
+        println!("vehicle {}: {how}", target.system_id);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes the figures and names them on stderr.
+fn write_figures(log: &FlightLog, dir: &Path) -> anyhow::Result<()> {
+    let written = rendezvous_ground::output::plots::write_figures(log, dir)?;
+    eprintln!("figures: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    Ok(())
+}
+
+fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    create_parent(path)?;
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+fn create_parent(path: &Path) -> anyhow::Result<()> {
+    match path.parent().filter(|dir| !dir.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display())),
+        None => Ok(()),
+    }
+}
+
+/// The scenario file, or the paper's scenario when none is named.
+fn load(path: Option<&Path>) -> Result<Scenario, ScenarioError> {
+    match path {
+        Some(path) => Scenario::from_file(path),
+        None => Ok(Scenario::paper()),
+    }
+}
