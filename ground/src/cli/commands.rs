@@ -5,7 +5,7 @@ use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, Ring
 use anyhow::Context as _;
 use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
-use rendezvous_ground::mission::flight::{Ending, MissionConfig};
+use rendezvous_ground::mission::flight::MissionConfig;
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
@@ -23,7 +23,8 @@ use std::process::ExitCode;
 /// Exit status for input the user has to fix (a bad scenario, an infeasible plan, bad
 /// generator settings), as for a bad command line.
 pub const EXIT_BAD_INPUT: u8 = 2;
-/// Exit status of a flight that did not complete (a vehicle failed, Ctrl-C).
+/// Exit status of a flight that did not complete (a vehicle failed or missed its target,
+/// Ctrl-C).
 const EXIT_FLIGHT_FAILED: u8 = 1;
 
 /// How long `ground fly` waits for every vehicle's HEARTBEAT and position, plus a little for
@@ -122,10 +123,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.plots {
         write_figures(&outcome.log, dir)?;
     }
-    Ok(match outcome.ending {
-        Ending::Completed => ExitCode::SUCCESS,
-        Ending::Aborted { .. } => ExitCode::from(EXIT_FLIGHT_FAILED),
-    })
+    Ok(if report.succeeded() { ExitCode::SUCCESS } else { ExitCode::from(EXIT_FLIGHT_FAILED) })
 }
 
 /// `runs/<scenario>-<UTC stamp>.rrd`, the stamp one that sorts and is a valid file name

@@ -26,8 +26,11 @@ pub struct TrackSample {
 pub enum VehicleOutcome {
     /// Still flying (a log taken mid-flight).
     InProgress,
-    /// Flew its plan to the end (and landed, unless the flight was told not to).
+    /// Flew its plan to the end and arrived: within the arrival radius of its target for
+    /// good before landing (and landed, unless the flight was told not to).
     Completed,
+    /// Flew its plan to the end but never stayed within the arrival radius of its target.
+    Missed { reason: String },
     /// Held and landed because the mission was aborted (another vehicle failed, Ctrl-C).
     Aborted { reason: String },
     /// This vehicle failed: refused a command, fell silent, died.
@@ -40,6 +43,7 @@ impl VehicleOutcome {
         match self {
             VehicleOutcome::InProgress => "in-progress",
             VehicleOutcome::Completed => "completed",
+            VehicleOutcome::Missed { .. } => "missed",
             VehicleOutcome::Aborted { .. } => "aborted",
             VehicleOutcome::Failed { .. } => "failed",
         }
@@ -145,6 +149,23 @@ impl VehicleLog {
         self.measured_samples().last().map(|s| (s.position_m - self.target_m()).norm())
     }
 
+    /// How a vehicle that flew its whole plan ended: [`VehicleOutcome::Completed`] if it
+    /// arrived, else [`VehicleOutcome::Missed`] with how far off it was.
+    pub fn flown_to_the_end(&self, radius_m: f64) -> VehicleOutcome {
+        if self.arrival_time_s(radius_m).is_some() {
+            return VehicleOutcome::Completed;
+        }
+        let reason = match self.final_error_m() {
+            Some(error_m) => format!(
+                "never stayed within {:.1} cm of its target (last {:.1} cm away)",
+                radius_m * 100.0,
+                error_m * 100.0
+            ),
+            None => "no position was heard during the flight".to_owned(),
+        };
+        VehicleOutcome::Missed { reason }
+    }
+
     /// The samples before landing.
     fn measured_samples(&self) -> &[TrackSample] {
         let end = self.samples.partition_point(|s| s.mission_time_s <= self.measured_until_s);
@@ -181,32 +202,50 @@ impl FlightLog {
     }
 }
 
+/// A 2 s rest-to-rest move along x from 0 to 1 m, flown as `samples` of (mission time,
+/// x), for the tests of the measures here and of the report.
+#[cfg(test)]
+pub(crate) fn straight_line_log(samples: &[(f64, f64)]) -> VehicleLog {
+    use crate::planning::plan::{PlanRequest, plan};
+    let request = PlanRequest::new(vec![Vector3::zeros(), Vector3::x()], vec![2.0]);
+    VehicleLog {
+        vehicle_id: 1,
+        theta_s: 2.0,
+        arrival_offset_s: 0.0,
+        waypoints_m: vec![Vector3::zeros(), Vector3::x()],
+        plan: plan(&request).unwrap(),
+        samples: samples
+            .iter()
+            .map(|&(t, x)| TrackSample {
+                mission_time_s: t,
+                position_m: Vector3::new(x, 0.0, 0.0),
+                velocity_mps: Vector3::zeros(),
+                attitude: None,
+            })
+            .collect(),
+        measured_until_s: f64::INFINITY,
+        outcome: VehicleOutcome::InProgress,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planning::plan::{PlanRequest, plan};
 
-    /// A 2 s rest-to-rest move along x from 0 to 1 m.
     fn log(samples: &[(f64, f64)]) -> VehicleLog {
-        let request = PlanRequest::new(vec![Vector3::zeros(), Vector3::x()], vec![2.0]);
-        VehicleLog {
-            vehicle_id: 1,
-            theta_s: 2.0,
-            arrival_offset_s: 0.0,
-            waypoints_m: vec![Vector3::zeros(), Vector3::x()],
-            plan: plan(&request).unwrap(),
-            samples: samples
-                .iter()
-                .map(|&(t, x)| TrackSample {
-                    mission_time_s: t,
-                    position_m: Vector3::new(x, 0.0, 0.0),
-                    velocity_mps: Vector3::zeros(),
-                    attitude: None,
-                })
-                .collect(),
-            measured_until_s: f64::INFINITY,
-            outcome: VehicleOutcome::InProgress,
-        }
+        straight_line_log(samples)
+    }
+
+    #[test]
+    fn a_vehicle_that_never_stays_at_its_target_missed_it() {
+        assert_eq!(log(&[(1.0, 0.5), (2.0, 0.97)]).flown_to_the_end(0.05), VehicleOutcome::Completed);
+        // Its last sample 34 cm short of x = 1 m.
+        let VehicleOutcome::Missed { reason } = log(&[(1.0, 0.5), (2.0, 0.66)]).flown_to_the_end(0.05) else {
+            panic!("arrived")
+        };
+        assert_eq!(reason, "never stayed within 5.0 cm of its target (last 34.0 cm away)");
+        let VehicleOutcome::Missed { reason } = log(&[]).flown_to_the_end(0.05) else { panic!("arrived") };
+        assert_eq!(reason, "no position was heard during the flight");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! What the ground reports: the plan as JSON and as a table.
 
-use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu};
+use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu, VehicleOutcome};
 use crate::planning::plan::{AxisCosts, Trajectory};
 use crate::planning::team::TeamPlan;
 use serde::Serialize;
@@ -203,7 +203,48 @@ fn significant(value: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::significant;
+    use super::{FlightReport, significant};
+    use crate::mission::flight::Ending;
+    use crate::mission::flight_log::{FlightLog, VehicleOutcome, straight_line_log};
+
+    /// Two vehicles flown to the end of the mission; the second stops 34 cm short.
+    fn one_missed() -> FlightLog {
+        let mut arrived = straight_line_log(&[(1.0, 0.5), (2.0, 1.0)]);
+        let mut short = straight_line_log(&[(1.0, 0.5), (2.0, 0.66)]);
+        short.vehicle_id = 2;
+        for vehicle in [&mut arrived, &mut short] {
+            vehicle.outcome = vehicle.flown_to_the_end(0.05);
+        }
+        FlightLog { scenario: "t".into(), theta_star_s: Some(2.0), vehicles: vec![arrived, short] }
+    }
+
+    #[test]
+    fn a_missed_target_is_no_success_and_leaves_no_spread() {
+        let report = FlightReport::of(&one_missed(), &Ending::Completed, 0.05, 1.0, None, 1.0);
+        assert!(!report.succeeded());
+        assert_eq!(report.ending, "missed");
+        assert_eq!(
+            report.reason.as_deref(),
+            Some("vehicle 2 never stayed within 5.0 cm of its target (last 34.0 cm away)")
+        );
+        assert_eq!(report.arrival_spread_s, None);
+        assert_eq!(report.arrival_spread_missing.as_deref(), Some("vehicle 2 never arrived"));
+        let statuses: Vec<&str> = report.vehicles.iter().map(|v| v.status.as_str()).collect();
+        assert_eq!(statuses, ["completed", "missed"]);
+        let table = report.to_table();
+        assert!(table.starts_with("scenario t: missed\n"), "{table}");
+        assert!(table.contains("no arrival spread: vehicle 2 never arrived"), "{table}");
+
+        let mut both = one_missed();
+        both.vehicles.truncate(1);
+        assert_eq!(both.vehicles[0].outcome, VehicleOutcome::Completed);
+        let report = FlightReport::of(&both, &Ending::Completed, 0.05, 1.0, None, 1.0);
+        assert!(
+            report.succeeded()
+                && report.arrival_spread_s == Some(0.0)
+                && report.arrival_spread_missing.is_none()
+        );
+    }
 
     #[test]
     fn costs_keep_five_significant_digits() {
@@ -219,7 +260,8 @@ mod tests {
 #[derive(Debug, Clone, Serialize)]
 pub struct FlightReport {
     pub scenario: String,
-    /// `completed` or `aborted`.
+    /// `completed` (every vehicle arrived), `missed` (the mission ran to its end but some
+    /// vehicle never arrived) or `aborted`.
     pub ending: String,
     /// Why the flight stopped early.
     pub reason: Option<String>,
@@ -227,6 +269,8 @@ pub struct FlightReport {
     pub theta_star_s: Option<f64>,
     /// Latest minus earliest arrival, arrival offsets subtracted; null unless all arrived. [s]
     pub arrival_spread_s: Option<f64>,
+    /// Why `arrival_spread_s` is null: which vehicles did not arrive.
+    pub arrival_spread_missing: Option<String>,
     /// The same for the plans themselves: what perfect tracking would show. [s]
     pub planned_arrival_spread_s: Option<f64>,
     /// [m]
@@ -260,7 +304,7 @@ pub struct VehicleFlightSummary {
     pub tracking_max_m: Option<f64>,
     /// Distance from the target at the last sample. [m]
     pub final_error_m: Option<f64>,
-    /// `completed`, `aborted`, `failed`.
+    /// `completed`, `missed`, `aborted`, `failed`.
     pub status: String,
     /// Why it did not complete.
     pub reason: Option<String>,
@@ -286,17 +330,37 @@ impl FlightReport {
         time_to_first_setpoint_s: Option<f64>,
         wall_time_s: f64,
     ) -> FlightReport {
-        use crate::mission::flight_log::VehicleOutcome;
+        let missed: Vec<String> = log
+            .vehicles
+            .iter()
+            .filter_map(|v| match &v.outcome {
+                VehicleOutcome::Missed { reason } => Some(format!("vehicle {} {reason}", v.vehicle_id)),
+                _ => None,
+            })
+            .collect();
         let (ending_label, reason) = match ending {
-            crate::mission::flight::Ending::Completed => ("completed", None),
+            crate::mission::flight::Ending::Completed if missed.is_empty() => ("completed", None),
+            crate::mission::flight::Ending::Completed => ("missed", Some(missed.join("; "))),
             crate::mission::flight::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
         };
+        let arrival_spread_s = log.arrival_spread_s(arrival_radius_m);
+        let not_arrived: Vec<String> = log
+            .vehicles
+            .iter()
+            .filter(|v| v.arrival_time_s(arrival_radius_m).is_none())
+            .map(|v| v.vehicle_id.to_string())
+            .collect();
+        let arrival_spread_missing = (arrival_spread_s.is_none() && !not_arrived.is_empty()).then(|| {
+            let plural = if not_arrived.len() == 1 { "" } else { "s" };
+            format!("vehicle{plural} {} never arrived", not_arrived.join(", "))
+        });
         FlightReport {
             scenario: log.scenario.clone(),
             ending: ending_label.to_owned(),
             reason,
             theta_star_s: log.theta_star_s,
-            arrival_spread_s: log.arrival_spread_s(arrival_radius_m),
+            arrival_spread_s,
+            arrival_spread_missing,
             planned_arrival_spread_s: log.planned_arrival_spread_s(arrival_radius_m),
             arrival_radius_m,
             speed,
@@ -319,9 +383,9 @@ impl FlightReport {
                         final_error_m: vehicle.final_error_m(),
                         status: vehicle.outcome.label().to_owned(),
                         reason: match &vehicle.outcome {
-                            VehicleOutcome::Aborted { reason } | VehicleOutcome::Failed { reason } => {
-                                Some(reason.clone())
-                            }
+                            VehicleOutcome::Aborted { reason }
+                            | VehicleOutcome::Failed { reason }
+                            | VehicleOutcome::Missed { reason } => Some(reason.clone()),
                             VehicleOutcome::InProgress | VehicleOutcome::Completed => None,
                         },
                         samples: vehicle.samples.len(),
@@ -356,6 +420,12 @@ impl FlightReport {
             vehicle.cpu = link.process_cpu;
         }
         self
+    }
+
+    /// Whether the flight did all it set out to: the mission ran to its end and every
+    /// vehicle arrived.
+    pub fn succeeded(&self) -> bool {
+        self.ending == "completed"
     }
 
     /// A table for people.
@@ -395,6 +465,9 @@ impl FlightReport {
             opt(self.time_to_first_setpoint_s, 1.0, 3),
             self.wall_time_s
         );
+        if let Some(missing) = &self.arrival_spread_missing {
+            let _ = writeln!(out, "  no arrival spread: {missing}");
+        }
         if let Some(line) = self.link_line() {
             let _ = writeln!(out, "  {line}");
         }

@@ -641,7 +641,7 @@ fn flight_log(
             .collect();
         vehicle.outcome = match (mission.failure(index), ending) {
             (Some(reason), _) => VehicleOutcome::Failed { reason: reason.to_owned() },
-            (None, Ending::Completed) => VehicleOutcome::Completed,
+            (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
             (None, Ending::Aborted { reason, .. }) => VehicleOutcome::Aborted { reason: reason.clone() },
         };
         vehicle.measured_until_s = measured_until_s;
