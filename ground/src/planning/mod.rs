@@ -1,7 +1,9 @@
 //! The paper's pipeline, pure: [`plan`] is each vehicle's trajectory planner (TP),
 //! [`coordination`] its coordination manager (CM) and the coordination unit (CU), [`team`]
-//! the whole of Figure 3 (plan, coordinate, replan, check).
+//! the whole of Figure 3 (plan, coordinate, replan, check); [`progress`] is how a CM follows
+//! its vehicle along its plan in flight (progress, lag, ETA).
 
 pub mod coordination;
 pub mod plan;
+pub mod progress;
 pub mod team;
