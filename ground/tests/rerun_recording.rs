@@ -6,7 +6,7 @@
 //! of `Scenario::paper()` flown with a known offset, sampled at 50 Hz.
 
 use nalgebra::{UnitQuaternion, Vector3};
-use rendezvous_ground::mission::flight_log::{FlightLog, TrackSample, VehicleLog, VehicleOutcome};
+use rendezvous_ground::mission::flight_log::{FlightLog, TrackSample, VehicleOutcome};
 use rendezvous_ground::output::recording::{
     FLUSH_TIMEOUT, LiveViewer, Recorder, TRACK_PERIOD_S, entity_paths,
 };
@@ -147,38 +147,27 @@ fn rerun_cli(version: &str) -> PathBuf {
 /// The paper's coordinated plans flown with `OFFSET_M`, 50 Hz, attitude on every other sample.
 fn synthetic_flight(team: &TeamPlan) -> FlightLog {
     let offset = Vector3::from(OFFSET_M);
-    let vehicles = team
-        .vehicles
-        .iter()
-        .map(|v| {
-            let plan = v.coordinated.clone();
-            let n = ((plan.total_time_s() + HOVER_S) * SAMPLE_RATE_HZ).floor() as usize;
-            let samples = (0..=n)
-                .map(|k| {
-                    let t = k as f64 / SAMPLE_RATE_HZ;
-                    let planned = plan.eval(t);
-                    TrackSample {
-                        mission_time_s: t,
-                        position_m: planned.position_m + offset,
-                        velocity_mps: planned.velocity_mps,
-                        attitude: (k % 2 == 0)
-                            .then(|| UnitQuaternion::from_euler_angles(0.0, 0.0, planned.yaw_rad)),
-                    }
-                })
-                .collect();
-            VehicleLog {
-                vehicle_id: v.vehicle_id,
-                theta_s: v.report.theta_s,
-                arrival_offset_s: v.report.arrival_offset_s,
-                waypoints_m: plan.waypoints_m().to_vec(),
-                plan,
-                samples,
-                measured_until_s: f64::INFINITY,
-                outcome: VehicleOutcome::Completed,
-            }
-        })
-        .collect();
-    FlightLog { scenario: "paper-two-uav".into(), theta_star_s: team.theta_star_s, vehicles }
+    let mut log = FlightLog::of_team("paper-two-uav", team);
+    for (v, vehicle) in team.vehicles.iter().zip(&mut log.vehicles) {
+        let plan = &v.coordinated;
+        let n = ((plan.total_time_s() + HOVER_S) * SAMPLE_RATE_HZ).floor() as usize;
+        let samples = (0..=n)
+            .map(|k| {
+                let t = k as f64 / SAMPLE_RATE_HZ;
+                let planned = plan.eval(t);
+                TrackSample {
+                    mission_time_s: t,
+                    position_m: planned.position_m + offset,
+                    velocity_mps: planned.velocity_mps,
+                    attitude: (k % 2 == 0)
+                        .then(|| UnitQuaternion::from_euler_angles(0.0, 0.0, planned.yaw_rad)),
+                }
+            })
+            .collect();
+        vehicle.samples = samples;
+        vehicle.outcome = VehicleOutcome::Completed;
+    }
+    log
 }
 
 /// One chunk as `rerun rrd print -v` summarises it.

@@ -9,6 +9,7 @@
 //! falls silent or dies fails the mission: the others hold where they are, then land.
 
 use crate::planning::plan::{FlatState, Trajectory};
+use crate::planning::progress::{ProgressEstimate, ProgressEstimator, ProgressSettings};
 use mavlink::dialects::common::{MavCmd, MavResult};
 use nalgebra::Vector3;
 use rendezvous_common::proto::Px4Mode;
@@ -91,6 +92,9 @@ pub enum Event {
         vehicle: usize,
         position_m: Vector3<f64>,
         velocity_mps: Vector3<f64>,
+        /// When the vehicle measured it, on the ground clock (its own stamp through the
+        /// clock offset). [s]
+        measured_at_s: f64,
     },
     /// A frame from the vehicle, of any kind: it is alive.
     Heard {
@@ -220,6 +224,8 @@ struct VehicleState {
     done: bool,
     failure: Option<String>,
     plan: Option<Trajectory>,
+    /// Its CM's view of where it is along its plan, while flying.
+    progress: Option<ProgressEstimator>,
     /// Where it holds before the start and after an abort.
     hold_m: Vector3<f64>,
     hold_yaw_rad: f64,
@@ -260,6 +266,7 @@ impl Mission {
                 done: false,
                 failure: None,
                 plan: None,
+                progress: None,
                 hold_m: Vector3::zeros(),
                 hold_yaw_rad: 0.0,
                 exited: false,
@@ -314,6 +321,12 @@ impl Mission {
         }
     }
 
+    /// Where the vehicle's CM last found it along its plan (from the latest position while
+    /// flying).
+    pub fn progress(&self, vehicle: usize) -> Option<ProgressEstimate> {
+        self.vehicles.get(vehicle)?.progress.as_ref()?.last()
+    }
+
     /// Why each vehicle failed, if it did.
     pub fn failure(&self, vehicle: usize) -> Option<&str> {
         self.vehicles.get(vehicle).and_then(|v| v.failure.as_deref())
@@ -346,6 +359,8 @@ impl Mission {
                     let start = plan.eval(0.0);
                     vehicle.hold_m = start.position_m;
                     vehicle.hold_yaw_rad = start.yaw_rad;
+                    vehicle.progress =
+                        Some(ProgressEstimator::new(ProgressSettings::default(), plan.total_time_s()));
                     vehicle.plan = Some(plan);
                 }
                 self.enter(Phase::Arming);
@@ -393,11 +408,16 @@ impl Mission {
                     v.armed = armed;
                 }
             }
-            Event::Position { vehicle, position_m, .. } => {
+            Event::Position { vehicle, position_m, velocity_mps, measured_at_s } => {
                 if let Some(v) = self.vehicles.get_mut(vehicle)
                     && position_m.iter().all(|c| c.is_finite())
                 {
                     v.position_m = Some(position_m);
+                    if let (Phase::Flying { start_s }, Some(plan), Some(progress)) =
+                        (&self.phase, &v.plan, &mut v.progress)
+                    {
+                        progress.update(plan, measured_at_s - start_s, &position_m, &velocity_mps);
+                    }
                 }
             }
             Event::Ack { vehicle, command, result } => {
@@ -732,6 +752,9 @@ mod tests {
         /// Deaf vehicles send telemetry but answer no command.
         deaf: Vec<bool>,
         setpoints: Vec<Vec<(f64, SetpointEnu)>>,
+        /// A following vehicle reports the setpoint it was sent this long ago as its state
+        /// (an ideal tracker behind by that much); the others report a fixed position.
+        follow_s: Vec<Option<f64>>,
         commands: Vec<(f64, usize, u16)>,
         said: Vec<String>,
     }
@@ -752,6 +775,7 @@ mod tests {
                 silent: vec![false; n],
                 deaf: vec![false; n],
                 setpoints: vec![Vec::new(); n],
+                follow_s: vec![None; n],
                 commands: Vec::new(),
                 said: Vec::new(),
             }
@@ -771,11 +795,15 @@ mod tests {
                     custom_mode: self.mode[vehicle],
                     armed: self.armed[vehicle],
                 });
-                events.push(Event::Position {
-                    vehicle,
-                    position_m: Vector3::new(vehicle as f64, 0.0, 0.0),
-                    velocity_mps: Vector3::zeros(),
+                let followed = self.follow_s[vehicle].and_then(|behind_s| {
+                    let sent = &self.setpoints[vehicle];
+                    sent.iter().rev().find(|(t, _)| *t <= self.now_s - behind_s + 1e-9)
                 });
+                let (position_m, velocity_mps) = match followed {
+                    Some((_, setpoint)) => (setpoint.position_m, setpoint.velocity_mps),
+                    None => (Vector3::new(vehicle as f64, 0.0, 0.0), Vector3::zeros()),
+                };
+                events.push(Event::Position { vehicle, position_m, velocity_mps, measured_at_s: self.now_s });
             }
             events.append(&mut extra);
             let actions = self.mission.update(self.now_s, &events);
@@ -1012,11 +1040,40 @@ mod tests {
     }
 
     #[test]
+    fn each_cm_follows_its_vehicle_along_its_plan() {
+        let mut team = Team::new(2);
+        // Vehicle 1 tracks its setpoints exactly; vehicle 2 is 0.25 s behind them.
+        team.follow_s = vec![Some(0.0), Some(0.25)];
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+            assert_eq!(team.mission.progress(0), None, "nothing is estimated before the flight");
+        }
+        let start_s = team.mission.flight_start_s().unwrap();
+        // The plans are 2 s climbs of 1 m (see `Team::react`); look at mid-flight.
+        while team.now_s - start_s < 1.5 {
+            team.step(Vec::new());
+        }
+        let (on_plan, behind) = (team.mission.progress(0).unwrap(), team.mission.progress(1).unwrap());
+        let t = team.now_s - start_s;
+        assert!((on_plan.mission_time_s - t).abs() < 1e-9);
+        // The setpoints lead nothing here (no uplink delay), and arrive every 20 ms: the
+        // exact follower is within one setpoint period of its plan, the other 0.25 s more.
+        assert!(on_plan.lag_s.abs() <= 0.02 + 1e-3, "{on_plan:?}");
+        assert!((behind.lag_s - 0.25).abs() <= 0.02 + 1e-3, "{behind:?}");
+        assert!((behind.eta_s - on_plan.eta_s - 0.25).abs() <= 0.02 + 1e-3, "{behind:?} {on_plan:?}");
+    }
+
+    #[test]
     fn a_failed_plan_ends_the_mission_before_arming() {
         let mut mission = Mission::new(MissionConfig::default(), vec!["vehicle 1".into()], 0.0);
         let events = [
             Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false },
-            Event::Position { vehicle: 0, position_m: Vector3::zeros(), velocity_mps: Vector3::zeros() },
+            Event::Position {
+                vehicle: 0,
+                position_m: Vector3::zeros(),
+                velocity_mps: Vector3::zeros(),
+                measured_at_s: 0.0,
+            },
         ];
         let actions = mission.update(0.1, &events);
         assert!(matches!(actions[0], Action::PlanFrom { .. }));

@@ -4,6 +4,7 @@
 //! latency) and what its process cost, for the report's link measures.
 
 use crate::planning::plan::{FlatState, Trajectory};
+use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::{TeamPlan, VehiclePlan};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -68,6 +69,8 @@ pub struct VehicleLog {
     /// descent) but arrival and final error are measured before it. [s]
     pub measured_until_s: f64,
     pub outcome: VehicleOutcome,
+    /// What its CM estimated in flight (progress, lag, ETA), a few times a second.
+    pub progress: Vec<ProgressEstimate>,
 }
 
 impl VehicleLog {
@@ -82,6 +85,7 @@ impl VehicleLog {
             samples: Vec::new(),
             measured_until_s: f64::INFINITY,
             outcome: VehicleOutcome::InProgress,
+            progress: Vec::new(),
         }
     }
 
@@ -225,6 +229,7 @@ pub(crate) fn straight_line_log(samples: &[(f64, f64)]) -> VehicleLog {
             .collect(),
         measured_until_s: f64::INFINITY,
         outcome: VehicleOutcome::InProgress,
+        progress: Vec::new(),
     }
 }
 

@@ -8,8 +8,9 @@
 //!   with its axes), `world/target` (every vehicle's final waypoint).
 //! - `plots/{v}/position/{x,y,z}/{planned,flown}`, `plots/{v}/velocity/{x,y,z}/{planned,flown}`,
 //!   `plots/{v}/tracking_error` (|flown − planned position|), `plots/coordination/theta_i` (θ_i of
-//!   every vehicle, one series each) and `plots/coordination/theta_star` (θ*, only with
-//!   coordination).
+//!   every vehicle, one series each), `plots/coordination/theta_star` (θ*, only with
+//!   coordination) and, in flight, `plots/coordination/eta/{v}` (the ETA its coordination
+//!   manager estimates, [`Recorder::log_progress`]).
 //!
 //! Nothing here reads a clock: every call takes the mission time (the wall-clock `log_time`
 //! timeline is switched off). A [`Recorder`] writes to a file, streams to a viewer, or both
@@ -32,6 +33,7 @@
 
 use crate::mission::flight_log::{FlightLog, TrackSample};
 use crate::planning::plan::{FlatState, Trajectory};
+use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::TeamPlan;
 use nalgebra::{UnitQuaternion, Vector3};
 use rerun::external::re_uri::ProxyUri;
@@ -368,6 +370,8 @@ struct VehicleState {
     attitude: Option<UnitQuaternion<f64>>,
     /// Live samples whose series are not sent yet, with the plan at their times.
     pending: Vec<(TrackSample, FlatState)>,
+    /// Its ETA series has its name and colour.
+    eta_styled: bool,
 }
 
 /// A Rerun recording of one flight (see the module docs for the layout).
@@ -613,8 +617,24 @@ impl Recorder {
         Ok(())
     }
 
+    /// One progress estimate of a vehicle's CM: its ETA as a series, at the estimate's
+    /// mission time.
+    pub fn log_progress(&mut self, vehicle_id: u8, estimate: &ProgressEstimate) -> Result<(), VizError> {
+        let entity = format!("plots/coordination/eta/{vehicle_id}");
+        if !self.state(vehicle_id).eta_styled {
+            self.log_static(
+                entity.clone(),
+                &rerun::SeriesLines::new()
+                    .with_names([format!("ETA {vehicle_id} [s]")])
+                    .with_colors([vehicle_color(vehicle_id)]),
+            )?;
+            self.state(vehicle_id).eta_styled = true;
+        }
+        self.log_at(estimate.mission_time_s, entity, &rerun::Scalars::single(estimate.eta_s))
+    }
+
     /// A whole finished flight: [`Recorder::log_scenario`], then every sample of every vehicle,
-    /// each series sent as one column chunk. Draws the same as logging the samples one by one.
+    /// each series sent as one column chunk, and its CM's estimates. Draws the same as logging the samples one by one.
     pub fn log_flight(&mut self, flight: &FlightLog) -> Result<(), VizError> {
         self.log_scenario(flight)?;
         for vehicle in &flight.vehicles {
@@ -622,6 +642,9 @@ impl Recorder {
                 vehicle.samples.iter().map(|s| (*s, vehicle.planned(s.mission_time_s))).collect();
             self.send_samples(vehicle.vehicle_id, &samples, Motion::Included)?;
             self.send_track_tip(vehicle.vehicle_id)?;
+            for estimate in &vehicle.progress {
+                self.log_progress(vehicle.vehicle_id, estimate)?;
+            }
         }
         Ok(())
     }
@@ -759,6 +782,7 @@ impl Recorder {
             track: TrackStrip::default(),
             attitude: None,
             pending: Vec::new(),
+            eta_styled: false,
         })
     }
 

@@ -2,6 +2,7 @@
 
 use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu, VehicleOutcome};
 use crate::planning::plan::{AxisCosts, Trajectory};
+use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::TeamPlan;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -319,6 +320,11 @@ pub struct VehicleFlightSummary {
     pub setpoint_latency: Option<LatencySummary>,
     /// The vehicle process's CPU time, when the ground started it.
     pub cpu: Option<ProcessCpu>,
+    /// The most its CM found it behind its plan while the plan ran. [s]
+    pub max_lag_s: Option<f64>,
+    /// What its CM estimated in flight, five times a second: mission time, progress time,
+    /// lag and ETA. [s]
+    pub progress: Vec<ProgressEstimate>,
 }
 
 impl FlightReport {
@@ -393,6 +399,13 @@ impl FlightReport {
                         setpoint_hz: None,
                         setpoint_latency: None,
                         cpu: None,
+                        max_lag_s: vehicle
+                            .progress
+                            .iter()
+                            .filter(|e| e.mission_time_s <= vehicle.plan.total_time_s())
+                            .map(|e| e.lag_s)
+                            .reduce(f64::max),
+                        progress: vehicle.progress.clone(),
                     }
                 })
                 .collect(),

@@ -24,7 +24,9 @@
 //! One sample's τ carries the telemetry's noise (a centimetre is 25 ms of plan time at
 //! 0.4 m/s), so the lag is smoothed over [`ProgressSettings::smoothing_s`] before it is
 //! reported: a coordination that acts on a spread of ETAs must not act on noise. The
-//! reported progress is mission time minus that lag, kept monotone.
+//! reported progress is mission time minus that lag, kept monotone. Once the vehicle is
+//! matched to the plan's end it is there: progress stays at the end, and the lag (and the
+//! ETA) at what they were when it got there.
 
 use crate::planning::plan::Trajectory;
 use nalgebra::Vector3;
@@ -58,7 +60,7 @@ impl Default for ProgressSettings {
 }
 
 /// One estimate, on the mission clock.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ProgressEstimate {
     /// The sample's mission time. [s]
     pub mission_time_s: f64,
@@ -128,14 +130,20 @@ impl ProgressEstimator {
         };
         self.matched_s = if to_s <= from_s { from_s } else { minimise(cost, from_s, to_s, s.search_step_s) };
         let now_s = mission_time_s.max(0.0);
+        if let Some(last) = self.last.filter(|last| last.progress_s >= end_s) {
+            self.last = Some(ProgressEstimate { mission_time_s, ..last });
+            return self.last;
+        }
         let matched_lag_s = now_s - self.matched_s;
         let lag_s = match self.last {
             Some(last) => last.lag_s + dt_s / (s.smoothing_s + dt_s) * (matched_lag_s - last.lag_s),
             None => matched_lag_s,
         };
         let floor_s = self.last.map_or(0.0, |last| last.progress_s);
-        let progress_s = (now_s - lag_s).clamp(floor_s, end_s.max(floor_s));
-        let lag_s = now_s - progress_s;
+        // At the end once matched there (the smoothed lag may not have caught up yet).
+        let progress_s =
+            if self.matched_s >= end_s { end_s } else { (now_s - lag_s).clamp(floor_s, end_s.max(floor_s)) };
+        let lag_s = if self.matched_s >= end_s { lag_s } else { now_s - progress_s };
         let estimate = ProgressEstimate {
             mission_time_s,
             progress_s,
@@ -229,13 +237,12 @@ mod tests {
         let plan = plan_10s();
         let estimates = run(&plan, |t| (plan.eval(t).position_m, plan.eval(t).velocity_mps), |_| true);
         assert_monotone(&estimates);
+        // The exact state is matched at its own time (within the golden-section tolerance);
+        // after the plan ends the vehicle is there, on time, and stays so.
         let worst_lag_s = estimates.iter().map(|e| e.lag_s.abs()).fold(0.0, f64::max);
-        // While the plan runs, the exact state is matched at its own time (within the
-        // golden-section tolerance); after it ends τ stays at the end and the lag grows.
-        let in_plan = estimates.iter().filter(|e| e.mission_time_s <= 10.0);
-        let worst_in_plan_s = in_plan.map(|e| e.lag_s.abs()).fold(0.0, f64::max);
-        assert!(worst_in_plan_s < 1e-3, "{worst_in_plan_s}");
-        assert!(worst_lag_s > 1.9, "after the end the lag is the time since the end: {worst_lag_s}");
+        assert!(worst_lag_s < 1e-3, "{worst_lag_s}");
+        let last = estimates.last().unwrap();
+        assert!(last.mission_time_s == 12.0 && last.progress_s == 10.0, "{last:?}");
         assert!(estimates.iter().all(|e| (e.eta_s - 10.0 - e.lag_s.max(0.0)).abs() < 1e-12));
     }
 

@@ -5,7 +5,7 @@
 //! vehicles report and what their links carry, and ends the processes it started, whatever
 //! happens.
 
-use super::progress::Progress;
+use super::progress::{Progress, VehicleProgress};
 use super::vehicles::{
     SigningKeyFile, SpawnSettings, VehicleProcess, VehicleSource, ground_link_config, send_to, vehicle_name,
 };
@@ -16,6 +16,7 @@ use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, Ve
 use crate::output::recording::{LiveViewer, Recorder};
 use crate::output::report::PlanSummary;
 use crate::planning::plan::Trajectory;
+use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::{TeamPlan, plan_team};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
@@ -51,6 +52,8 @@ const RECEIVE_QUEUE_DATAGRAMS: usize = 4096;
 /// Setpoints kept waiting for the telemetry that shows them (a silent vehicle must not grow
 /// the queue without bound).
 const MAX_AWAITING_EFFECT: usize = 1024;
+/// How often each CM's estimate is kept for the report and the recording (mission time). [s]
+const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -134,6 +137,8 @@ struct Peer {
     recorded: usize,
     /// What its link carried, on the ground clock until the flight log shifts it.
     link_log: LinkLog,
+    /// What its CM estimated in flight, every [`PROGRESS_LOG_PERIOD_S`] of mission time.
+    progress_log: Vec<ProgressEstimate>,
     /// Ground-clock send times of the setpoints whose effect has not been seen yet. [s]
     awaiting_effect: VecDeque<f64>,
 }
@@ -281,6 +286,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     mission.set_setpoint_lead_s(index, peer.clock.uplink_delay_s().unwrap_or(0.0));
                 }
                 actions.extend(mission.update(now_s, &std::mem::take(&mut events)));
+                log_progress(&mission, &mut peers, recorder.as_mut());
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
                     record_new_samples(recorder, &mut peers, &plans, start_s);
                 }
@@ -481,6 +487,7 @@ fn peer(id: u8, link: usize, address: Option<SocketAddr>, process: Option<Vehicl
         recorded: 0,
         link_log: LinkLog { vehicle_id: id, ..LinkLog::default() },
         awaiting_effect: VecDeque::new(),
+        progress_log: Vec::new(),
     }
 }
 
@@ -554,7 +561,12 @@ fn take_frames(
                     velocity_mps,
                     attitude: peer.attitude,
                 });
-                events.push(Event::Position { vehicle: index, position_m, velocity_mps });
+                events.push(Event::Position {
+                    vehicle: index,
+                    position_m,
+                    velocity_mps,
+                    measured_at_s: computed_at_s,
+                });
             }
             Some(VehicleMessage::TimesyncReply { sent_s, vehicle_s }) => {
                 let trip = RoundTrip { sent_s, vehicle_s, received_s: now_s };
@@ -572,6 +584,26 @@ async fn send(links: &[Arc<MavLink>], peer: &Peer, message: &impl Outgoing) {
     send_to(&links[peer.link], peer.id, peer.address, message).await;
 }
 
+/// Keeps each CM's latest estimate, a few times a second, and records its ETA.
+fn log_progress(mission: &Mission, peers: &mut [Peer], mut recorder: Option<&mut Recorder>) {
+    for (index, peer) in peers.iter_mut().enumerate() {
+        let Some(estimate) = mission.progress(index) else { continue };
+        let due = peer
+            .progress_log
+            .last()
+            .is_none_or(|last| estimate.mission_time_s >= last.mission_time_s + PROGRESS_LOG_PERIOD_S);
+        if !due {
+            continue;
+        }
+        peer.progress_log.push(estimate);
+        if let Some(recorder) = recorder.as_deref_mut()
+            && let Err(err) = recorder.log_progress(peer.id, &estimate)
+        {
+            tracing::warn!("Rerun recording: {err}");
+        }
+    }
+}
+
 /// Shows the mission time and each vehicle's tracking error now on the progress line.
 fn show_progress(
     progress: &Progress,
@@ -582,15 +614,16 @@ fn show_progress(
 ) {
     let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
     let end_s = plans.iter().flatten().map(Trajectory::total_time_s).fold(0.0, f64::max);
-    let mut errors_m = Vec::with_capacity(peers.len());
+    let mut vehicles = Vec::with_capacity(peers.len());
     for (peer, plan) in peers.iter().zip(plans) {
         if let (Some(plan), Some(raw), Some(offset_s)) = (plan, peer.raw.last(), peer.clock.offset_s()) {
             let sample = raw.on_mission_clock(offset_s, now_s - t);
             let error_m = (sample.position_m - plan.eval(sample.mission_time_s.max(0.0)).position_m).norm();
-            errors_m.push((peer.id, error_m));
+            let lag_s = peer.progress_log.last().map(|estimate| estimate.lag_s);
+            vehicles.push(VehicleProgress { id: peer.id, error_m, lag_s });
         }
     }
-    progress.show(t, end_s, &errors_m);
+    progress.show(t, end_s, &vehicles);
 }
 
 /// Sends every sample recorded since the last call to the Rerun recording, on the mission
@@ -639,12 +672,13 @@ fn flight_log(
             .map(|raw| raw.on_mission_clock(offset_s, start_s))
             .filter(|s| s.mission_time_s.is_finite())
             .collect();
+        vehicle.measured_until_s = measured_until_s;
         vehicle.outcome = match (mission.failure(index), ending) {
             (Some(reason), _) => VehicleOutcome::Failed { reason: reason.to_owned() },
             (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
             (None, Ending::Aborted { reason, .. }) => VehicleOutcome::Aborted { reason: reason.clone() },
         };
-        vehicle.measured_until_s = measured_until_s;
+        vehicle.progress = peer.progress_log.clone();
     }
     log
 }

@@ -1,12 +1,23 @@
-//! The progress line of `ground fly`: mission time against the plans' end and the tracking
-//! error now; a bar on a terminal, a log line every half second elsewhere (logs, CI). Each
-//! vehicle's error for a few vehicles; the mean and the worst for a swarm.
+//! The progress line of `ground fly`: mission time against the plans' end, the tracking
+//! error now and how far behind its plan each vehicle is (its CM's lag); a bar on a
+//! terminal, a log line every half second elsewhere (logs, CI). Each vehicle's for a few
+//! vehicles; the mean and the worst for a swarm.
 
 use std::time::Duration;
 use tokio::time::Instant;
 
 /// Up to this many vehicles, the progress line names each one's error.
 const PROGRESS_EACH_UP_TO: usize = 5;
+
+/// One vehicle on the progress line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleProgress {
+    pub id: u8,
+    /// Distance from where its plan is now. [m]
+    pub error_m: f64,
+    /// Mission time minus its progress time, once estimated. [s]
+    pub lag_s: Option<f64>,
+}
 
 pub struct Progress {
     bar: Option<indicatif::ProgressBar>,
@@ -38,10 +49,9 @@ impl Progress {
         true
     }
 
-    /// Mission time `t_s` of `end_s`, and each vehicle's tracking error now (system id,
-    /// metres).
-    pub fn show(&self, t_s: f64, end_s: f64, errors_m: &[(u8, f64)]) {
-        let errors = progress_errors(errors_m);
+    /// Mission time `t_s` of `end_s`, and each vehicle's error and lag now.
+    pub fn show(&self, t_s: f64, end_s: f64, vehicles: &[VehicleProgress]) {
+        let errors = progress_errors(vehicles);
         let clock = format!("t = {t_s:6.2} / {end_s:.2} s");
         match &self.bar {
             Some(bar) => {
@@ -64,21 +74,35 @@ impl Progress {
     }
 }
 
-/// The tracking errors for the progress line: each vehicle's for a few, else the mean and
-/// the worst with its vehicle.
-fn progress_errors(errors_m: &[(u8, f64)]) -> String {
-    if errors_m.len() <= PROGRESS_EACH_UP_TO {
-        return errors_m.iter().map(|(id, e)| format!("  vehicle {id}: {:5.1} cm", e * 100.0)).collect();
+/// The vehicles for the progress line: each one's error and lag for a few, else the mean
+/// error, the worst with its vehicle, and the worst lag with its vehicle.
+fn progress_errors(vehicles: &[VehicleProgress]) -> String {
+    let lag =
+        |lag_s: Option<f64>| lag_s.map_or(String::new(), |lag_s| format!(", lag {:4.0} ms", lag_s * 1000.0));
+    if vehicles.len() <= PROGRESS_EACH_UP_TO {
+        return vehicles
+            .iter()
+            .map(|v| format!("  vehicle {}: {:5.1} cm{}", v.id, v.error_m * 100.0, lag(v.lag_s)))
+            .collect();
     }
-    let mean_m = errors_m.iter().map(|(_, e)| e).sum::<f64>() / errors_m.len() as f64;
-    let (worst_id, worst_m) =
-        errors_m.iter().copied().fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
-    format!(
-        "  {} vehicles: mean {:5.1} cm, worst {:5.1} cm (vehicle {worst_id})",
-        errors_m.len(),
+    let mean_m = vehicles.iter().map(|v| v.error_m).sum::<f64>() / vehicles.len() as f64;
+    let worst = vehicles
+        .iter()
+        .reduce(|a, b| if b.error_m > a.error_m { b } else { a })
+        .expect("more than a few vehicles");
+    let mut line = format!(
+        "  {} vehicles: mean {:5.1} cm, worst {:5.1} cm (vehicle {})",
+        vehicles.len(),
         mean_m * 100.0,
-        worst_m * 100.0
-    )
+        worst.error_m * 100.0,
+        worst.id
+    );
+    let lagging =
+        vehicles.iter().filter_map(|v| Some((v.id, v.lag_s?))).reduce(|a, b| if b.1 > a.1 { b } else { a });
+    if let Some((id, lag_s)) = lagging {
+        line += &format!(", worst lag {:4.0} ms (vehicle {id})", lag_s * 1000.0);
+    }
+    line
 }
 
 #[cfg(test)]
@@ -87,9 +111,17 @@ mod tests {
 
     #[test]
     fn a_swarms_progress_shows_the_mean_and_the_worst() {
-        let few = progress_errors(&[(1, 0.01), (2, 0.02)]);
-        assert_eq!(few, "  vehicle 1:   1.0 cm  vehicle 2:   2.0 cm");
-        let many: Vec<(u8, f64)> = (1..=10).map(|id| (id, if id == 7 { 0.05 } else { 0.01 })).collect();
-        assert_eq!(progress_errors(&many), "  10 vehicles: mean   1.4 cm, worst   5.0 cm (vehicle 7)");
+        let v = |id, error_m, lag_s| VehicleProgress { id, error_m, lag_s };
+        let few = progress_errors(&[v(1, 0.01, Some(0.012)), v(2, 0.02, None)]);
+        assert_eq!(few, "  vehicle 1:   1.0 cm, lag   12 ms  vehicle 2:   2.0 cm");
+        let many: Vec<VehicleProgress> = (1..=10)
+            .map(|id| v(id, if id == 7 { 0.05 } else { 0.01 }, Some(if id == 3 { 0.25 } else { 0.0 })))
+            .collect();
+        assert_eq!(
+            progress_errors(&many),
+            "  10 vehicles: mean   1.4 cm, worst   5.0 cm (vehicle 7), worst lag  250 ms (vehicle 3)"
+        );
+        let unestimated: Vec<VehicleProgress> = (1..=6).map(|id| v(id, 0.01, None)).collect();
+        assert_eq!(progress_errors(&unestimated), "  6 vehicles: mean   1.0 cm, worst   1.0 cm (vehicle 1)");
     }
 }
