@@ -11,6 +11,7 @@ pub mod generate;
 
 use crate::planning::plan::MIN_SEGMENT_LENGTH_M;
 use serde::Deserialize;
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -160,7 +161,20 @@ pub struct VehicleSpec {
     /// Longest flight the vehicle can make; bounds its coordination variable from above. [s]
     #[serde(default)]
     pub endurance_s: Option<f64>,
+    /// Constant wind on the vehicles the ground starts, ENU. [m/s]
+    #[serde(default)]
+    pub wind_mps: Option<[f64; 3]>,
+    /// Standard deviation of the wind gusts along each axis (seeded by the vehicle's id). [m/s]
+    #[serde(default)]
+    pub gust_std_mps: f64,
+    /// PX4 parameters the vehicles the ground starts boot with (`{"MPC_Z_VEL_MAX_UP": 0.25}`);
+    /// the vehicle checks each name and value against its table.
+    #[serde(default)]
+    pub params: BTreeMap<String, f64>,
 }
+
+/// Longest PX4 parameter name: MAVLink's `param_id` holds 16 characters.
+pub const MAX_PARAM_NAME_LEN: usize = 16;
 
 fn default_model() -> String {
     "crazyflie".to_owned()
@@ -441,6 +455,26 @@ impl VehicleSpec {
         if let Some(endurance) = self.endurance_s {
             require_positive(&format!("{path}.endurance_s"), endurance)?;
         }
+        if let Some(wind) = &self.wind_mps {
+            require_within_vector(&format!("{path}.wind_mps"), wind, MAX_WIND_MPS, "m/s")?;
+        }
+        require_non_negative(&format!("{path}.gust_std_mps"), self.gust_std_mps)?;
+        require_within(&format!("{path}.gust_std_mps"), self.gust_std_mps, MAX_WIND_MPS, "m/s")?;
+        for (name, value) in &self.params {
+            let at = format!("{path}.params.{name}");
+            let well_formed = !name.is_empty()
+                && name.len() <= MAX_PARAM_NAME_LEN
+                && name.bytes().all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_');
+            if !well_formed {
+                return Err((
+                    at,
+                    format!(
+                        "is not a PX4 parameter name (A-Z, 0-9, _; 1 to {MAX_PARAM_NAME_LEN} characters)"
+                    ),
+                ));
+            }
+            require_finite(&at, *value)?;
+        }
         Ok(())
     }
 
@@ -479,6 +513,8 @@ fn require_finite(path: &str, value: f64) -> Result<(), (String, String)> {
 /// [m/s], [m/s²], [m/s³], [deg], [s]
 const MAX_COORDINATE_M: f64 = 1e6;
 const MAX_SPEED_MPS: f64 = 1e3;
+/// Stronger than any wind a quadrotor flies in. [m/s]
+const MAX_WIND_MPS: f64 = 50.0;
 const MAX_ACCELERATION_MPS2: f64 = 1e4;
 const MAX_JERK_MPS3: f64 = 1e5;
 const MAX_YAW_DEG: f64 = 1e6;
@@ -540,6 +576,38 @@ mod tests {
             }
             other => panic!("expected an invalid scenario, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn disturbances_are_read_and_checked() {
+        let scenario = parse(&with_vehicle(
+            r#"{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]], "wind_mps": [4, 0, 0], "gust_std_mps": 1.5,
+                "params": {"MPC_Z_VEL_MAX_UP": 0.25}}"#,
+        ))
+        .unwrap();
+        let vehicle = scenario.vehicle(2).unwrap();
+        assert_eq!(vehicle.wind_mps, Some([4.0, 0.0, 0.0]));
+        assert_eq!(vehicle.gust_std_mps, 1.5);
+        assert_eq!(vehicle.params.get("MPC_Z_VEL_MAX_UP"), Some(&0.25));
+        let calm = scenario.vehicle(1).unwrap();
+        assert!(calm.wind_mps.is_none() && calm.gust_std_mps == 0.0 && calm.params.is_empty());
+
+        let bad = |field: &str| {
+            invalid_at(&with_vehicle(&format!(r#"{{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]], {field}}}"#)))
+        };
+        let (at, message) = bad(r#""wind_mps": [60, 0, 0]"#);
+        assert_eq!(at, "vehicles[1].wind_mps[0]");
+        assert!(message.contains("60 m/s is beyond"), "{message}");
+        let (at, message) = bad(r#""gust_std_mps": -1"#);
+        assert_eq!(at, "vehicles[1].gust_std_mps");
+        assert!(message.contains("must not be negative"), "{message}");
+        let (at, message) = bad(r#""params": {"mpc_z_vel_max_up": 1}"#);
+        assert_eq!(at, "vehicles[1].params.mpc_z_vel_max_up");
+        assert!(message.contains("is not a PX4 parameter name"), "{message}");
+        let (at, _) = bad(r#""params": {"A_NAME_LONGER_THAN_16": 1}"#);
+        assert_eq!(at, "vehicles[1].params.A_NAME_LONGER_THAN_16");
+        let (at, _) = bad(r#""params": {"MPC_XY_VEL_MAX": "fast"}"#);
+        assert_eq!(at, "vehicles[1].params.MPC_XY_VEL_MAX");
     }
 
     #[test]

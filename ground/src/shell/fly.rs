@@ -430,6 +430,7 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
                 free_ports: *free_ports,
                 gcs_target: gcs_target.as_deref(),
                 signing: options.signing.as_ref(),
+                params_prefix: &options.rrd.with_extension(""),
             };
             links.push(link);
             for (instance, vehicle) in vehicles.iter().enumerate() {
@@ -441,6 +442,17 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
         VehicleSource::Attach { listen, vehicles: addresses } => {
             if listen.len() != 1 && listen.len() != vehicles.len() {
                 return Err(FlyError::AttachAddresses { given: listen.len(), needed: vehicles.len() });
+            }
+            for vehicle in vehicles {
+                let disturbed =
+                    vehicle.wind_mps.is_some() || vehicle.gust_std_mps > 0.0 || !vehicle.params.is_empty();
+                if disturbed {
+                    tracing::warn!(
+                        vehicle = vehicle.id,
+                        "wind_mps, gust_std_mps and params are given to the vehicles the ground starts; \
+                         this one runs already, as it was started"
+                    );
+                }
             }
             // One listen address is one socket for all; of one per vehicle, equal ones share
             // a socket (but port 0 is a new socket each time).

@@ -89,6 +89,52 @@ pub struct SpawnSettings<'a> {
     pub free_ports: bool,
     pub gcs_target: Option<&'a str>,
     pub signing: Option<&'a SigningKeyFile>,
+    /// Where a vehicle's scenario parameters are written for it to boot with
+    /// (`<prefix>-vehicle-<id>.params.json`), beside the run's other files.
+    pub params_prefix: &'a Path,
+}
+
+impl SpawnSettings<'_> {
+    /// The file vehicle `id` reads its scenario parameters from.
+    pub fn params_file(&self, id: u8) -> PathBuf {
+        let mut name = self.params_prefix.file_name().unwrap_or_default().to_os_string();
+        name.push(format!("-vehicle-{id}.params.json"));
+        self.params_prefix.with_file_name(name)
+    }
+
+    /// The command line of PX4 instance `instance` flying scenario vehicle `vehicle`: at its
+    /// first waypoint, with its model, its disturbances (wind, gusts seeded by its id) and,
+    /// when it has any, its parameters from [`SpawnSettings::params_file`].
+    pub fn args(&self, instance: usize, vehicle: &VehicleSpec) -> Vec<std::ffi::OsString> {
+        let [x, y, z] = vehicle.waypoints_m[0];
+        let mut args: Vec<std::ffi::OsString> = Vec::new();
+        let mut push = |values: &[&str]| args.extend(values.iter().map(std::ffi::OsString::from));
+        push(&["--instance", &instance.to_string(), "--sysid", &vehicle.id.to_string()]);
+        push(&["--spawn", &format!("{x},{y},{z}"), "--model", &vehicle.model]);
+        push(&["--speed", &self.speed.to_string()]);
+        push(&["--api-target", &self.api_target.to_string()]);
+        if self.free_ports {
+            push(&["--bind-ip", "127.0.0.1", "--gcs-port", "0", "--api-port", "0"]);
+        }
+        if let Some(target) = self.gcs_target {
+            push(&["--gcs-target", target]);
+        }
+        if let Some([wx, wy, wz]) = vehicle.wind_mps {
+            push(&["--wind", &format!("{wx},{wy},{wz}")]);
+        }
+        if vehicle.gust_std_mps > 0.0 {
+            push(&["--gust-std", &vehicle.gust_std_mps.to_string(), "--seed", &vehicle.id.to_string()]);
+        }
+        if !vehicle.params.is_empty() {
+            args.push("--params".into());
+            args.push(self.params_file(vehicle.id).into());
+        }
+        if let Some(signing) = self.signing {
+            args.push("--signing-key".into());
+            args.push(signing.path.clone().into());
+        }
+        args
+    }
 }
 
 /// A `vehicle` process the ground started.
@@ -103,28 +149,26 @@ impl VehicleProcess {
     /// Starts PX4 instance `instance` as scenario vehicle `vehicle`, at its first waypoint,
     /// in its own process group: a Ctrl-C in the terminal reaches the ground alone, which
     /// then holds and lands the vehicles before ending them.
+    /// Its scenario parameters are written first, where [`SpawnSettings::args`] points it.
     pub fn spawn(instance: usize, vehicle: &VehicleSpec, settings: &SpawnSettings) -> std::io::Result<Self> {
-        let [x, y, z] = vehicle.waypoints_m[0];
+        if !vehicle.params.is_empty() {
+            let path = settings.params_file(vehicle.id);
+            if let Some(dir) = path.parent().filter(|dir| !dir.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)?;
+            }
+            let text = serde_json::to_string_pretty(&vehicle.params).map_err(std::io::Error::other)?;
+            std::fs::write(&path, text + "\n").map_err(|err| {
+                std::io::Error::new(err.kind(), format!("writing {}: {err}", path.display()))
+            })?;
+        }
         let mut command = Command::new(settings.binary);
         command
-            .args(["--instance", &instance.to_string(), "--sysid", &vehicle.id.to_string()])
-            .args(["--spawn", &format!("{x},{y},{z}"), "--model", &vehicle.model])
-            .args(["--speed", &settings.speed.to_string()])
-            .args(["--api-target", &settings.api_target.to_string()])
+            .args(settings.args(instance, vehicle))
             .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::null())
             .kill_on_drop(true);
         #[cfg(unix)]
         command.process_group(0);
-        if settings.free_ports {
-            command.args(["--bind-ip", "127.0.0.1", "--gcs-port", "0", "--api-port", "0"]);
-        }
-        if let Some(target) = settings.gcs_target {
-            command.args(["--gcs-target", target]);
-        }
-        if let Some(signing) = settings.signing {
-            command.arg("--signing-key").arg(&signing.path);
-        }
         Ok(VehicleProcess { child: command.spawn()?, started: Instant::now() })
     }
 
@@ -232,6 +276,41 @@ pub fn parse_vehicle_hosts(text: &str) -> Result<Vec<Ipv4Addr>, HostsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_vehicle_is_started_with_its_scenario_disturbances() {
+        let scenario = crate::scenario::Scenario::from_json(
+            r#"{"name": "t", "time_allocation": {"method": "uniform", "v_pre_mps": 1}, "vehicles": [
+                {"id": 1, "waypoints_m": [[0,1,0],[1,1,1]]},
+                {"id": 7, "model": "quad500", "waypoints_m": [[-1,2,0],[1,1,1]], "wind_mps": [4, 0, -0.5],
+                 "gust_std_mps": 1.5, "params": {"MPC_Z_VEL_MAX_UP": 0.25}}]}"#,
+            "t.json",
+        )
+        .unwrap();
+        let settings = SpawnSettings {
+            binary: Path::new("vehicle"),
+            speed: 2.0,
+            api_target: "127.0.0.1:5000".parse().unwrap(),
+            free_ports: true,
+            gcs_target: Some("none"),
+            signing: None,
+            params_prefix: Path::new("runs/t-stamp"),
+        };
+        let text = |args: Vec<std::ffi::OsString>| {
+            args.iter().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>().join(" ")
+        };
+        assert_eq!(
+            text(settings.args(0, &scenario.vehicles[0])),
+            "--instance 0 --sysid 1 --spawn 0,1,0 --model crazyflie --speed 2 --api-target 127.0.0.1:5000 \
+             --bind-ip 127.0.0.1 --gcs-port 0 --api-port 0 --gcs-target none"
+        );
+        assert_eq!(
+            text(settings.args(1, &scenario.vehicles[1])),
+            "--instance 1 --sysid 7 --spawn -1,2,0 --model quad500 --speed 2 --api-target 127.0.0.1:5000 \
+             --bind-ip 127.0.0.1 --gcs-port 0 --api-port 0 --gcs-target none --wind 4,0,-0.5 \
+             --gust-std 1.5 --seed 7 --params runs/t-stamp-vehicle-7.params.json"
+        );
+    }
 
     #[test]
     fn cpu_ticks_are_read_after_the_command_name() {
