@@ -67,7 +67,7 @@ pub struct FlyOptions {
     /// The Rerun recording: always a file, and a viewer to stream to if asked.
     pub rrd: PathBuf,
     pub viewer: Option<LiveViewer>,
-    /// MAVLink 2 signing (MAVLINK.md item 20): every link signs and refuses unsigned,
+    /// MAVLink 2 signing (docs/interop.md item 20): every link signs and refuses unsigned,
     /// wrongly signed and replayed frames; started vehicles get the same key file.
     pub signing: Option<SigningKeyFile>,
 }
