@@ -3,6 +3,8 @@
 //! - [`time`]: simulation time as integer nanoseconds, the one clock every message carries.
 //! - [`frames`]: ENU/NED world frames and FLU/FRD body frames; the only place conversions
 //!   between them happen.
+//! - [`model`]: vehicle models as validated JSON data (`crazyflie`, `quad500` built in),
+//!   standard gravity, and the position controller's default limits.
 //! - [`proto`]: sans-IO MAVLink helpers: PX4 custom modes, setpoint type masks, datagram
 //!   decoding (MAVLink 1 and 2, raw COMMAND_LONG/INT), MAVLink 2 encoding, target filtering.
 //! - [`link`]: the async UDP endpoint: a bounded set of peers, each with its own sequence,
@@ -15,6 +17,7 @@
 
 pub mod frames;
 pub mod link;
+pub mod model;
 pub mod process;
 pub mod proto;
 pub mod px4;

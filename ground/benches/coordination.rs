@@ -7,13 +7,13 @@
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
+use rendezvous_common::model::VehicleModel;
 use rendezvous_ground::planning::coordination::{
     Capabilities, CoordinationFunction, CoordinationManager, CoordinationReport, CoordinationUnit,
 };
 use rendezvous_ground::planning::plan::{EndState, PlanRequest, Trajectory, plan, time_alloc};
 use rendezvous_ground::planning::team::{capabilities, plan_team};
 use rendezvous_ground::scenario::generate::{RING_V_PRE_MPS, RingSettings, ring, ring_geometry};
-use rendezvous_vehicle::VehicleModel;
 use std::hint::black_box;
 
 /// Team sizes benchmarked.

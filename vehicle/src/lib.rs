@@ -2,7 +2,8 @@
 //!
 //! The pure, synchronous core (no sockets, no clocks; time is an argument, every random
 //! source seeded), ENU world / FLU body, SI units:
-//! - [`model`]: vehicle models as validated JSON data (`crazyflie`, `quad500` built in).
+//! - [`model`]: vehicle models as validated JSON data, re-exported from
+//!   [`rendezvous_common::model`], where the ground reads them too.
 //! - [`dynamics`]: rigid-body physics with motor lag, drag and ground contact, RK4.
 //! - [`wind`]: constant wind plus seeded Gauss–Markov gusts.
 //! - [`battery`]: charge, voltage and current from the power the rotors draw.
@@ -23,12 +24,14 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
-pub mod model;
 pub mod params;
 pub mod shell;
 pub mod sim;
 pub mod telemetry;
 pub mod wind;
+
+/// Vehicle models live in common, where the ground reads them too.
+pub use rendezvous_common::model;
 
 pub use battery::Battery;
 pub use control::{Controller, ControllerConfig, Setpoint};

@@ -9,9 +9,7 @@
 //! Everything here is pure: reports in, a decision out.
 
 use crate::planning::plan::Trajectory;
-
-/// Standard gravity. [m/s²]
-pub const GRAVITY_MPS2: f64 = 9.81;
+use rendezvous_common::model::GRAVITY_MPS2;
 
 /// Θ_i: the mission times a vehicle can fly. [s]
 #[derive(Debug, Clone, Copy, PartialEq)]

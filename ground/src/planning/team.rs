@@ -18,8 +18,7 @@ use crate::scenario::{
     VehicleSpec,
 };
 use nalgebra::Vector3;
-use rendezvous_vehicle::VehicleModel;
-use rendezvous_vehicle::control::position::Limits as ControlLimits;
+use rendezvous_common::model::{ControlLimits, ModelError, VehicleModel};
 
 /// One vehicle's plans before and after coordination.
 #[derive(Debug, Clone)]
@@ -70,7 +69,7 @@ pub enum TeamPlanError {
         index: usize,
         vehicle_id: u8,
         #[source]
-        source: rendezvous_vehicle::ModelError,
+        source: ModelError,
     },
     #[error("coordination: {0}")]
     Coordination(#[from] CoordinationError),
@@ -365,6 +364,7 @@ pub fn closest_approach(trajectories: &[(u8, &Trajectory)]) -> Option<ClosestApp
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rendezvous_common::model::GRAVITY_MPS2;
 
     #[test]
     fn the_paper_vehicles_are_coordinated_by_the_slower_one() {
@@ -431,7 +431,7 @@ mod tests {
             let fastest = plan.initial.time_scaled(plan.report.feasible.min_s / plan.report.theta_s);
             let (mut thrust, mut tilt) = (0.0f64, 0.0f64);
             for (_, state) in fastest.sample(fastest.total_time_s() / 20_000.0) {
-                let f = state.acceleration_mps2 + Vector3::z() * 9.81;
+                let f = state.acceleration_mps2 + Vector3::z() * GRAVITY_MPS2;
                 thrust = thrust.max(f.norm());
                 tilt = tilt.max(f.xy().norm().atan2(f.z));
             }

@@ -8,7 +8,7 @@
 
 use crate::planning::team::plan_team;
 use crate::scenario::{Scenario, ScenarioError};
-use rendezvous_vehicle::VehicleModel;
+use rendezvous_common::model::VehicleModel;
 
 /// The source name errors must carry.
 pub const SOURCE: &str = "fuzz.json";

@@ -50,37 +50,9 @@ impl Default for PositionGains {
     }
 }
 
-/// Speed, tilt and thrust limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Limits {
-    /// [m/s] Horizontal speed the law may demand.
-    pub max_speed_xy_mps: f64,
-    /// [m/s] Climb rate the law may demand.
-    pub max_speed_up_mps: f64,
-    /// [m/s] Descent rate the law may demand.
-    pub max_speed_down_mps: f64,
-    /// [rad] Largest angle between body z and world z.
-    pub max_tilt_rad: f64,
-    /// [m/s²] Least collective thrust per unit mass: thrust is never negative, and a little
-    /// keeps the attitude controllable.
-    pub min_collective_accel_mps2: f64,
-    /// Fraction of the model's full thrust the position loop may ask for, in (0, 1]; the
-    /// rest is left to the mixer for attitude control.
-    pub max_thrust_fraction: f64,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Limits {
-            max_speed_xy_mps: 3.0,
-            max_speed_up_mps: 2.0,
-            max_speed_down_mps: 1.5,
-            max_tilt_rad: 40f64.to_radians(),
-            min_collective_accel_mps2: 1.0,
-            max_thrust_fraction: 0.9,
-        }
-    }
-}
+/// Speed, tilt and thrust limits: [`rendezvous_common::model::ControlLimits`], which the
+/// ground plans within too.
+pub use rendezvous_common::model::ControlLimits as Limits;
 
 /// The position loop of one vehicle.
 #[derive(Debug, Clone)]

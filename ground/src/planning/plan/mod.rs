@@ -32,7 +32,7 @@ pub use problem::{
     Solver, unwrap_yaw,
 };
 pub use time_alloc::{OptimalAllocation, OptimalSettings};
-pub use trajectory::{AxisCosts, FlatState, GRAVITY_MPS2, Peaks, Segment, Trajectory};
+pub use trajectory::{AxisCosts, FlatState, Peaks, Segment, Trajectory};
 
 use formulation::{EndFix, Family};
 use problem::Validated;

@@ -7,6 +7,7 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rendezvous_common::model::GRAVITY_MPS2;
 
 fn v3(x: f64, y: f64, z: f64) -> Vector3<f64> {
     Vector3::new(x, y, z)
@@ -322,7 +323,7 @@ fn peaks_match_brute_force() {
         let b = brute_max(&traj, |s, t| s.eval_tau(t).acceleration_mps2[axis].abs());
         assert!(rel(p.max_axis_accel_mps2[axis], b) < tol);
     }
-    let thrust = |s: &Segment, t: f64| s.eval_tau(t).acceleration_mps2 + v3(0.0, 0.0, 9.81);
+    let thrust = |s: &Segment, t: f64| s.eval_tau(t).acceleration_mps2 + v3(0.0, 0.0, GRAVITY_MPS2);
     assert!(rel(p.max_thrust_mps2, brute_max(&traj, |s, t| thrust(s, t).norm())) < tol);
     let tilt = brute_max(&traj, |s, t| thrust(s, t).angle(&Vector3::z()));
     assert!(rel(p.max_tilt_rad, tilt) < tol);

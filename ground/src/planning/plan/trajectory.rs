@@ -6,9 +6,7 @@
 
 use super::poly::{BasisChange, cost_hessian, monomial_derivatives, quad_form};
 use nalgebra::Vector3;
-
-/// Gravity. [m/s²]
-pub const GRAVITY_MPS2: f64 = 9.81;
+use rendezvous_common::model::GRAVITY_MPS2;
 
 /// Flat outputs and their derivatives at one instant (ENU world frame).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -1,8 +1,10 @@
 //! Vehicle models as data: JSON files with the unit in every field name.
 //!
-//! The built-in models live in `vehicle/models/*.json` and are embedded in the binary, so a
-//! vehicle runs without any file next to it; any other model is loaded from a path. Every
-//! model is validated once on load, so the physics and the controller can trust it.
+//! The built-in models live in `common/models/*.json` and are embedded in the binaries, so a
+//! vehicle runs (and the ground plans for it) without any file next to it; any other model
+//! is loaded from a path. Every model is validated once on load, so the physics, the
+//! controller and the planner can trust it. [`ControlLimits`] are the position controller's
+//! default limits, which bound what the ground may plan for a vehicle.
 //!
 //! Rotor layout (fixed, PX4's quad X numbering so that actuator outputs line up with PX4's):
 //! index 0 front right, 1 rear left, 2 front left, 3 rear right. Rotors 0 and 1 spin
@@ -14,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
 
-/// [m/s²] Standard gravity, used everywhere in the vehicle.
+/// [m/s²] Standard gravity, the one value the vehicle and the ground use.
 pub const GRAVITY_MPS2: f64 = 9.81;
 
 /// Number of rotors: every model is a quad X.
@@ -28,6 +30,39 @@ const BUILTINS: [(&str, &str); 2] = [
 
 /// The model used when none is named.
 pub const DEFAULT_MODEL: &str = "crazyflie";
+
+/// Speed, tilt and thrust limits of the vehicle's position controller; the ground plans
+/// within the defaults' tilt and thrust.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlLimits {
+    /// [m/s] Horizontal speed the law may demand.
+    pub max_speed_xy_mps: f64,
+    /// [m/s] Climb rate the law may demand.
+    pub max_speed_up_mps: f64,
+    /// [m/s] Descent rate the law may demand.
+    pub max_speed_down_mps: f64,
+    /// [rad] Largest angle between body z and world z.
+    pub max_tilt_rad: f64,
+    /// [m/s²] Least collective thrust per unit mass: thrust is never negative, and a little
+    /// keeps the attitude controllable.
+    pub min_collective_accel_mps2: f64,
+    /// Fraction of the model's full thrust the position loop may ask for, in (0, 1]; the
+    /// rest is left to the mixer for attitude control.
+    pub max_thrust_fraction: f64,
+}
+
+impl Default for ControlLimits {
+    fn default() -> Self {
+        ControlLimits {
+            max_speed_xy_mps: 3.0,
+            max_speed_up_mps: 2.0,
+            max_speed_down_mps: 1.5,
+            max_tilt_rad: 40f64.to_radians(),
+            min_collective_accel_mps2: 1.0,
+            max_thrust_fraction: 0.9,
+        }
+    }
+}
 
 /// A quadrotor's physical parameters. Construct through [`VehicleModel::builtin`],
 /// [`VehicleModel::from_file`], [`VehicleModel::load`] or [`VehicleModel::from_json_str`],
@@ -361,7 +396,7 @@ mod tests {
     #[test]
     fn crazyflie_derived_values_follow_from_first_principles() {
         let m = VehicleModel::builtin("crazyflie").unwrap();
-        // 0.030 kg · 9.81 = 0.2943 N over 4 rotors of 2.3e-8 N/(rad/s)²: ω² = 3.199e6.
+        // 0.030 kg · g = 0.2943 N over 4 rotors of 2.3e-8 N/(rad/s)²: ω² = 3.199e6.
         let hover = m.hover_rotor_speed_radps();
         assert!((hover - 1788.5).abs() < 0.5, "hover {hover}");
         assert!((4.0 * 2.3e-8 * hover * hover - 0.2943).abs() < 1e-9);
