@@ -3,6 +3,10 @@
 use anyhow::Context as _;
 use clap::Parser;
 use nalgebra::Vector3;
+use rendezvous_common::process::{init_tracing, interrupted};
+use rendezvous_common::px4::{
+    API_BIND_BASE_PORT, API_TARGET_BASE_PORT, GCS_BIND_BASE_PORT, GCS_TARGET_PORT, port_of,
+};
 use rendezvous_common::signing::SigningKey;
 use rendezvous_vehicle::VehicleModel;
 use rendezvous_vehicle::params::read_overrides_file;
@@ -12,13 +16,6 @@ use rendezvous_vehicle::telemetry::GeoOrigin;
 use rendezvous_vehicle::wind::WindModel;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
-use tracing_subscriber::EnvFilter;
-
-/// PX4 SITL's ports for instance 0; instance i adds i.
-const GCS_BIND_PORT: u16 = 18570;
-const API_BIND_PORT: u16 = 14580;
-const GCS_TARGET_PORT: u16 = 14550;
-const API_TARGET_PORT: u16 = 14540;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -120,20 +117,21 @@ fn parse_target(text: &str, flag: &str) -> anyhow::Result<Option<SocketAddr>> {
 }
 
 fn port(instance: u16, base: u16, flag: &str) -> anyhow::Result<u16> {
-    base.checked_add(instance).with_context(|| format!("--instance {instance} takes {flag} past 65535"))
+    port_of(base, usize::from(instance))
+        .with_context(|| format!("--instance {instance} takes {flag} past 65535"))
 }
 
 /// Where PX4's default API target (14540 + i) lands on another port of the layout: for
 /// instance 10 on QGroundControl's 14550 (where every GCS link pushes), from instance 40 on
 /// the API link of instance i − 40. PX4 SITL does the same; the warning says how to avoid it.
 fn default_api_target_clash(instance: u16) -> Option<String> {
-    let target = u32::from(API_TARGET_PORT) + u32::from(instance);
+    let target = u32::from(API_TARGET_BASE_PORT) + u32::from(instance);
     if target == u32::from(GCS_TARGET_PORT) {
         Some(format!("its default API target port {target} is QGroundControl's"))
-    } else if target >= u32::from(API_BIND_PORT) {
+    } else if target >= u32::from(API_BIND_BASE_PORT) {
         Some(format!(
             "its default API target port {target} is the API port of instance {}",
-            target - u32::from(API_BIND_PORT)
+            target - u32::from(API_BIND_BASE_PORT)
         ))
     } else {
         None
@@ -141,11 +139,7 @@ fn default_api_target_clash(instance: u16) -> Option<String> {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
-        .init();
+    init_tracing();
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(err) => {
@@ -201,7 +195,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         Some(text) => parse_target(text, "api-target")?,
         None => Some(SocketAddr::new(
             IpAddr::V4(Ipv4Addr::LOCALHOST),
-            port(args.instance, API_TARGET_PORT, "the API target port")?,
+            port(args.instance, API_TARGET_BASE_PORT, "the API target port")?,
         )),
     };
     let links = vec![
@@ -209,7 +203,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             name: "gcs",
             bind: SocketAddr::new(
                 args.bind_ip,
-                args.gcs_port.map_or_else(|| port(args.instance, GCS_BIND_PORT, "the GCS port"), Ok)?,
+                args.gcs_port.map_or_else(|| port(args.instance, GCS_BIND_BASE_PORT, "the GCS port"), Ok)?,
             ),
             push_target: match &args.gcs_target {
                 Some(text) => parse_target(text, "gcs-target")?,
@@ -220,7 +214,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             name: "api",
             bind: SocketAddr::new(
                 args.bind_ip,
-                args.api_port.map_or_else(|| port(args.instance, API_BIND_PORT, "the API port"), Ok)?,
+                args.api_port.map_or_else(|| port(args.instance, API_BIND_BASE_PORT, "the API port"), Ok)?,
             ),
             push_target: api_target,
         },
@@ -248,7 +242,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             signing = bound.signing().is_on(),
             "vehicle running"
         );
-        let stopped = bound.run(sim, args.speed, shutdown_signal()).await?;
+        let stopped = bound.run(sim, args.speed, interrupted()).await?;
         tracing::info!(sim_time = %stopped.sim.now(), "vehicle stopped");
         println!("{}", stopped_line(&stopped));
         anyhow::Ok(())
@@ -289,30 +283,6 @@ fn stopped_line(stopped: &Stopped) -> serde_json::Value {
         "param_lists_refused": stopped.sim.param_lists_refused(),
         "links": links,
     })
-}
-
-/// SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let interrupt = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut terminate = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(signal) => signal,
-            Err(err) => {
-                tracing::warn!("cannot listen for SIGTERM: {err}");
-                let _ = interrupt.await;
-                return;
-            }
-        };
-        tokio::select! {
-            _ = interrupt => {}
-            _ = terminate.recv() => {}
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = interrupt.await;
-    }
 }
 
 #[cfg(test)]
