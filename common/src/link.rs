@@ -667,7 +667,7 @@ mod tests {
     use crate::proto::command::CommandAck;
     use crate::proto::wire::Datagram;
     use mavlink::dialects::common::{HEARTBEAT_DATA, MavMessage, MavResult, SYSTEM_TIME_DATA};
-    use mavlink::{MavHeader, MavlinkVersion};
+    use mavlink::{MavHeader, MavlinkVersion, MessageData};
 
     const LOOPBACK: &str = "127.0.0.1:0";
 
@@ -830,14 +830,17 @@ mod tests {
         let a = client().await;
         a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
         recv_within(&link).await;
-        let heartbeat = RawMessage { message_id: 0, payload: vec![0; 9] };
+        let heartbeat = RawMessage { message_id: HEARTBEAT_DATA::ID, payload: vec![0; 9] };
         let unknown = RawMessage { message_id: 60_000, payload: vec![1; 4] };
         let messages = [&heartbeat, &unknown, &heartbeat];
         let result = link.send_batch(messages.into_iter().map(|m| (Recipient::All, m))).await;
         assert!(matches!(result, Err(LinkError::Encode(EncodeError::UnknownMessage(60_000)))), "{result:?}");
         let frames = recv_datagram(&a).await.frames;
         // Both heartbeats, with no sequence number spent on the one that was skipped.
-        assert_eq!(frames.iter().map(|f| (f.message_id, f.sequence)).collect::<Vec<_>>(), [(0, 0), (0, 1)]);
+        assert_eq!(
+            frames.iter().map(|f| (f.message_id, f.sequence)).collect::<Vec<_>>(),
+            [(HEARTBEAT_DATA::ID, 0), (HEARTBEAT_DATA::ID, 1)]
+        );
         assert_eq!(link.stats().frames_sent, 2);
     }
 

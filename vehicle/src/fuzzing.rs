@@ -32,10 +32,13 @@ use mavlink::dialects::common::{
 };
 use mavlink::{MavHeader, Message, calculate_crc};
 use rendezvous_common::proto::build::gcs_heartbeat;
+use rendezvous_common::proto::command::{COMMAND_INT_ID, COMMAND_LONG_ID};
+use rendezvous_common::proto::mask::masks;
 use rendezvous_common::proto::wire::{IFLAG_SIGNED, STX_V1, STX_V2, is_known_message};
 use rendezvous_common::proto::{CommandLong, Encoder, decode_datagram};
 
-use crate::sim::{Incoming, OutMessage, Outbound, Sim, SimConfig};
+use crate::sim::{Incoming, OutMessage, Outbound, Sim, SimConfig, cmd};
+use crate::telemetry::ids;
 
 /// The system id of the vehicle under test; templates target it.
 pub const VEHICLE_SYSTEM_ID: u8 = 1;
@@ -130,8 +133,14 @@ pub fn templates() -> Vec<MavMessage> {
         command(MavCmd::MAV_CMD_NAV_LAND, [0.0, 0.0, 0.0, nan, nan, nan, nan]),
         command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
         command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]),
-        command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 1_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-        command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [ids::LOCAL_POSITION_NED as f32, 1_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+        command(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [ids::AUTOPILOT_VERSION as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
         command(MavCmd::MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.3978, 8.5456, 490.0]),
         MavMessage::COMMAND_INT(COMMAND_INT_DATA {
             param1: 0.0,
@@ -148,11 +157,11 @@ pub fn templates() -> Vec<MavMessage> {
             current: 0,
             autocontinue: 0,
         }),
-        setpoint(0x0800, MavFrame::MAV_FRAME_LOCAL_NED),
-        setpoint(0x09F8, MavFrame::MAV_FRAME_LOCAL_NED),
+        setpoint(masks::POS_VEL_ACC_YAW, MavFrame::MAV_FRAME_LOCAL_NED),
+        setpoint(masks::POSITION_YAW, MavFrame::MAV_FRAME_LOCAL_NED),
         // BODY_NED is deprecated upstream, yet MAVSDK and PX4 still use it (MAVLINK.md item 15).
         #[allow(deprecated)]
-        setpoint(0x09C7, MavFrame::MAV_FRAME_BODY_NED),
+        setpoint(masks::VELOCITY_YAW, MavFrame::MAV_FRAME_BODY_NED),
         MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
             target_system: VEHICLE_SYSTEM_ID,
             target_component: 1,
@@ -263,8 +272,8 @@ pub fn loitering_vehicle() -> Sim {
             .collect::<Vec<_>>()
     };
     let nan = f32::NAN;
-    sim.tick(&command(400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
-    sim.tick(&command(22, [nan, 0.0, 0.0, nan, nan, nan, nan]));
+    sim.tick(&command(cmd::COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    sim.tick(&command(cmd::NAV_TAKEOFF, [nan, 0.0, 0.0, nan, nan, nan, nan]));
     for _ in 0..10_000 {
         sim.tick::<u8>(&[]);
         if sim.mode() == rendezvous_common::proto::Px4Mode::AutoLoiter {
@@ -482,7 +491,8 @@ pub fn check_tick<P>(
     let excursion = (s.position_m - start_m).norm();
     assert!(excursion < MAX_EXCURSION_M, "vehicle {excursion:.1} m from its start");
     assert_eq!(sim.now(), before + sim.step(), "sim time advances one step per tick");
-    let commands = frames.iter().filter(|f| matches!(f.frame.message_id, 75 | 76)).count();
+    let commands =
+        frames.iter().filter(|f| matches!(f.frame.message_id, COMMAND_INT_ID | COMMAND_LONG_ID)).count();
     let acks = out.iter().filter(|o| matches!(o.message, OutMessage::Ack(_))).count();
     assert!(acks <= commands, "{acks} COMMAND_ACKs for {commands} commands");
     let bound = MAX_UNPROMPTED_PER_TICK + frames.len() * (sim.params().count() + 2);

@@ -13,10 +13,11 @@ use mavlink::dialects::common::{
 };
 use proptest::prelude::*;
 use rendezvous_common::proto::Px4Mode;
+use rendezvous_common::proto::mask::masks;
 use rendezvous_vehicle::autopilot::MAX_TAKEOFF_ALTITUDE_M;
 use rendezvous_vehicle::fuzzing::{self, MutationFlags, fresh_vehicle, loitering_vehicle, run_program};
 use rendezvous_vehicle::params::Param;
-use rendezvous_vehicle::sim::{PARAM_LIST_BURST, PARAM_LISTS_PER_S};
+use rendezvous_vehicle::sim::{PARAM_LIST_BURST, PARAM_LISTS_PER_S, cmd};
 use rendezvous_vehicle::telemetry::ids;
 use rendezvous_vehicle::{Incoming, Sim};
 use std::sync::OnceLock;
@@ -56,12 +57,24 @@ fn fuzzer_findings_stay_fixed() {
 fn a_huge_message_interval_is_denied_and_changes_nothing() {
     let mut h = Harness::default_vehicle();
     for interval_us in [f32::MAX, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 3e9, -2.0] {
-        let ack = h.ack_of(command(511, [ids::ATTITUDE as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+        let ack = h.ack_of(command(
+            cmd::SET_MESSAGE_INTERVAL,
+            [ids::ATTITUDE as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0,
+        ));
         assert_eq!(ack.result, result::DENIED, "{interval_us}");
     }
     assert_eq!(h.sim.streams().interval_us(ids::ATTITUDE), Some(20_000), "still 50 Hz");
     // A tiny interval is honoured as "as fast as the physics": at most once per tick.
-    assert_eq!(h.ack_of(command(511, [ids::ATTITUDE as f32, 1e-30, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, 0);
+    assert_eq!(
+        h.ack_of(command(
+            cmd::SET_MESSAGE_INTERVAL,
+            [ids::ATTITUDE as f32, 1e-30, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0
+        ))
+        .result,
+        result::ACCEPTED
+    );
     h.clear_log();
     h.run_for(1.0);
     assert_eq!(h.count(ids::ATTITUDE), 1000);
@@ -240,7 +253,13 @@ fn hovering(streaming: bool) -> Harness {
 #[test]
 fn non_finite_and_huge_setpoints_are_refused_and_the_vehicle_holds() {
     let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30, f32::MAX];
-    for mask in [0x0800u16, 0x09F8, 0x09C7, 0x09C0, 0x0C3F] {
+    for mask in [
+        masks::POS_VEL_ACC_YAW,
+        masks::POSITION_YAW,
+        masks::VELOCITY_YAW,
+        masks::POS_VEL_YAW,
+        masks::ACCELERATION,
+    ] {
         for &v in &bad {
             let mut h = hovering(false);
             h.clear_log();
@@ -308,7 +327,9 @@ fn setpoints_outside_the_geofence_keep_the_vehicle_inside() {
         assert!(worst_horizontal <= 5.0, "target {target:?}: {worst_horizontal:.2} m from home");
         assert!(worst_height <= 4.0, "target {target:?}: {worst_height:.2} m high");
     }
-    h.stream(50.0, |t| setpoint(t.time_boot_ms(), 0x09C7, [0.0; 3], [30.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0));
+    h.stream(50.0, |t| {
+        setpoint(t.time_boot_ms(), masks::VELOCITY_YAW, [0.0; 3], [30.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0)
+    });
     h.run_for(3.0);
     assert!(h.sim.position_enu_m().xy().norm() <= 5.0, "velocity setpoint: {:?}", h.sim.position_enu_m());
     assert!(h.sim.state().is_finite() && h.sim.armed());
@@ -322,22 +343,26 @@ fn commands_with_nan_or_absurd_params_get_one_ack_and_change_nothing() {
     let huge = [1e30f32; 7];
     // (command, params, expected result) on a disarmed vehicle on the ground.
     let cases: Vec<(u16, [f32; 7], u8)> = vec![
-        (400, nan, result::DENIED),
-        (400, inf, result::DENIED),
-        (400, huge, result::DENIED),
-        (176, nan, result::DENIED),
-        (176, huge, result::DENIED),
-        (176, [1.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
-        (22, nan, result::TEMPORARILY_REJECTED),
-        (179, [0.0, 0.0, 0.0, 0.0, f32::NAN, 8.5, 488.0], result::DENIED),
-        (179, [0.0, 0.0, 0.0, 0.0, 47.0, f32::INFINITY, 488.0], result::DENIED),
-        (511, nan, result::DENIED),
-        (511, [f32::NAN, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
-        (511, [1e30, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
-        (510, nan, result::DENIED),
-        (512, nan, result::DENIED),
-        (512, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
-        (512, [148.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
+        (cmd::COMPONENT_ARM_DISARM, nan, result::DENIED),
+        (cmd::COMPONENT_ARM_DISARM, inf, result::DENIED),
+        (cmd::COMPONENT_ARM_DISARM, huge, result::DENIED),
+        (cmd::DO_SET_MODE, nan, result::DENIED),
+        (cmd::DO_SET_MODE, huge, result::DENIED),
+        (cmd::DO_SET_MODE, [1.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
+        (cmd::NAV_TAKEOFF, nan, result::TEMPORARILY_REJECTED),
+        (cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, f32::NAN, 8.5, 488.0], result::DENIED),
+        (cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.0, f32::INFINITY, 488.0], result::DENIED),
+        (cmd::SET_MESSAGE_INTERVAL, nan, result::DENIED),
+        (cmd::SET_MESSAGE_INTERVAL, [f32::NAN, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
+        (cmd::SET_MESSAGE_INTERVAL, [1e30, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
+        (cmd::GET_MESSAGE_INTERVAL, nan, result::DENIED),
+        (cmd::REQUEST_MESSAGE, nan, result::DENIED),
+        (cmd::REQUEST_MESSAGE, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
+        (
+            cmd::REQUEST_MESSAGE,
+            [ids::AUTOPILOT_VERSION as f32 + 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            result::DENIED,
+        ),
         (0, nan, result::UNSUPPORTED),
         (65_535, huge, result::UNSUPPORTED),
         (31_999, inf, result::UNSUPPORTED),
@@ -362,21 +387,27 @@ fn an_absurd_takeoff_altitude_is_denied_in_flight_and_on_the_ground() {
     assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
     // param7 is AMSL: the origin is 488 m AMSL, so 1e30 is far beyond 500 m above home.
     for altitude in [1e30f32, 488.0 + 501.0] {
-        let ack = h.ack_of(command(22, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, altitude], 0));
+        let ack =
+            h.ack_of(command(cmd::NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, altitude], 0));
         assert_eq!(ack.result, result::DENIED, "{altitude}");
         assert_eq!(h.sim.mode(), Px4Mode::Posctl, "{altitude}");
     }
     // A non-finite altitude is no altitude: MIS_TAKEOFF_ALT, as for NaN.
     let mut climb = Harness::from_sim(h.sim.clone());
-    let ack = climb.ack_of(command(22, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::INFINITY], 0));
+    let ack = climb.ack_of(command(
+        cmd::NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::INFINITY],
+        0,
+    ));
     assert_eq!(ack.result, result::ACCEPTED);
     climb.run_for(6.0);
     let altitude = climb.sim.params().f64(Param::MIS_TAKEOFF_ALT);
     assert!((climb.sim.position_enu_m().z - altitude).abs() < 0.2, "{:?}", climb.sim.position_enu_m());
     // 499 m above home is allowed.
     assert_eq!(
-        h.ack_of(command(22, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 488.0 + 499.0], 0)).result,
-        0
+        h.ack_of(command(cmd::NAV_TAKEOFF, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 488.0 + 499.0], 0))
+            .result,
+        result::ACCEPTED
     );
     assert_eq!(h.sim.mode(), Px4Mode::AutoTakeoff);
     h.run_for(2.0);
@@ -388,8 +419,20 @@ fn messages_for_others_change_nothing() {
     let mut h = Harness::default_vehicle();
     let before = h.sim.params().get_by_name("MIS_TAKEOFF_ALT");
     for (sys, comp) in [(2u8, 1u8), (2, 0), (1, 2), (255, 255)] {
-        assert!(acks(&h.send(command_to(sys, comp, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0))).is_empty());
-        assert!(acks(&h.send(command_to(sys, comp, 176, [1.0, 4.0, 2.0, 0.0, 0.0, 0.0, 0.0], 0))).is_empty());
+        assert!(
+            acks(&h.send(command_to(
+                sys,
+                comp,
+                cmd::COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                0
+            )))
+            .is_empty()
+        );
+        assert!(
+            acks(&h.send(command_to(sys, comp, cmd::DO_SET_MODE, [1.0, 4.0, 2.0, 0.0, 0.0, 0.0, 0.0], 0)))
+                .is_empty()
+        );
         let out = h.send(msg(&MavMessage::PARAM_SET(PARAM_SET_DATA {
             param_value: 10.0,
             target_system: sys,

@@ -9,9 +9,11 @@ use mavlink::dialects::common::{MavMessage, MavParamType, MavSeverity};
 use nalgebra::Vector3;
 use rendezvous_common::frames::wrap_pi;
 use rendezvous_common::proto::Px4Mode;
+use rendezvous_common::proto::mask::{bits, masks};
 use rendezvous_common::time::SimTime;
 use rendezvous_vehicle::autopilot::LandedState;
 use rendezvous_vehicle::params::ParamOverride;
+use rendezvous_vehicle::sim::{FORCE_ARM_MAGIC, cmd};
 use rendezvous_vehicle::{Sim, SimConfig};
 use std::f64::consts::FRAC_PI_2;
 
@@ -50,7 +52,7 @@ fn landed_states(h: &Harness) -> Vec<u8> {
 fn take_off(h: &mut Harness) {
     assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
     let ack = h.ack_of(takeoff_cmd());
-    assert_eq!((ack.command, ack.result), (22, result::ACCEPTED));
+    assert_eq!((ack.command, ack.result), (cmd::NAV_TAKEOFF, result::ACCEPTED));
     assert_eq!(h.sim.mode(), Px4Mode::AutoTakeoff);
     assert!(h.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter), "takeoff completes");
 }
@@ -96,7 +98,7 @@ fn a_higher_mis_takeoff_alt_hovers_higher() {
 fn takeoff_while_disarmed_is_temporarily_rejected() {
     let mut h = Harness::default_vehicle();
     let ack = h.ack_of(takeoff_cmd());
-    assert_eq!((ack.command, ack.result), (22, result::TEMPORARILY_REJECTED));
+    assert_eq!((ack.command, ack.result), (cmd::NAV_TAKEOFF, result::TEMPORARILY_REJECTED));
     assert_eq!(h.sim.mode(), Px4Mode::Posctl);
     h.run_for(1.0);
     assert_eq!(h.sim.position_enu_m().z, 0.0);
@@ -107,14 +109,15 @@ fn takeoff_altitude_from_param7_is_amsl_and_never_below_mis_takeoff_alt() {
     let mut h = Harness::default_vehicle();
     h.ack_of(arm_cmd());
     // Origin 488 m AMSL, home on the ground: 494 m AMSL is 6 m up.
-    let ack = h.ack_of(command(22, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 494.0], 0));
+    let ack =
+        h.ack_of(command(cmd::NAV_TAKEOFF, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 494.0], 0));
     assert_eq!(ack.result, result::ACCEPTED);
     assert!(h.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter));
     h.run_for(2.0);
     assert!((h.sim.position_enu_m().z - 6.0).abs() < 0.1);
     let mut low = Harness::default_vehicle();
     low.ack_of(arm_cmd());
-    low.ack_of(command(22, [0.0; 7], 0)); // 0 m AMSL: below home
+    low.ack_of(command(cmd::NAV_TAKEOFF, [0.0; 7], 0)); // 0 m AMSL: below home
     assert!(low.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter));
     low.run_for(2.0);
     assert!((low.sim.position_enu_m().z - 2.5).abs() < 0.1);
@@ -126,7 +129,7 @@ fn land_descends_at_mpc_land_speed_touches_down_and_disarms_after_com_disarm_lan
     take_off(&mut h);
     h.run_for(1.0);
     let ack = h.ack_of(land_cmd());
-    assert_eq!((ack.command, ack.result), (21, result::ACCEPTED));
+    assert_eq!((ack.command, ack.result), (cmd::NAV_LAND, result::ACCEPTED));
     assert_eq!(h.sim.mode(), Px4Mode::AutoLand);
     h.run_for(1.5);
     assert_eq!(h.sim.landed_state(), LandedState::Landing);
@@ -181,7 +184,7 @@ fn arming_refusals_come_with_a_reason() {
     h.sim.set_state_of_charge(0.05);
     let before = h.sim.now();
     let ack = h.ack_of(arm_cmd());
-    assert_eq!((ack.command, ack.result), (400, result::DENIED));
+    assert_eq!((ack.command, ack.result), (cmd::COMPONENT_ARM_DISARM, result::DENIED));
     let texts = h.statustexts_since(before);
     assert!(
         texts.iter().any(|(sev, t)| *sev == MavSeverity::MAV_SEVERITY_CRITICAL && t.contains("battery")),
@@ -189,7 +192,8 @@ fn arming_refusals_come_with_a_reason() {
     );
     assert!(!h.sim.armed());
     // Forced arming bypasses the checks.
-    let ack = h.ack_of(command(400, [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let ack =
+        h.ack_of(command(cmd::COMPONENT_ARM_DISARM, [1.0, FORCE_ARM_MAGIC, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
     assert_eq!(ack.result, result::ACCEPTED);
     assert!(h.sim.armed());
 
@@ -215,7 +219,7 @@ fn offboard_entry_needs_setpoints_at_two_hertz() {
     // None at all.
     let mut h = Harness::default_vehicle();
     let ack = h.ack_of(mode_cmd(Px4Mode::Offboard));
-    assert_eq!((ack.command, ack.result), (176, result::TEMPORARILY_REJECTED));
+    assert_eq!((ack.command, ack.result), (cmd::DO_SET_MODE, result::TEMPORARILY_REJECTED));
     assert_eq!(h.sim.mode(), Px4Mode::Posctl);
     // One setpoint 0.6 s ago is not a stream ...
     h.send(msg(&hold_ned(10, [0.0, 0.0, -1.0])));
@@ -238,7 +242,7 @@ fn offboard_entry_needs_setpoints_at_two_hertz() {
     let t0 = ok.sim.now();
     ok.run_for(1.0);
     let shown = ok.log.iter().any(|(t, o)| {
-        *t > t0 && matches!(&o.message, rendezvous_vehicle::OutMessage::Mav(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 393_216)
+        *t > t0 && matches!(&o.message, rendezvous_vehicle::OutMessage::Mav(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == Px4Mode::Offboard.custom_mode())
     });
     assert!(shown);
     // A stream that stopped more than 0.5 s ago no longer qualifies.
@@ -474,7 +478,15 @@ fn between_setpoints_the_last_one_is_extrapolated() {
     let start = h.sim.now().as_secs_f64();
     h.stream(5.0, move |t| {
         let dt = (t.as_secs_f64() - start) as f32;
-        setpoint(t.time_boot_ms(), 0x0DC0, [dt, 0.0, -2.0], [1.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0)
+        setpoint(
+            t.time_boot_ms(),
+            masks::POS_VEL_YAW | bits::YAW_IGNORE,
+            [dt, 0.0, -2.0],
+            [1.0, 0.0, 0.0],
+            [0.0; 3],
+            0.0,
+            0.0,
+        )
     });
     h.run_for(3.0);
     // Without extrapolation the vehicle would lag and stop between setpoints; with it, it
@@ -511,9 +523,15 @@ fn body_ned_velocity_follows_the_heading() {
     // BODY_NED forward 1 m/s, heading unchanged (yaw ignored): should fly east, where
     // LOCAL_NED would fly north.
     h.stream(50.0, |t| {
-        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(mut d) =
-            setpoint(t.time_boot_ms(), 0x0DC7, [0.0; 3], [1.0, 0.0, 0.0], [0.0; 3], 0.0, 0.0)
-        else {
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(mut d) = setpoint(
+            t.time_boot_ms(),
+            masks::VELOCITY_YAW | bits::YAW_IGNORE,
+            [0.0; 3],
+            [1.0, 0.0, 0.0],
+            [0.0; 3],
+            0.0,
+            0.0,
+        ) else {
             unreachable!()
         };
         #[allow(deprecated)]

@@ -5,14 +5,19 @@
 mod harness;
 
 use harness::*;
+use mavlink::MessageData;
 use mavlink::dialects::common::{
-    COMMAND_INT_DATA, MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame,
-    MavMessage, MavMissionResult, MavMissionType, MavParamType, MavSysStatusSensor, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA,
+    AVAILABLE_MODES_DATA, COMMAND_INT_DATA, COMPONENT_METADATA_DATA, MISSION_ACK_DATA,
+    MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult,
+    MavMissionType, MavParamType, MavSysStatusSensor, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA,
+    PARAM_VALUE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::Vector3;
 use proptest::prelude::*;
+use rendezvous_common::proto::command::{COMMAND_INT_ID, COMMAND_LONG_ID};
+use rendezvous_common::proto::mask::{bits, masks};
 use rendezvous_common::proto::{CommandAck, CommandInt, Encoder, Px4Mode, RawMessage, decode_datagram};
+use rendezvous_vehicle::sim::{FORCE_ARM_MAGIC, cmd};
 use rendezvous_vehicle::telemetry::ids;
 use rendezvous_vehicle::{Destination, OutMessage, Outbound, Sim, SimConfig};
 use std::sync::OnceLock;
@@ -34,38 +39,43 @@ fn of_id(out: &[Outbound<Peer>], id: u32) -> Vec<(Destination<Peer>, MavMessage)
 #[test]
 fn every_command_gets_exactly_one_ack_echoing_it() {
     let mut h = Harness::default_vehicle();
-    // Unknown to the crate (31999) and unknown to us (e.g. 183 DO_SET_SERVO): UNSUPPORTED.
-    for c in [31_999u16, 183, 0, 65_535] {
+    // Unknown to the crate (31999) and unknown to us (e.g. DO_SET_SERVO): UNSUPPORTED.
+    for c in [31_999u16, MavCmd::MAV_CMD_DO_SET_SERVO as u16, 0, 65_535] {
         let ack = h.ack_of(command(c, [0.0; 7], 0));
         assert_eq!((ack.command, ack.result), (c, result::UNSUPPORTED));
         assert_eq!((ack.target_system, ack.target_component), (GCS_SYS, GCS_COMP), "addressed to the sender");
     }
     // Known ones through the crate's decoded COMMAND_LONG as well.
     let ack = h.ack_of(crate_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
-    assert_eq!((ack.command, ack.result), (400, result::ACCEPTED));
+    assert_eq!((ack.command, ack.result), (cmd::COMPONENT_ARM_DISARM, result::ACCEPTED));
     // Several commands in one tick: one ack each, in order.
     let out = h.tick(vec![
         command(31_999, [0.0; 7], 0),
         disarm_cmd(false),
-        command(512, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0),
+        command(cmd::REQUEST_MESSAGE, [ids::AUTOPILOT_VERSION as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0),
     ]);
     let a = acks(&out);
     assert_eq!(
         a.iter().map(|a| (a.command, a.result)).collect::<Vec<_>>(),
-        vec![(31_999, 3), (400, 0), (512, 0)]
+        vec![
+            (31_999, result::UNSUPPORTED),
+            (cmd::COMPONENT_ARM_DISARM, result::ACCEPTED),
+            (cmd::REQUEST_MESSAGE, result::ACCEPTED),
+        ]
     );
 }
 
 #[test]
 fn a_resend_is_acknowledged_again_but_acts_once() {
     let mut h = Harness::default_vehicle();
-    let arm = |confirmation| command(400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], confirmation);
+    let arm =
+        |confirmation| command(cmd::COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], confirmation);
     assert_eq!(h.ack_of(arm(0)).result, result::ACCEPTED);
     assert_eq!(h.ack_of(disarm_cmd(false)).result, result::ACCEPTED);
     assert!(!h.sim.armed());
     // The ARM above, resent (its ACK was lost, say): acknowledged, not redone.
     let ack = h.ack_of(arm(1));
-    assert_eq!((ack.command, ack.result), (400, result::ACCEPTED));
+    assert_eq!((ack.command, ack.result), (cmd::COMPONENT_ARM_DISARM, result::ACCEPTED));
     assert!(!h.sim.armed(), "the resend did not arm again");
     // A refused command resent gets the same refusal.
     let unknown = h.ack_of(command(31_999, [1.0; 7], 0));
@@ -94,7 +104,7 @@ fn command_int_is_handled_like_command_long() {
         ..COMMAND_INT_DATA::DEFAULT
     });
     let ack = h.ack_of(msg(&m));
-    assert_eq!((ack.command, ack.result), (176, result::ACCEPTED));
+    assert_eq!((ack.command, ack.result), (cmd::DO_SET_MODE, result::ACCEPTED));
     assert_eq!(h.sim.mode(), Px4Mode::Offboard);
     // An unknown command number in a hand-built COMMAND_INT.
     let c = CommandInt {
@@ -109,7 +119,7 @@ fn command_int_is_handled_like_command_long() {
         y: 0,
         z: 0.0,
     };
-    let ack = h.ack_of(raw(75, c.to_payload().to_vec()));
+    let ack = h.ack_of(raw(COMMAND_INT_ID, c.to_payload().to_vec()));
     assert_eq!((ack.command, ack.result), (31_999, result::UNSUPPORTED));
 }
 
@@ -142,25 +152,35 @@ fn set_mode_follows_px4() {
         }
     }
     // Not a custom mode, or nonsense: DENIED.
-    assert_eq!(h.ack_of(command(176, [0.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::DENIED);
-    assert_eq!(h.ack_of(command(176, [1.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::DENIED);
-    assert_eq!(h.ack_of(command(176, [f32::NAN; 7], 0)).result, result::DENIED);
+    assert_eq!(
+        h.ack_of(command(cmd::DO_SET_MODE, [0.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        result::DENIED
+    );
+    assert_eq!(
+        h.ack_of(command(cmd::DO_SET_MODE, [1.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        result::DENIED
+    );
+    assert_eq!(h.ack_of(command(cmd::DO_SET_MODE, [f32::NAN; 7], 0)).result, result::DENIED);
     // ARM with param1 neither 0 nor 1.
-    assert_eq!(h.ack_of(command(400, [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::DENIED);
+    assert_eq!(
+        h.ack_of(command(cmd::COMPONENT_ARM_DISARM, [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        result::DENIED
+    );
 }
 
 #[test]
 fn messages_for_other_systems_or_components_are_ignored() {
     let mut h = Harness::default_vehicle();
     for (sys, comp) in [(2, 1), (2, 0), (1, 190), (0, 100), (255, 1)] {
-        let out = h.send(command_to(sys, comp, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+        let out =
+            h.send(command_to(sys, comp, cmd::COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
         assert!(acks(&out).is_empty(), "({sys}, {comp})");
         assert!(!h.sim.armed());
         let out = h.send(msg(&MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
             target_system: sys,
             target_component: comp,
         })));
-        assert!(of_id(&out, 22).is_empty(), "({sys}, {comp}) param list");
+        assert!(of_id(&out, PARAM_VALUE_DATA::ID).is_empty(), "({sys}, {comp}) param list");
     }
     // Broadcast (0, 0) and exact (1, 1) are ours.
     for (sys, comp) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
@@ -183,7 +203,7 @@ fn messages_for_other_systems_or_components_are_ignored() {
         1,
         &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 1 }),
     ));
-    assert!(of_id(&out, 22).is_empty());
+    assert!(of_id(&out, PARAM_VALUE_DATA::ID).is_empty());
 }
 
 #[test]
@@ -194,7 +214,7 @@ fn parameter_list_read_set() {
         target_system: 1,
         target_component: 1,
     })));
-    let values: Vec<_> = of_id(&out, 22)
+    let values: Vec<_> = of_id(&out, PARAM_VALUE_DATA::ID)
         .into_iter()
         .map(|(to, m)| {
             assert_eq!(to, Destination::Peer(GCS), "list replies go to the requester");
@@ -238,7 +258,7 @@ fn parameter_list_read_set() {
             target_component: 1,
             param_id: name.into(),
         })));
-        of_id(&out, 22)
+        of_id(&out, PARAM_VALUE_DATA::ID)
     };
     let by_name = read(&mut h, "COM_OF_LOSS_T", -1);
     assert_eq!(by_name.len(), 1);
@@ -251,7 +271,7 @@ fn parameter_list_read_set() {
 
     // Set INT32 bytewise: echoed to everyone, and it takes effect.
     let out = h.send(param_set("COM_OBL_RC_ACT", f32::from_bits(4), MavParamType::MAV_PARAM_TYPE_INT32));
-    let echo = of_id(&out, 22);
+    let echo = of_id(&out, PARAM_VALUE_DATA::ID);
     assert_eq!(echo.len(), 1);
     assert_eq!(echo[0].0, Destination::All);
     let MavMessage::PARAM_VALUE(e) = &echo[0].1 else { unreachable!() };
@@ -262,7 +282,7 @@ fn parameter_list_read_set() {
     );
     // Out of range: the unchanged value goes back to the sender, with the reason.
     let out = h.send(param_set("MIS_TAKEOFF_ALT", 1e6, MavParamType::MAV_PARAM_TYPE_REAL32));
-    let echo = of_id(&out, 22);
+    let echo = of_id(&out, PARAM_VALUE_DATA::ID);
     assert_eq!(echo.len(), 1);
     assert_eq!(echo[0].0, Destination::Peer(GCS));
     let MavMessage::PARAM_VALUE(e) = &echo[0].1 else { unreachable!() };
@@ -275,7 +295,7 @@ fn parameter_list_read_set() {
     );
     // Unknown names are not answered with a value.
     let out = h.send(param_set("NO_SUCH_PARAM", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32));
-    assert!(of_id(&out, 22).is_empty());
+    assert!(of_id(&out, PARAM_VALUE_DATA::ID).is_empty());
 }
 
 #[test]
@@ -350,9 +370,16 @@ fn ping_with_target_zero_is_answered() {
 #[test]
 fn requested_messages() {
     let mut h = Harness::default_vehicle();
-    let out = h.send(command(512, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let out = h.send(command(
+        cmd::REQUEST_MESSAGE,
+        [ids::AUTOPILOT_VERSION as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    ));
     // ACK first, then the message, both to the requester.
-    assert!(matches!(out[0].message, OutMessage::Ack(CommandAck { command: 512, result: 0, .. })));
+    assert!(matches!(
+        out[0].message,
+        OutMessage::Ack(CommandAck { command: cmd::REQUEST_MESSAGE, result: result::ACCEPTED, .. })
+    ));
     let v = of_id(&out, ids::AUTOPILOT_VERSION);
     assert_eq!(v.len(), 1);
     assert_eq!(v[0].0, Destination::Peer(GCS));
@@ -364,22 +391,39 @@ fn requested_messages() {
     assert!((major, minor) >= (1, 15));
     // REQUEST_AUTOPILOT_CAPABILITIES too; another system id has another uid.
     let mut other = Harness::new(SimConfig::new(2));
-    let out = other.send(command_to(2, 1, 520, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let out = other.send(command_to(
+        2,
+        1,
+        cmd::REQUEST_AUTOPILOT_CAPABILITIES,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    ));
     assert_eq!(acks(&out)[0].result, result::ACCEPTED);
     let MavMessage::AUTOPILOT_VERSION(a2) = &of_id(&out, ids::AUTOPILOT_VERSION)[0].1 else { panic!() };
     assert_ne!(a1.uid, a2.uid);
     // HOME_POSITION on request.
-    let out = h.send(command(512, [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let out =
+        h.send(command(cmd::REQUEST_MESSAGE, [ids::HOME_POSITION as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
     assert_eq!(acks(&out)[0].result, result::ACCEPTED);
     assert_eq!(of_id(&out, ids::HOME_POSITION).len(), 1);
     // What we do not produce: UNSUPPORTED at once and nothing else.
-    for id in [397.0, 395.0, 435.0, 12_345.0] {
-        let out = h.send(command(512, [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    #[allow(deprecated)]
+    let not_produced = [
+        COMPONENT_METADATA_DATA::ID,
+        mavlink::dialects::common::COMPONENT_INFORMATION_DATA::ID,
+        AVAILABLE_MODES_DATA::ID,
+        12_345,
+    ];
+    for id in not_produced.map(|id| id as f32) {
+        let out = h.send(command(cmd::REQUEST_MESSAGE, [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
         let a = acks(&out);
         assert_eq!((a.len(), a[0].result), (1, result::UNSUPPORTED), "{id}");
         assert!(only_mav(&out).iter().all(|(to, _)| *to == Destination::All), "{id}: no reply message");
     }
-    assert_eq!(h.ack_of(command(512, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::DENIED);
+    assert_eq!(
+        h.ack_of(command(cmd::REQUEST_MESSAGE, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        result::DENIED
+    );
 }
 
 #[test]
@@ -414,15 +458,43 @@ fn default_rates_hold_over_ten_seconds_within_one_percent() {
 #[test]
 fn set_message_interval_is_honoured() {
     let mut h = Harness::default_vehicle();
-    let ack = h.ack_of(command(511, [32.0, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)); // 100 Hz
+    let ack = h.ack_of(command(
+        cmd::SET_MESSAGE_INTERVAL,
+        [ids::LOCAL_POSITION_NED as f32, 10_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    )); // 100 Hz
     assert_eq!(ack.result, result::ACCEPTED);
-    assert_eq!(h.ack_of(command(511, [30.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::ACCEPTED); // off
-    assert_eq!(h.ack_of(command(511, [1.0, 200_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::ACCEPTED); // 5 Hz
     assert_eq!(
-        h.ack_of(command(511, [9_999.0, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        h.ack_of(command(
+            cmd::SET_MESSAGE_INTERVAL,
+            [ids::ATTITUDE as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0
+        ))
+        .result,
+        result::ACCEPTED
+    ); // off
+    assert_eq!(
+        h.ack_of(command(
+            cmd::SET_MESSAGE_INTERVAL,
+            [ids::SYS_STATUS as f32, 200_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0
+        ))
+        .result,
+        result::ACCEPTED
+    ); // 5 Hz
+    assert_eq!(
+        h.ack_of(command(cmd::SET_MESSAGE_INTERVAL, [9_999.0, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
         result::UNSUPPORTED
     );
-    assert_eq!(h.ack_of(command(511, [32.0, -7.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::DENIED);
+    assert_eq!(
+        h.ack_of(command(
+            cmd::SET_MESSAGE_INTERVAL,
+            [ids::LOCAL_POSITION_NED as f32, -7.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0
+        ))
+        .result,
+        result::DENIED
+    );
     h.clear_log();
     h.run_for(10.0);
     let n32 = h.count(ids::LOCAL_POSITION_NED) as f64;
@@ -431,17 +503,28 @@ fn set_message_interval_is_honoured() {
     let n1 = h.count(ids::SYS_STATUS) as f64;
     assert!((n1 - 50.0).abs() <= 1.0, "{n1}");
     // 0 restores the default; GET_MESSAGE_INTERVAL reports it.
-    h.ack_of(command(511, [30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
-    let out = h.send(command(510, [30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    h.ack_of(command(cmd::SET_MESSAGE_INTERVAL, [ids::ATTITUDE as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let out =
+        h.send(command(cmd::GET_MESSAGE_INTERVAL, [ids::ATTITUDE as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
     let MavMessage::MESSAGE_INTERVAL(mi) = &of_id(&out, ids::MESSAGE_INTERVAL)[0].1 else { panic!() };
-    assert_eq!((mi.message_id, mi.interval_us), (30, 20_000));
+    assert_eq!((u32::from(mi.message_id), mi.interval_us), (ids::ATTITUDE, 20_000));
 }
 
 #[test]
 fn telemetry_is_consistent_and_in_sim_time() {
     let mut h = Harness::default_vehicle();
     h.hover_offboard(3.0);
-    h.stream(50.0, |t| setpoint(t.time_boot_ms(), 0x0DC7, [0.0; 3], [1.0, -0.5, -0.3], [0.0; 3], 0.0, 0.0));
+    h.stream(50.0, |t| {
+        setpoint(
+            t.time_boot_ms(),
+            masks::VELOCITY_YAW | bits::YAW_IGNORE,
+            [0.0; 3],
+            [1.0, -0.5, -0.3],
+            [0.0; 3],
+            0.0,
+            0.0,
+        )
+    });
     h.run_for(2.0);
     h.clear_log();
     h.run_for(1.0);
@@ -527,13 +610,20 @@ fn do_set_home_moves_home() {
     let mut h = Harness::default_vehicle();
     let origin = *h.sim.origin();
     let (lat, lon, alt) = origin.to_geodetic(&Vector3::new(10.0, 20.0, 0.0));
-    let ack = h.ack_of(command(179, [0.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, alt as f32], 0));
+    let ack =
+        h.ack_of(command(cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, alt as f32], 0));
     assert_eq!(ack.result, result::ACCEPTED);
     // f32 latitude has metre resolution.
     assert!((h.sim.autopilot().home().position_m - Vector3::new(10.0, 20.0, 0.0)).norm() < 2.0);
-    assert_eq!(h.ack_of(command(179, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result, result::ACCEPTED);
+    assert_eq!(
+        h.ack_of(command(cmd::DO_SET_HOME, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
+        result::ACCEPTED
+    );
     assert_eq!(h.sim.autopilot().home().position_m, Vector3::zeros());
-    assert_eq!(h.ack_of(command(179, [0.0, 0.0, 0.0, 0.0, 91.0, 0.0, 0.0], 0)).result, result::DENIED);
+    assert_eq!(
+        h.ack_of(command(cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 91.0, 0.0, 0.0], 0)).result,
+        result::DENIED
+    );
 }
 
 /// A vehicle hovering in OFFBOARD, built once: the robustness cases start from it.
@@ -562,14 +652,14 @@ fn a_setpoint_in_an_unknown_frame_is_refused_with_a_reason() {
     let mut h = Harness::default_vehicle();
     let mut payload = vec![0u8; 53];
     payload[50..53].copy_from_slice(&[1, 1, 99]);
-    payload[48..50].copy_from_slice(&0x09F8u16.to_le_bytes());
-    let out = h.send(raw(84, payload.clone()));
+    payload[48..50].copy_from_slice(&masks::POSITION_YAW.to_le_bytes());
+    let out = h.send(raw(SET_POSITION_TARGET_LOCAL_NED_DATA::ID, payload.clone()));
     assert_eq!(statustexts(&out), vec!["Setpoint refused: frame 99 unsupported".to_owned()]);
     assert!(h.sim.autopilot().offboard().last_setpoint().is_none());
     // For another vehicle: not our business.
     payload[50] = 2;
     payload[52] = 98;
-    assert!(statustexts(&h.send(raw(84, payload))).is_empty());
+    assert!(statustexts(&h.send(raw(SET_POSITION_TARGET_LOCAL_NED_DATA::ID, payload))).is_empty());
 }
 
 fn feed(sim: &mut Sim, bytes: &[u8]) {
@@ -577,7 +667,8 @@ fn feed(sim: &mut Sim, bytes: &[u8]) {
     let inbox: Vec<_> = frames.into_iter().map(|f| rendezvous_vehicle::Incoming::new(GCS, f)).collect();
     let out = sim.tick(&inbox);
     // Every command got its one ACK.
-    let commands = inbox.iter().filter(|i| i.frame.message_id == 75 || i.frame.message_id == 76).count();
+    let commands =
+        inbox.iter().filter(|i| matches!(i.frame.message_id, COMMAND_INT_ID | COMMAND_LONG_ID)).count();
     let acks = out.iter().filter(|o| matches!(o.message, OutMessage::Ack(_))).count();
     assert!(acks <= commands);
     for _ in 0..20 {
@@ -609,8 +700,18 @@ proptest! {
 
     #[test]
     fn arbitrary_commands_never_panic_or_break_the_state(
-        command in prop_oneof![Just(400u16), Just(176), Just(22), Just(21), Just(511), Just(512), Just(179), Just(17), any::<u16>()],
-        params in proptest::array::uniform7(prop_oneof![any::<f32>(), -1e6f32..1e6, Just(f32::NAN), Just(21196.0f32), 0.0f32..10.0]),
+        command in prop_oneof![
+            Just(cmd::COMPONENT_ARM_DISARM),
+            Just(cmd::DO_SET_MODE),
+            Just(cmd::NAV_TAKEOFF),
+            Just(cmd::NAV_LAND),
+            Just(cmd::SET_MESSAGE_INTERVAL),
+            Just(cmd::REQUEST_MESSAGE),
+            Just(cmd::DO_SET_HOME),
+            Just(cmd::NAV_LOITER_UNLIM),
+            any::<u16>(),
+        ],
+        params in proptest::array::uniform7(prop_oneof![any::<f32>(), -1e6f32..1e6, Just(f32::NAN), Just(FORCE_ARM_MAGIC), 0.0f32..10.0]),
         confirmation in 0u8..3,
     ) {
         let mut sim = flying().clone();
@@ -639,7 +740,7 @@ proptest! {
         }
         payload.extend(mask.to_le_bytes());
         payload.extend([1, 1, frame]);
-        let bytes = Encoder::new(GCS_SYS, GCS_COMP).encode(0, &RawMessage { message_id: 84, payload }).unwrap();
+        let bytes = Encoder::new(GCS_SYS, GCS_COMP).encode(0, &RawMessage { message_id: SET_POSITION_TARGET_LOCAL_NED_DATA::ID, payload }).unwrap();
         let inbox: Vec<_> = decode_datagram(&bytes).frames.into_iter().map(|f| rendezvous_vehicle::Incoming::new(GCS, f)).collect();
         for _ in 0..200 {
             sim.tick(&inbox);

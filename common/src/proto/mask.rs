@@ -346,7 +346,11 @@ mod tests {
     #[test]
     fn refusals_say_why() {
         // x/y position with z velocity: legal MAVLink, not a whole group.
-        let mask = 0x0800 | bits::Z_IGNORE | bits::VX_IGNORE | bits::VY_IGNORE | bits::ACCELERATION_IGNORE;
+        let mask = masks::POS_VEL_ACC_YAW
+            | bits::Z_IGNORE
+            | bits::VX_IGNORE
+            | bits::VY_IGNORE
+            | bits::ACCELERATION_IGNORE;
         assert_eq!(classify_mask(mask), Err(MaskError::PartialGroup { mask, group: Group::Position }));
         assert_eq!(classify_mask(0x0A00), Err(MaskError::Force { mask: 0x0A00 }));
         assert_eq!(classify_mask(0x01FF), Err(MaskError::NoTranslation { mask: 0x01FF }));

@@ -293,6 +293,7 @@ fn check_and_decode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::proto::Px4Mode;
     use mavlink::dialects::common::{
         COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavModeFlag, MavState, MavType,
     };
@@ -300,7 +301,7 @@ mod tests {
 
     fn heartbeat() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 393_216,
+            custom_mode: Px4Mode::Offboard.custom_mode(),
             mavtype: MavType::MAV_TYPE_QUADROTOR,
             autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
             base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,

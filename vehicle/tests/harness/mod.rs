@@ -8,8 +8,11 @@ use mavlink::dialects::common::{
     COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA,
     PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
+use rendezvous_common::proto::command::COMMAND_LONG_ID;
+use rendezvous_common::proto::mask::masks;
 use rendezvous_common::proto::{CommandAck, CommandLong, Encoder, Px4Mode, RawMessage, decode_datagram};
 use rendezvous_common::time::SimTime;
+use rendezvous_vehicle::sim::{FORCE_ARM_MAGIC, cmd};
 use rendezvous_vehicle::{Destination, Incoming, OutMessage, Outbound, Sim, SimConfig};
 
 pub type Peer = u32;
@@ -52,28 +55,32 @@ pub fn command(command: u16, params: [f32; 7], confirmation: u8) -> Incoming<Pee
 
 pub fn command_to(sys: u8, comp: u8, command: u16, params: [f32; 7], confirmation: u8) -> Incoming<Peer> {
     let c = CommandLong { target_system: sys, target_component: comp, command, confirmation, params };
-    raw(76, c.to_payload().to_vec())
+    raw(COMMAND_LONG_ID, c.to_payload().to_vec())
 }
 
 pub fn arm_cmd() -> Incoming<Peer> {
-    command(400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)
+    command(cmd::COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)
 }
 
 pub fn disarm_cmd(force: bool) -> Incoming<Peer> {
-    command(400, [0.0, if force { 21196.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0], 0)
+    command(
+        cmd::COMPONENT_ARM_DISARM,
+        [0.0, if force { FORCE_ARM_MAGIC } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    )
 }
 
 pub fn mode_cmd(mode: Px4Mode) -> Incoming<Peer> {
     let p = [1.0, f32::from(mode.main_mode()), f32::from(mode.sub_mode()), 0.0, 0.0, 0.0, 0.0];
-    command(176, p, 0)
+    command(cmd::DO_SET_MODE, p, 0)
 }
 
 pub fn takeoff_cmd() -> Incoming<Peer> {
-    command(22, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
+    command(cmd::NAV_TAKEOFF, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
 }
 
 pub fn land_cmd() -> Incoming<Peer> {
-    command(21, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
+    command(cmd::NAV_LAND, [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN], 0)
 }
 
 /// The crate's COMMAND_LONG for a known command (exercises the decoded path too).
@@ -120,7 +127,7 @@ pub fn setpoint(
 
 /// Hold a NED position, position + yaw mask (MAVSDK's `set_position_ned`).
 pub fn hold_ned(time_boot_ms: u32, pos_ned: [f32; 3]) -> MavMessage {
-    setpoint(time_boot_ms, 0x09F8, pos_ned, [0.0; 3], [0.0; 3], 0.0, 0.0)
+    setpoint(time_boot_ms, masks::POSITION_YAW, pos_ned, [0.0; 3], [0.0; 3], 0.0, 0.0)
 }
 
 pub type Stream = Box<dyn FnMut(SimTime) -> MavMessage>;
@@ -213,11 +220,19 @@ impl Harness {
     /// The same, facing `yaw_ned_rad` (0: north).
     pub fn hover_offboard_facing(&mut self, height_m: f32, yaw_ned_rad: f32) {
         self.stream(50.0, move |t| {
-            setpoint(t.time_boot_ms(), 0x09F8, [0.0, 0.0, -height_m], [0.0; 3], [0.0; 3], yaw_ned_rad, 0.0)
+            setpoint(
+                t.time_boot_ms(),
+                masks::POSITION_YAW,
+                [0.0, 0.0, -height_m],
+                [0.0; 3],
+                [0.0; 3],
+                yaw_ned_rad,
+                0.0,
+            )
         });
         self.run_for(0.1);
-        assert_eq!(self.ack_of(arm_cmd()).result, 0, "arm");
-        assert_eq!(self.ack_of(mode_cmd(Px4Mode::Offboard)).result, 0, "offboard");
+        assert_eq!(self.ack_of(arm_cmd()).result, result::ACCEPTED, "arm");
+        assert_eq!(self.ack_of(mode_cmd(Px4Mode::Offboard)).result, result::ACCEPTED, "offboard");
         let h = f64::from(height_m);
         assert!(self.run_until(10.0, |s| (s.position_enu_m().z - h).abs() < 0.02
             && s.state().velocity_mps.norm() < 0.05));
@@ -278,10 +293,12 @@ pub fn mav(out: &[Outbound<Peer>]) -> Vec<&MavMessage> {
         .collect()
 }
 
-/// MAV_RESULT numbers.
+/// MAV_RESULT numbers, as [`CommandAck::result`] carries them.
 pub mod result {
-    pub const ACCEPTED: u8 = 0;
-    pub const TEMPORARILY_REJECTED: u8 = 1;
-    pub const DENIED: u8 = 2;
-    pub const UNSUPPORTED: u8 = 3;
+    use mavlink::dialects::common::MavResult;
+
+    pub const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
+    pub const TEMPORARILY_REJECTED: u8 = MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u8;
+    pub const DENIED: u8 = MavResult::MAV_RESULT_DENIED as u8;
+    pub const UNSUPPORTED: u8 = MavResult::MAV_RESULT_UNSUPPORTED as u8;
 }
