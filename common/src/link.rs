@@ -6,12 +6,12 @@
 //! framing; see [`crate::proto`].
 //!
 //! Each peer has its own outgoing sequence, so every receiver sees numbers increasing by
-//! one (MAVLINK.md item 1) even when some frames go to one peer only (acks).
+//! one (docs/interop.md item 1) even when some frames go to one peer only (acks).
 //! Input: MAVLink 1 and 2. Output: MAVLink 2. Hostile input is counted, never fatal.
 //! [`MavLink::send_batch`] packs what several messages say to one address into as few
 //! datagrams as fit ([`DatagramPacker`]); a receive hands over every frame of a datagram.
 //!
-//! Signing (MAVLINK.md item 20, [`MavLink::with_signing`]): while a key is set every frame
+//! Signing (docs/interop.md item 20, [`MavLink::with_signing`]): while a key is set every frame
 //! sent is signed, and a received frame that is unsigned, wrongly signed or replayed is
 //! dropped and counted in [`LinkStats::signing`]; a datagram left without frames does not
 //! make its sender a peer, so it gets no telemetry.
@@ -329,7 +329,7 @@ impl MavLink {
         })
     }
 
-    /// Signs and checks with `signing` (MAVLINK.md item 20) whenever it holds a key, as
+    /// Signs and checks with `signing` (docs/interop.md item 20) whenever it holds a key, as
     /// link `link_id` (the signature's link id: one per link of a system). The links of one
     /// system share one `SharedSigning`, so a frame accepted on one cannot be replayed on
     /// another.

@@ -1,5 +1,5 @@
-//! MAVLink 2 message signing (MAVLINK.md item 20): the secret key, signing what we send and
-//! checking what we receive.
+//! MAVLink 2 message signing (docs/interop.md item 20): the secret key, signing what we send
+//! and checking what we receive.
 //!
 //! A signed frame carries link id, a 48-bit timestamp (10 µs units since 2015-01-01 00:00
 //! UTC) and the first 6 bytes of SHA-256(key ‖ frame ‖ link id ‖ timestamp); the hash is the

@@ -159,7 +159,8 @@ pub fn templates() -> Vec<MavMessage> {
         }),
         setpoint(masks::POS_VEL_ACC_YAW, MavFrame::MAV_FRAME_LOCAL_NED),
         setpoint(masks::POSITION_YAW, MavFrame::MAV_FRAME_LOCAL_NED),
-        // BODY_NED is deprecated upstream, yet MAVSDK and PX4 still use it (MAVLINK.md item 15).
+        // BODY_NED is deprecated upstream, yet MAVSDK and PX4 still use it (docs/interop.md
+        // item 15).
         #[allow(deprecated)]
         setpoint(masks::VELOCITY_YAW, MavFrame::MAV_FRAME_BODY_NED),
         MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {

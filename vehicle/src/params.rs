@@ -1,4 +1,5 @@
-//! The parameter table: PX4 names, MAVLink parameter-protocol semantics (MAVLINK.md item 17).
+//! The parameter table: PX4 names, MAVLink parameter-protocol semantics (docs/interop.md
+//! item 17).
 //!
 //! Every parameter is data with its type, default, range, unit and description, and every
 //! one is read by the simulation (through [`Settings`] and
@@ -82,7 +83,7 @@ impl ParamValue {
     }
 
     /// The `param_value` field of PARAM_VALUE / PARAM_SET: REAL32 as is, INT32 bytewise
-    /// (MAVLINK.md item 17).
+    /// (docs/interop.md item 17).
     pub fn to_wire(self) -> f32 {
         match self {
             ParamValue::Int32(i) => f32::from_bits(i as u32),
@@ -323,7 +324,7 @@ param_table! {
         "Airframe id (PX4's SITL quadrotor); non-zero tells QGroundControl the airframe is set up";
 }
 
-/// Offboard-loss action (`COM_OBL_RC_ACT`, MAVLINK.md item 16).
+/// Offboard-loss action (`COM_OBL_RC_ACT`, docs/interop.md item 16).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OffboardLossAction {
     /// 0: POSCTL, holding where the vehicle is.
@@ -687,7 +688,7 @@ mod tests {
         names.sort_unstable();
         names.dedup();
         assert_eq!(names.len(), SPECS.len(), "names are unique");
-        // MAVLINK.md item 17 names these.
+        // docs/interop.md item 17 names these.
         for required in ["MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MAV_SYS_ID", "SYS_AUTOSTART"]
         {
             assert!(ParamTable::new().index_of(required).is_some(), "{required}");
@@ -737,7 +738,7 @@ mod tests {
 
     #[test]
     fn int32_travels_bytewise() {
-        // MAVLINK.md item 17: int32 bits in the float field. 10015 = 0x271F.
+        // docs/interop.md item 17: int32 bits in the float field. 10015 = 0x271F.
         let wire = ParamValue::Int32(10015).to_wire();
         assert_eq!(wire.to_bits(), 0x0000_271F);
         assert_eq!(ParamValue::from_wire(ParamType::Int32, wire), ParamValue::Int32(10015));

@@ -9,7 +9,7 @@
 //! [`WAKEUP_PERIOD`] of wall time (not every 1 ms step) or when a datagram arrives, and runs
 //! the steps due by then, so a received frame is applied at the step it arrived in.
 //!
-//! Signing (MAVLINK.md item 20): every link shares one [`SharedSigning`], off unless a key
+//! Signing (docs/interop.md item 20): every link shares one [`SharedSigning`], off unless a key
 //! is set ([`BoundLinks::signing`], `--signing-key`) or a SETUP_SIGNING the sim accepted
 //! sets one ([`SigningChange`]); [`Stopped`] carries each link's counters of refused frames,
 //! and a STATUSTEXT tells every peer and push target (QGroundControl at 14550 among them)

@@ -1,7 +1,7 @@
-//! The one deterministic step of a vehicle (DESIGN.md): [`Sim::tick`] takes the frames that
-//! arrived since the last tick, handles them (commands, parameters, missions, setpoints),
-//! runs autopilot → tracking controller (TT) → physics for one fixed step, and returns what
-//! to send, telemetry included, all in sim time.
+//! The one deterministic step of a vehicle (docs/architecture.md): [`Sim::tick`] takes the
+//! frames that arrived since the last tick, handles them (commands, parameters, missions,
+//! setpoints), runs autopilot → tracking controller (TT) → physics for one fixed step, and
+//! returns what to send, telemetry included, all in sim time.
 //!
 //! No sockets and no clocks: the shell owns both. It decodes datagrams with
 //! `rendezvous_common::proto::decode_datagram`, wraps each frame in an [`Incoming`] with an
@@ -647,8 +647,8 @@ impl Sim {
             return;
         }
         let Some(message) = &f.message else {
-            // A setpoint in a frame the crate's enum lacks: say why it is ignored (MAVLINK.md
-            // item 15). Layout: target_system @50, target_component @51, frame @52.
+            // A setpoint in a frame the crate's enum lacks: say why it is ignored
+            // (docs/interop.md item 15). Layout: target_system @50, target_component @51, frame @52.
             if f.message_id == SET_POSITION_TARGET_LOCAL_NED_ID {
                 let byte = |i: usize| f.payload.get(i).copied().unwrap_or(0);
                 if self.address.accepts(byte(50), byte(51)) {
@@ -781,7 +781,7 @@ impl Sim {
                 )));
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(request) => {
-                // No files (MAVLINK.md item 19): a NAK at once, so MAVFTP clients fall back
+                // No files (docs/interop.md item 19): a NAK at once, so MAVFTP clients fall back
                 // to the parameter protocol instead of timing out.
                 let nak = ftp::answer_without_files(&ftp::FtpPacket::parse(&request.payload));
                 out.extend(nak.map(|nak| {
@@ -800,10 +800,10 @@ impl Sim {
         }
     }
 
-    /// SETUP_SIGNING (MAVLINK.md item 20), addressed to this system by id (a broadcast could
-    /// re-key every vehicle at once). While signing is on only a signed one counts: the link
-    /// has already refused unsigned and wrongly signed frames, this is the second line. With
-    /// signing off anyone may set a key, as PX4 and ArduPilot allow on their secure (USB)
+    /// SETUP_SIGNING (docs/interop.md item 20), addressed to this system by id (a broadcast
+    /// could re-key every vehicle at once). While signing is on only a signed one counts: the
+    /// link has already refused unsigned and wrongly signed frames, this is the second line.
+    /// With signing off anyone may set a key, as PX4 and ArduPilot allow on their secure (USB)
     /// link; a simulated vehicle has only network links. An all-zero key turns signing off
     /// (PX4 and ArduPilot also ask for a zero initial_timestamp; we do not, since an all-zero
     /// key is no secret).
@@ -849,7 +849,7 @@ impl Sim {
         }))
     }
 
-    /// Runs a command once, or answers a resend of one already run (MAVLINK.md item 8).
+    /// Runs a command once, or answers a resend of one already run (docs/interop.md item 8).
     fn command(&mut self, f: &Frame, c: &Command, replies: &mut Vec<MavMessage>) -> MavResult {
         let sender = (f.system_id, f.component_id);
         let bits = params_bits(c);
@@ -948,7 +948,7 @@ impl Sim {
                         replies.push(m);
                         MAV_RESULT_ACCEPTED
                     }
-                    // ACCEPTED without the message would stall QGC (MAVLINK.md item 9).
+                    // ACCEPTED without the message would stall QGC (docs/interop.md item 9).
                     None => MAV_RESULT_UNSUPPORTED,
                 }
             }

@@ -1,4 +1,4 @@
-//! Telemetry: the world's geodetic origin, the stream schedule (MAVLINK.md item 3) and the
+//! Telemetry: the world's geodetic origin, the stream schedule (docs/interop.md item 3) and the
 //! builders of every message the vehicle sends on its own (items 2, 4, 5, 9).
 //!
 //! Every timestamp is sim time. Positions on the wire are NED from the shared world origin
@@ -96,7 +96,7 @@ pub mod ids {
     pub const EXTENDED_SYS_STATE: u32 = 245;
 }
 
-/// The streams and their default rates [Hz] (MAVLINK.md item 3; VFR_HUD as PX4 sends it).
+/// The streams and their default rates [Hz] (docs/interop.md item 3; VFR_HUD as PX4 sends it).
 pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
     (ids::HEARTBEAT, 1.0),
     (ids::SYS_STATUS, 1.0),
@@ -249,7 +249,7 @@ fn e7(deg: f64) -> i32 {
     clamp_i32(deg * 1e7)
 }
 
-/// SYS_STATUS sensor bits present on this vehicle (MAVLINK.md item 4).
+/// SYS_STATUS sensor bits present on this vehicle (docs/interop.md item 4).
 pub fn sensors_present() -> MavSysStatusSensor {
     MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -267,7 +267,7 @@ pub fn sensors_present() -> MavSysStatusSensor {
         | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK
 }
 
-/// The capabilities AUTOPILOT_VERSION reports (MAVLINK.md items 9 and 19: no FTP).
+/// The capabilities AUTOPILOT_VERSION reports (docs/interop.md items 9 and 19: no FTP).
 pub fn capabilities() -> MavProtocolCapability {
     MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT

@@ -1,5 +1,5 @@
 //! The sim flown through MAVLink as a ground station would: takeoff, landing, OFFBOARD and
-//! its type masks, the failsafes. Expectations come from MAVLINK.md and from the tracking
+//! its type masks, the failsafes. Expectations come from docs/interop.md and from the tracking
 //! law itself (a = a_ff + kp·(p_des − p) + kd·(v_des − v)), not from the code under test.
 
 mod harness;
@@ -67,7 +67,7 @@ fn takeoff_climbs_to_mis_takeoff_alt_then_loiters() {
     assert!((z - 2.5).abs() < 0.1, "hover at MIS_TAKEOFF_ALT 2.5 m, got {z}");
     assert!(h.sim.position_enu_m().xy().norm() < 0.05, "straight up");
     assert_eq!(h.sim.landed_state(), LandedState::InAir);
-    // MAVLINK.md item 12: ON_GROUND → TAKEOFF → IN_AIR; POSCTL → AUTO.TAKEOFF → AUTO.LOITER.
+    // docs/interop.md item 12: ON_GROUND → TAKEOFF → IN_AIR; POSCTL → AUTO.TAKEOFF → AUTO.LOITER.
     assert_eq!(landed_states(&h), vec![1, 3, 2]);
     assert_eq!(heartbeat_modes(&h), vec![196_608, 33_816_576, 50_593_792]);
 }
@@ -337,7 +337,7 @@ fn com_of_loss_t_sets_the_timeout() {
     assert!(dt > 0.3 && dt <= 0.3025, "{dt}");
 }
 
-/// What a supported mask means, derived from the bit table of MAVLINK.md item 15:
+/// What a supported mask means, derived from the bit table of docs/interop.md item 15:
 /// (position, velocity, acceleration, yaw, yaw rate) or None if refused.
 fn meaning(mask: u16) -> Option<(bool, bool, bool, bool, bool)> {
     let group = |bits: u16| match mask & bits {

@@ -1,4 +1,4 @@
-//! The sim's MAVLink behaviour, item by item of MAVLINK.md: commands and their ACKs,
+//! The sim's MAVLink behaviour, item by item of docs/interop.md: commands and their ACKs,
 //! parameters, missions, PING, addressing, telemetry rates and consistency, and robustness
 //! against arbitrary input.
 
@@ -541,7 +541,7 @@ fn telemetry_is_consistent_and_in_sim_time() {
             MavMessage::GLOBAL_POSITION_INT(g) => {
                 let l = local.clone().expect("LOCAL_POSITION_NED first in the same tick");
                 assert_eq!(g.time_boot_ms, l.time_boot_ms);
-                // MAVLINK.md item 5: relative_alt ≈ −z within 0.1 m (home on the origin plane).
+                // docs/interop.md item 5: relative_alt ≈ −z within 0.1 m (home on the origin plane).
                 assert!((f64::from(g.relative_alt) * 1e-3 + f64::from(l.z)).abs() < 0.1);
                 let back =
                     origin.to_enu(f64::from(g.lat) * 1e-7, f64::from(g.lon) * 1e-7, f64::from(g.alt) * 1e-3);

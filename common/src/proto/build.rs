@@ -11,7 +11,7 @@ pub const MAVLINK_VERSION: u8 = 3;
 /// STATUSTEXT carries at most this many bytes of text.
 pub const STATUSTEXT_MAX_LEN: usize = 50;
 
-/// The vehicle's HEARTBEAT as PX4 sends it (MAVLINK.md item 2): quadrotor, PX4 autopilot,
+/// The vehicle's HEARTBEAT as PX4 sends it (docs/interop.md item 2): quadrotor, PX4 autopilot,
 /// custom mode = the PX4 mode, SAFETY_ARMED while armed, STANDBY or ACTIVE.
 pub fn vehicle_heartbeat(mode: Px4Mode, armed: bool) -> MavMessage {
     let mut base_mode = MODE_FLAG_CUSTOM_MODE_ENABLED;

@@ -1,7 +1,7 @@
 //! COMMAND_LONG, COMMAND_INT and COMMAND_ACK read and written as raw payloads.
 //!
 //! The mavlink crate refuses a whole message whose `command` is not in its `MavCmd` enum,
-//! yet MAVLINK.md item 8 wants every command acknowledged (unknown ones UNSUPPORTED) with
+//! yet docs/interop.md item 8 wants every command acknowledged (unknown ones UNSUPPORTED) with
 //! the command number echoed. So commands are parsed here from payload bytes with `command`
 //! as a plain `u16`, and acks are built the same way. Field order on the wire is the XML
 //! order sorted by type size (stable), extensions last in XML order; MAVLink 2 senders trim

@@ -1,5 +1,5 @@
-//! Frames we send: always MAVLink 2 (MAVLINK.md item 1), from one (system, component), with a
-//! sequence the caller supplies, optionally signed.
+//! Frames we send: always MAVLink 2 (docs/interop.md item 1), from one (system, component),
+//! with a sequence the caller supplies, optionally signed.
 //!
 //! Framing is the mavlink crate's (`MAVLinkV2MessageRaw`), so signing (item 20) plugs in
 //! where the crate expects it: the frame is serialised with the SIGNED flag and handed to a

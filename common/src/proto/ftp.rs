@@ -2,7 +2,7 @@
 //! without files speaks it: every request is answered at once with a NAK that says why,
 //! so a ground station that tries MAVFTP first (MAVProxy fetches its parameters from
 //! `@PARAM/param.pck`) falls back to the plain protocols without waiting for its retries
-//! to time out (MAVLINK.md item 19).
+//! to time out (docs/interop.md item 19).
 //!
 //! The 251-byte payload starts with a 12-byte header, little-endian: seq u16 @0, session @2,
 //! opcode @3, size @4, req_opcode @5, burst_complete @6, padding @7, offset u32 @8, then up

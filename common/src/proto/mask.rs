@@ -1,4 +1,4 @@
-//! SET_POSITION_TARGET_LOCAL_NED type masks and frames (MAVLINK.md item 15).
+//! SET_POSITION_TARGET_LOCAL_NED type masks and frames (docs/interop.md item 15).
 //!
 //! A type mask bit that is set means "ignore this field". We support whole groups only:
 //! each of position, velocity and acceleration is used on all three axes or on none, at

@@ -226,7 +226,7 @@ mod tests {
 
     #[test]
     fn custom_modes_match_px4_numbers() {
-        // MAVLINK.md item 11, computed by hand from main<<16 | sub<<24.
+        // docs/interop.md item 11, computed by hand from main<<16 | sub<<24.
         assert_eq!(Px4Mode::Posctl.custom_mode(), 196_608);
         assert_eq!(Px4Mode::Offboard.custom_mode(), 393_216);
         assert_eq!(Px4Mode::AutoLoiter.custom_mode(), 50_593_792);

@@ -1,4 +1,4 @@
-//! Whether a message is for us (MAVLINK.md item 6): MAVSDK and QGC send every command to
+//! Whether a message is for us (docs/interop.md item 6): MAVSDK and QGC send every command to
 //! every vehicle on a port, so a vehicle must drop what names another system or component.
 //! 0 is the broadcast address in both fields.
 

@@ -1,6 +1,6 @@
 //! Datagram → frames: MAVLink 1 and 2 framing, checked by hand so that nothing the sender
 //! puts in a datagram can panic us, and so that frames the mavlink crate cannot decode
-//! (unknown enum values, MAVLINK.md item 8) still reach us as raw payload bytes.
+//! (unknown enum values, docs/interop.md item 8) still reach us as raw payload bytes.
 //!
 //! MAVLink 2: `FD len incompat compat seq sys comp msgid[3] payload[len] crc[2] (sig[13])`.
 //! MAVLink 1: `FE len seq sys comp msgid payload[len] crc[2]`.

@@ -2,7 +2,7 @@
 //! (`plots/...`) that reproduce the paper's Figures 4 to 6, on the timeline `sim_time` (mission
 //! time, a duration timeline, so negative times before the mission start are allowed).
 //!
-//! Layout (DESIGN.md, "Rerun layout"), `{v}` being the vehicle id:
+//! Layout (docs/architecture.md, "Rerun layout"), `{v}` being the vehicle id:
 //! - `world` (ENU: right-handed, z up), `world/waypoints/{v}` (points), `world/plan/{v}`
 //!   (planned path), `world/track/{v}` (flown path), `world/vehicle/{v}` (pose and a body box
 //!   with its axes), `world/target` (every vehicle's final waypoint).

@@ -319,7 +319,7 @@ impl Autopilot {
         None
     }
 
-    /// SYS_STATUS PREARM_CHECK health: arming would be accepted (MAVLINK.md item 4).
+    /// SYS_STATUS PREARM_CHECK health: arming would be accepted (docs/interop.md item 4).
     pub fn prearm_ok(&self, obs: &Observation, s: &Settings) -> bool {
         self.arming_refusal(obs, s, false).is_none()
     }

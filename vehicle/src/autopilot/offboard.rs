@@ -1,4 +1,4 @@
-//! The OFFBOARD setpoint stream (MAVLINK.md items 14 to 16): SET_POSITION_TARGET_LOCAL_NED
+//! The OFFBOARD setpoint stream (docs/interop.md items 14 to 16): SET_POSITION_TARGET_LOCAL_NED
 //! converted to ENU once, on arrival, and extrapolated between arrivals.
 //!
 //! - Order: the sender's `time_boot_ms` decides; a setpoint no newer than the last applied
@@ -21,7 +21,7 @@ use crate::control::Setpoint;
 /// [ms] A `time_boot_ms` this much older than the last one means the sender restarted:
 /// a packet overtaken on the way arrives a few milliseconds late, never a second.
 pub const SENDER_RESTART_MS: u32 = 1_000;
-/// The stream must have been at least this fast for OFFBOARD entry (MAVLINK.md item 14).
+/// The stream must have been at least this fast for OFFBOARD entry (docs/interop.md item 14).
 pub const ENTRY_WINDOW: SimDuration = SimDuration::from_millis(500);
 
 /// [m] Largest position accepted, per axis.
