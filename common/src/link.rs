@@ -6,12 +6,12 @@
 //! framing; see [`crate::proto`].
 //!
 //! Each peer has its own outgoing sequence, so every receiver sees numbers increasing by
-//! one (MAVLINK.md item 1) even when some frames go to one peer only (acks).
+//! one (docs/interop.md item 1) even when some frames go to one peer only (acks).
 //! Input: MAVLink 1 and 2. Output: MAVLink 2. Hostile input is counted, never fatal.
 //! [`MavLink::send_batch`] packs what several messages say to one address into as few
 //! datagrams as fit ([`DatagramPacker`]); a receive hands over every frame of a datagram.
 //!
-//! Signing (MAVLINK.md item 20, [`MavLink::with_signing`]): while a key is set every frame
+//! Signing (docs/interop.md item 20, [`MavLink::with_signing`]): while a key is set every frame
 //! sent is signed, and a received frame that is unsigned, wrongly signed or replayed is
 //! dropped and counted in [`LinkStats::signing`]; a datagram left without frames does not
 //! make its sender a peer, so it gets no telemetry.
@@ -329,7 +329,7 @@ impl MavLink {
         })
     }
 
-    /// Signs and checks with `signing` (MAVLINK.md item 20) whenever it holds a key, as
+    /// Signs and checks with `signing` (docs/interop.md item 20) whenever it holds a key, as
     /// link `link_id` (the signature's link id: one per link of a system). The links of one
     /// system share one `SharedSigning`, so a frame accepted on one cannot be replayed on
     /// another.
@@ -667,7 +667,7 @@ mod tests {
     use crate::proto::command::CommandAck;
     use crate::proto::wire::Datagram;
     use mavlink::dialects::common::{HEARTBEAT_DATA, MavMessage, MavResult, SYSTEM_TIME_DATA};
-    use mavlink::{MavHeader, MavlinkVersion};
+    use mavlink::{MavHeader, MavlinkVersion, MessageData};
 
     const LOOPBACK: &str = "127.0.0.1:0";
 
@@ -830,14 +830,17 @@ mod tests {
         let a = client().await;
         a.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
         recv_within(&link).await;
-        let heartbeat = RawMessage { message_id: 0, payload: vec![0; 9] };
+        let heartbeat = RawMessage { message_id: HEARTBEAT_DATA::ID, payload: vec![0; 9] };
         let unknown = RawMessage { message_id: 60_000, payload: vec![1; 4] };
         let messages = [&heartbeat, &unknown, &heartbeat];
         let result = link.send_batch(messages.into_iter().map(|m| (Recipient::All, m))).await;
         assert!(matches!(result, Err(LinkError::Encode(EncodeError::UnknownMessage(60_000)))), "{result:?}");
         let frames = recv_datagram(&a).await.frames;
         // Both heartbeats, with no sequence number spent on the one that was skipped.
-        assert_eq!(frames.iter().map(|f| (f.message_id, f.sequence)).collect::<Vec<_>>(), [(0, 0), (0, 1)]);
+        assert_eq!(
+            frames.iter().map(|f| (f.message_id, f.sequence)).collect::<Vec<_>>(),
+            [(HEARTBEAT_DATA::ID, 0), (HEARTBEAT_DATA::ID, 1)]
+        );
         assert_eq!(link.stats().frames_sent, 2);
     }
 

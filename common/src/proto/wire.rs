@@ -1,6 +1,6 @@
 //! Datagram → frames: MAVLink 1 and 2 framing, checked by hand so that nothing the sender
 //! puts in a datagram can panic us, and so that frames the mavlink crate cannot decode
-//! (unknown enum values, MAVLINK.md item 8) still reach us as raw payload bytes.
+//! (unknown enum values, docs/interop.md item 8) still reach us as raw payload bytes.
 //!
 //! MAVLink 2: `FD len incompat compat seq sys comp msgid[3] payload[len] crc[2] (sig[13])`.
 //! MAVLink 1: `FE len seq sys comp msgid payload[len] crc[2]`.
@@ -293,6 +293,7 @@ fn check_and_decode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::proto::Px4Mode;
     use mavlink::dialects::common::{
         COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavModeFlag, MavState, MavType,
     };
@@ -300,7 +301,7 @@ mod tests {
 
     fn heartbeat() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 393_216,
+            custom_mode: Px4Mode::Offboard.custom_mode(),
             mavtype: MavType::MAV_TYPE_QUADROTOR,
             autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
             base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
