@@ -197,7 +197,10 @@ mod tests {
         );
         assert_eq!(
             read(&heard(&heartbeat, 1)),
-            Some(VehicleMessage::Heartbeat { custom_mode: 6 << 16, armed: true })
+            Some(VehicleMessage::Heartbeat {
+                custom_mode: rendezvous_common::proto::Px4Mode::Offboard.custom_mode(),
+                armed: true
+            })
         );
         let landed = MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
             vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
