@@ -22,6 +22,7 @@
 use mavlink::Message as _;
 use mavlink::dialects::common::MavMessage;
 use rendezvous_tests::process::{binary, private_copy, ring_scenario};
+use rendezvous_tests::scratch::scratch_dir;
 use rendezvous_vehicle::telemetry::DEFAULT_RATES_HZ;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -46,8 +47,7 @@ fn main() {
         None => (SWARM_SIZES.to_vec(), SPEED_FACTORS.to_vec()),
     };
     build_binaries();
-    let dir = std::env::temp_dir().join(format!("rendezvous-swarm-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("swarm", "bench");
     let vehicle = private_copy("vehicle", &dir, "vehicle-under-bench");
     println!("machine: {} cores, {}", cores(), profile());
     if !sizes.is_empty() {

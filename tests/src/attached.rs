@@ -4,9 +4,9 @@
 
 use crate::process::{VehicleProcess, binary};
 use crate::proxy::{FaultModel, FaultProxy, ProxyConfig};
-use serde_json::Value;
+use rendezvous_ground::link::{self, VehicleMessage};
 use std::net::{Ipv4Addr, SocketAddr};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 /// The paper's vehicles: instance, system id, first waypoint (ENU, m).
@@ -100,21 +100,6 @@ impl ProxiedTeam {
     }
 }
 
-/// A fresh scratch directory for one test.
-pub fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rendezvous-faults-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("a scratch directory");
-    dir
-}
-
-/// The report `ground fly --report` wrote into `dir`.
-pub fn read_report(dir: &Path) -> Value {
-    let path = dir.join("report.json");
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|err| panic!("{}: {err}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|err| panic!("{}: {err}", path.display()))
-}
-
 /// What a [`Watcher`] saw of one vehicle on its GCS link.
 #[derive(Debug, Clone, Default)]
 pub struct Seen {
@@ -164,7 +149,7 @@ impl Watcher {
         timeout: std::time::Duration,
         mut done: impl FnMut(&[Seen]) -> bool,
     ) -> bool {
-        use mavlink::dialects::common::{MavMessage, MavModeFlag};
+        use mavlink::dialects::common::MavMessage;
         let deadline = std::time::Instant::now() + timeout;
         loop {
             if self.last_hello.is_none_or(|at| at.elapsed().as_secs_f64() > 2.0) {
@@ -181,22 +166,20 @@ impl Watcher {
                 .wait_for(wait, |from, frame| {
                     let index = vehicles.iter().position(|&v| v == from)?;
                     let now = std::time::Instant::now();
-                    match &frame.message {
-                        Some(MavMessage::HEARTBEAT(h)) => seen[index].heartbeats.push((
-                            now,
-                            h.custom_mode,
-                            h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
-                        )),
-                        Some(MavMessage::LOCAL_POSITION_NED(p)) => {
-                            // ENU from NED: east is NED y, north is NED x, up is −NED z.
-                            seen[index]
-                                .positions_m
-                                .push((now, [f64::from(p.y), f64::from(p.x), -f64::from(p.z)]))
+                    // Read as the ground reads it (positions in ENU); STATUSTEXT, which the
+                    // ground does not read, by hand.
+                    match link::read(frame) {
+                        Some(VehicleMessage::Heartbeat { custom_mode, armed }) => {
+                            seen[index].heartbeats.push((now, custom_mode, armed))
                         }
-                        Some(MavMessage::STATUSTEXT(t)) => {
-                            seen[index].texts.push((now, t.text.to_str().unwrap_or("").to_owned()))
+                        Some(VehicleMessage::Position { position_m, .. }) => {
+                            seen[index].positions_m.push((now, position_m.into()))
                         }
-                        _ => {}
+                        _ => {
+                            if let Some(MavMessage::STATUSTEXT(t)) = &frame.message {
+                                seen[index].texts.push((now, t.text.to_str().unwrap_or("").to_owned()))
+                            }
+                        }
                     }
                     None::<()>
                 })
@@ -210,8 +193,3 @@ impl Watcher {
         }
     }
 }
-
-/// PX4 custom modes (MAVLINK.md item 11).
-pub const MODE_POSCTL: u32 = 3 << 16;
-pub const MODE_OFFBOARD: u32 = 6 << 16;
-pub const MODE_AUTO_LAND: u32 = (4 << 16) | (6 << 24);

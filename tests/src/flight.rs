@@ -2,7 +2,9 @@
 //! sampled every physics step as the setpoint of the vehicle's tracking controller (TT).
 
 use nalgebra::Vector3;
+use rendezvous_ground::mission::flight_log::{TrackSample, VehicleLog};
 use rendezvous_ground::planning::plan::Trajectory;
+use rendezvous_ground::planning::team::VehiclePlan;
 use rendezvous_vehicle::{Controller, Quadrotor, Setpoint, VehicleModel};
 
 /// What one flight measured.
@@ -12,6 +14,8 @@ pub struct FlightRecord {
     pub dt_s: f64,
     /// Position after every step, ENU. [m]
     pub positions_m: Vec<Vector3<f64>>,
+    /// Velocity after every step, ENU. [m/s]
+    pub velocities_mps: Vec<Vector3<f64>>,
     /// The plan's position at the same instants. [m]
     pub planned_m: Vec<Vector3<f64>>,
 }
@@ -32,15 +36,25 @@ impl FlightRecord {
         (rms, errors.iter().copied().fold(0.0, f64::max))
     }
 
-    /// The first moment within `radius_m` of `target_m` after which the vehicle stays
-    /// there, as the ground measures arrival; `None` if it never settles. [s]
-    pub fn arrival_time_s(&self, target_m: &Vector3<f64>, radius_m: f64) -> Option<f64> {
-        let last_outside = self.positions_m.iter().rposition(|p| (p - target_m).norm() > radius_m);
-        match last_outside {
-            None => Some(self.time_s(0)),
-            Some(k) if k + 1 < self.positions_m.len() => Some(self.time_s(k + 1)),
-            Some(_) => None,
-        }
+    /// This flight as the ground logs one, for `plan` (the vehicle's plan this record flew):
+    /// every step a [`TrackSample`] at its mission time (the plan starts at 0, as on the
+    /// ground). The log's measures are then the ground's own. Arrival,
+    /// [`VehicleLog::arrival_time_s`], is when the vehicle crossed into the arrival radius of
+    /// the plan's last waypoint for good, interpolated in distance between the last step
+    /// outside and the first step of the final stay inside; the time of that first step
+    /// would be later by less than one step (`dt_s`). The ground interpolates because its
+    /// samples are telemetry, 20 ms apart at 50 Hz.
+    pub fn vehicle_log(&self, plan: &VehiclePlan) -> VehicleLog {
+        let mut log = VehicleLog::of_plan(plan);
+        log.samples = (0..self.positions_m.len())
+            .map(|k| TrackSample {
+                mission_time_s: self.time_s(k),
+                position_m: self.positions_m[k],
+                velocity_mps: self.velocities_mps[k],
+                attitude: None,
+            })
+            .collect();
+        log
     }
 }
 
@@ -51,8 +65,12 @@ pub fn fly_plan(model: &VehicleModel, plan: &Trajectory, dt_s: f64, hold_s: f64)
     let mut quad = Quadrotor::hovering(model.clone(), start.position_m);
     let mut controller = Controller::new(model);
     let steps = ((plan.total_time_s() + hold_s) / dt_s).round() as usize;
-    let mut record =
-        FlightRecord { dt_s, positions_m: Vec::with_capacity(steps), planned_m: Vec::with_capacity(steps) };
+    let mut record = FlightRecord {
+        dt_s,
+        positions_m: Vec::with_capacity(steps),
+        velocities_mps: Vec::with_capacity(steps),
+        planned_m: Vec::with_capacity(steps),
+    };
     for k in 0..steps {
         let desired = plan.eval(k as f64 * dt_s);
         let setpoint = Setpoint::trajectory(
@@ -64,6 +82,7 @@ pub fn fly_plan(model: &VehicleModel, plan: &Trajectory, dt_s: f64, hold_s: f64)
         let command = controller.update(quad.state(), &setpoint, dt_s);
         quad.step(dt_s, command, Vector3::zeros());
         record.positions_m.push(quad.state().position_m);
+        record.velocities_mps.push(quad.state().velocity_mps);
         record.planned_m.push(plan.eval((k + 1) as f64 * dt_s).position_m);
     }
     record

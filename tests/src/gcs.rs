@@ -3,19 +3,17 @@
 
 use mavlink::dialects::common::MavMessage;
 use rendezvous_common::link::{LinkConfig, MavLink};
-use rendezvous_common::proto::build::gcs_heartbeat;
-use rendezvous_common::proto::command::{CommandAck, CommandLong};
-use rendezvous_common::proto::encode::{Outgoing, RawMessage};
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_common::proto::command::CommandAck;
+use rendezvous_common::proto::encode::Outgoing;
+use rendezvous_common::proto::mode::MODE_FLAG_CUSTOM_MODE_ENABLED;
 use rendezvous_common::proto::wire::Frame;
+use rendezvous_ground::link::{self, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
 use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::sync::Mutex;
 use std::time::Duration;
 use tokio::time::Instant;
-
-/// The system id QGroundControl uses for itself.
-pub const GCS_SYSTEM_ID: u8 = 255;
-pub const GCS_COMPONENT_ID: u8 = 190;
 
 pub struct TestGcs {
     link: MavLink,
@@ -29,7 +27,8 @@ impl TestGcs {
     /// Binds a free loopback port.
     pub async fn bind() -> TestGcs {
         let bind: SocketAddr = "127.0.0.1:0".parse().unwrap();
-        let link = MavLink::bind(LinkConfig::new(bind, GCS_SYSTEM_ID, GCS_COMPONENT_ID)).await.expect("bind");
+        let link =
+            MavLink::bind(LinkConfig::new(bind, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID)).await.expect("bind");
         TestGcs { link, pending: Mutex::new(VecDeque::new()) }
     }
 
@@ -63,7 +62,7 @@ impl TestGcs {
 
     /// Says hello as a GCS does, so the vehicle adds us to its peers.
     pub async fn hello(&self, to: SocketAddr) {
-        self.send(to, &gcs_heartbeat()).await;
+        self.send(to, &link::gcs_heartbeat()).await;
     }
 
     /// The first (sender, frame) for which `pick` returns something, within `timeout`; the
@@ -108,7 +107,8 @@ impl TestGcs {
         .await
     }
 
-    /// Sends COMMAND_LONG `command` for system `target` to `to` and waits for its ACK.
+    /// Sends COMMAND_LONG `command` for system `target`'s autopilot to `to` (as the ground
+    /// sends one, [`link::command`]) and waits for its ACK.
     pub async fn command(
         &self,
         to: SocketAddr,
@@ -116,7 +116,7 @@ impl TestGcs {
         command: u16,
         params: [f32; 7],
     ) -> Option<CommandAck> {
-        self.send(to, &command_long(target, command, params)).await;
+        self.send(to, &link::command(target, command, 0, params)).await;
         self.wait_for(Duration::from_secs(2), |sender, frame| {
             CommandAck::from_frame(frame).filter(|ack| sender == to && ack.command == command)
         })
@@ -124,9 +124,14 @@ impl TestGcs {
     }
 }
 
-/// COMMAND_LONG as raw bytes, so that commands the dialect lacks can be sent too.
-pub fn command_long(target: u8, command: u16, params: [f32; 7]) -> RawMessage {
-    let message =
-        CommandLong { target_system: target, target_component: 1, command, confirmation: 0, params };
-    message.to_raw()
+/// MAV_CMD_DO_SET_MODE's params for a PX4 mode: custom mode enabled, its main and sub mode.
+pub fn set_mode_params(mode: Px4Mode) -> [f32; 7] {
+    let (flags, main, sub) = (MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main_mode(), mode.sub_mode());
+    [f32::from(flags), f32::from(main), f32::from(sub), 0.0, 0.0, 0.0, 0.0]
+}
+
+/// A current-thread runtime, for a plain test that talks through a [`TestGcs`] in between
+/// blocking on processes.
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread().enable_all().build().expect("a tokio runtime")
 }

@@ -208,8 +208,7 @@ pub fn fly_and_report(mut ground: Command, dir: &Path) -> Value {
         String::from_utf8_lossy(&output.stdout),
         String::from_utf8_lossy(&output.stderr)
     );
-    let text = std::fs::read_to_string(dir.join("report.json")).expect("ground fly writes its report");
-    serde_json::from_str(&text).expect("the report is JSON")
+    crate::scratch::read_report(dir)
 }
 
 /// Writes `ground generate ring --vehicles N --seed S` to `path`.

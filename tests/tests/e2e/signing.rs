@@ -3,13 +3,16 @@
 //! SETUP_SIGNING at run time, the vehicle's counters of refused frames, and the signed
 //! ground flying the paper's scenario.
 
-use mavlink::dialects::common::MavResult;
+use mavlink::dialects::common::{MavCmd, MavResult};
 use rendezvous_common::link::{LinkConfig, MavLink};
 use rendezvous_common::proto::command::CommandAck;
 use rendezvous_common::signing::{SharedSigning, SigningKey};
-use rendezvous_tests::gcs::{GCS_COMPONENT_ID, GCS_SYSTEM_ID, command_long};
+use rendezvous_ground::link::{self, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
+use rendezvous_tests::gcs::runtime;
+use rendezvous_tests::load;
 use rendezvous_tests::process::{binary, fly_and_report};
 use rendezvous_tests::python;
+use rendezvous_tests::scratch::scratch_dir;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
@@ -21,12 +24,6 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(120);
 /// The attack group flies at twice real time; the script scales its waits.
 const SPEED: &str = "2";
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rendezvous-signing-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// A fresh random key as a user would make one (`openssl rand -hex 32 > FILE`), in a file.
 fn key_file(dir: &Path) -> (PathBuf, String) {
@@ -154,7 +151,8 @@ fn run_attacker(vehicle: &Vehicle, key_hex: &str, group: &str, extra: &[&str]) -
 /// nothing, their senders hear nothing, and every one is counted by its reason.
 #[test]
 fn a_signed_vehicle_obeys_only_its_key() {
-    let dir = scratch_dir("attacks");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "attacks");
     let (key_path, key_hex) = key_file(&dir);
     let vehicle = Vehicle::spawn(&["--speed", SPEED, "--signing-key", key_path.to_str().unwrap()]);
     let sent = run_attacker(&vehicle, &key_hex, "attacks", &[]);
@@ -176,7 +174,8 @@ fn a_signed_vehicle_obeys_only_its_key() {
 /// signing off again.
 #[test]
 fn setup_signing_sets_and_clears_the_key_at_run_time() {
-    let dir = scratch_dir("setup");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "setup");
     let (_, key_hex) = key_file(&dir);
     let vehicle = Vehicle::spawn(&["--speed", SPEED]);
     let sent = run_attacker(&vehicle, &key_hex, "setup_signing", &[]);
@@ -191,7 +190,8 @@ fn setup_signing_sets_and_clears_the_key_at_run_time() {
 /// PHRASE`; before that it hears nothing, after it arms and disarms the vehicle.
 #[test]
 fn mavproxy_flies_a_signed_vehicle_with_its_passphrase() {
-    let dir = scratch_dir("mavproxy");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "mavproxy");
     let passphrase = format!("rendezvous-{}", std::process::id());
     // The key file as a user makes it (the script checks it against Python's hashlib).
     let mut sha256sum =
@@ -210,7 +210,8 @@ fn mavproxy_flies_a_signed_vehicle_with_its_passphrase() {
 
 #[test]
 fn a_bad_key_file_is_refused_by_name() {
-    let dir = scratch_dir("bad-key");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "bad-key");
     let path = dir.join("short.key");
     std::fs::write(&path, "00ff").unwrap();
     for (program, args) in
@@ -238,7 +239,8 @@ fn a_bad_key_file_is_refused_by_name() {
 /// means every frame both ways was signed with it.
 #[test]
 fn the_signed_ground_flies_the_papers_scenario() {
-    let dir = scratch_dir("fly");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "fly");
     let (key_path, _) = key_file(&dir);
     let mut ground = Command::new(binary("ground"));
     ground
@@ -261,18 +263,20 @@ fn the_signed_ground_flies_the_papers_scenario() {
 /// Arms `vehicle` and takes it off with signed commands from a link holding `key`.
 async fn signed_takeoff(key: &SigningKey, vehicle: &Vehicle) {
     let bind: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let link = MavLink::bind(LinkConfig::new(bind, GCS_SYSTEM_ID, GCS_COMPONENT_ID))
+    let signed = MavLink::bind(LinkConfig::new(bind, GROUND_SYSTEM_ID, GROUND_COMPONENT_ID))
         .await
         .unwrap()
         .with_signing(SharedSigning::new(Some(key.clone())), 5);
     let nan = f32::NAN;
-    for (command, params) in
-        [(400u16, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), (22, [0.0, 0.0, 0.0, nan, nan, nan, nan])]
-    {
-        link.send_to(vehicle.gcs, &command_long(vehicle.system_id, command, params)).await.unwrap();
+    for (command, params) in [
+        (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        (MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, nan, nan, nan, nan]),
+    ] {
+        let command = command as u16;
+        signed.send_to(vehicle.gcs, &link::command(vehicle.system_id, command, 0, params)).await.unwrap();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
         let ack = loop {
-            let received = tokio::time::timeout_at(deadline, link.recv()).await.expect("an ACK").unwrap();
+            let received = tokio::time::timeout_at(deadline, signed.recv()).await.expect("an ACK").unwrap();
             if let Some(ack) = received
                 .frames
                 .iter()
@@ -294,7 +298,8 @@ async fn signed_takeoff(key: &SigningKey, vehicle: &Vehicle) {
 /// NAV_LAND is refused and it gives up, naming them.
 #[test]
 fn ground_land_needs_the_key_of_signed_vehicles() {
-    let dir = scratch_dir("land");
+    let _light = load::light();
+    let dir = scratch_dir("signing", "land");
     let (key_path, key_hex) = key_file(&dir);
     let key = SigningKey::from_hex(&key_hex).unwrap();
     let key_arg = key_path.to_str().unwrap();
@@ -313,7 +318,7 @@ fn ground_land_needs_the_key_of_signed_vehicles() {
             ])
         })
         .collect();
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let runtime = runtime();
     for vehicle in &vehicles {
         runtime.block_on(signed_takeoff(&key, vehicle));
     }

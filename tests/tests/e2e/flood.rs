@@ -4,13 +4,15 @@
 //! while a normal client measures what it gets: telemetry rates, the physics clock against
 //! the wall clock, answers to commands, and the process's memory.
 
-use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    MavMessage, MavParamType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, BATTERY_STATUS_DATA, EXTENDED_SYS_STATE_DATA,
+    GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavCmd, MavMessage, MavParamType,
+    MavResult, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, SYS_STATUS_DATA,
 };
-use rendezvous_common::proto::build::gcs_heartbeat;
+use mavlink::{MavHeader, MessageData};
 use rendezvous_common::proto::{CommandAck, Encoder, decode_datagram};
-use rendezvous_tests::gcs::{GCS_COMPONENT_ID, GCS_SYSTEM_ID, command_long};
+use rendezvous_ground::link::{self, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
+use rendezvous_tests::load;
 use rendezvous_tests::process::VehicleProcess;
 use rendezvous_vehicle::fuzzing;
 use std::net::{SocketAddr, UdpSocket};
@@ -36,8 +38,16 @@ const MAX_SENDS: u8 = 5;
 const MAX_CLOCK_SPREAD_S: f64 = 0.25;
 
 /// Message ids and their configured rates [Hz] (the vehicle's defaults, MAVLINK.md item 3).
-const HIGH_RATE_STREAMS: [(u32, f64); 5] = [(30, 50.0), (31, 50.0), (32, 50.0), (33, 50.0), (245, 5.0)];
-const ONE_HZ_STREAMS: [u32; 3] = [0, 1, 147];
+const HIGH_RATE_STREAMS: [(u32, f64); 5] = [
+    (ATTITUDE_DATA::ID, 50.0),
+    (ATTITUDE_QUATERNION_DATA::ID, 50.0),
+    (LOCAL_POSITION_NED_DATA::ID, 50.0),
+    (GLOBAL_POSITION_INT_DATA::ID, 50.0),
+    (EXTENDED_SYS_STATE_DATA::ID, 5.0),
+];
+const ONE_HZ_STREAMS: [u32; 3] = [HEARTBEAT_DATA::ID, SYS_STATUS_DATA::ID, BATTERY_STATUS_DATA::ID];
+/// A command number MAVLink does not define.
+const UNKNOWN_COMMAND: u16 = 31_999;
 
 fn v2(sys: u8, comp: u8, message: &MavMessage) -> Vec<u8> {
     let mut out = Vec::new();
@@ -66,23 +76,28 @@ fn flood_datagrams() -> Vec<Vec<u8>> {
         })
         .collect();
     let mut out = Vec::new();
-    for (command, target) in [(31_999u16, 1u8), (400, 2), (511, 2), (176, 2)] {
-        let raw = command_long(target, command, [1.0; 7]);
-        out.push(Encoder::new(254, GCS_COMPONENT_ID).encode(0, &raw).expect("encodes"));
+    for (command, target) in [
+        (UNKNOWN_COMMAND, 1u8),
+        (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16, 2),
+        (MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16, 2),
+        (MavCmd::MAV_CMD_DO_SET_MODE as u16, 2),
+    ] {
+        let raw = link::command(target, command, 0, [1.0; 7]);
+        out.push(Encoder::new(254, GROUND_COMPONENT_ID).encode(0, &raw).expect("encodes"));
     }
     for (i, t) in templates.iter().enumerate() {
         // Senders: the client's own ids (spoofed), other ground stations, the vehicle itself.
-        let sys = [GCS_SYSTEM_ID, 254, 42, 1][i % 4];
-        out.push(v2(sys, GCS_COMPONENT_ID, t));
+        let sys = [GROUND_SYSTEM_ID, 254, 42, 1][i % 4];
+        out.push(v2(sys, GROUND_COMPONENT_ID, t));
         out.push(v1(sys, 191, t));
-        let mut corrupt = v2(sys, GCS_COMPONENT_ID, t);
+        let mut corrupt = v2(sys, GROUND_COMPONENT_ID, t);
         let last = corrupt.len() - 1;
         corrupt[last] ^= 0x5A;
         out.push(corrupt);
-        let mut truncated = v2(sys, GCS_COMPONENT_ID, t);
+        let mut truncated = v2(sys, GROUND_COMPONENT_ID, t);
         truncated.truncate(truncated.len() / 2);
         out.push(truncated);
-        let mut signed = v2(sys, GCS_COMPONENT_ID, t);
+        let mut signed = v2(sys, GROUND_COMPONENT_ID, t);
         fuzzing::sign_unchecked(&mut signed);
         out.push(signed);
     }
@@ -194,11 +209,13 @@ fn flood(to: SocketAddr, stop: Arc<AtomicBool>) -> (u64, Duration) {
 
 #[test]
 fn a_vehicle_under_a_50k_per_second_flood_keeps_its_rates_clock_memory_and_answers() {
+    // Rates, CPU, kernel drops and ACK latency: alone.
+    let _heavy = load::heavy();
     let vehicle = VehicleProcess::spawn(&["--speed", "1"]);
     let client = Arc::new(UdpSocket::bind("127.0.0.1:0").expect("bind the client"));
     client.set_read_timeout(Some(Duration::from_millis(20))).expect("timeout");
-    let encoder = Encoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID);
-    let hello = encoder.encode(0, &gcs_heartbeat()).expect("encodes");
+    let encoder = Encoder::new(GROUND_SYSTEM_ID, GROUND_COMPONENT_ID);
+    let hello = encoder.encode(0, &link::gcs_heartbeat()).expect("encodes");
     client.send_to(&hello, vehicle.gcs).expect("send");
 
     let heard: Arc<Mutex<Vec<Heard>>> = Arc::default();
@@ -245,14 +262,7 @@ fn a_vehicle_under_a_50k_per_second_flood_keeps_its_rates_clock_memory_and_answe
     let mut rss_peak_kb = rss_before_kb;
     let mut sequence = 0u8;
     let mut send_command = |command: u16, confirmation: u8| {
-        let c = rendezvous_common::proto::CommandLong {
-            target_system: 1,
-            target_component: 1,
-            command,
-            confirmation,
-            params: [0.0; 7],
-        };
-        let raw = c.to_raw();
+        let raw = link::command(1, command, confirmation, [0.0; 7]);
         sequence = sequence.wrapping_add(1);
         client.send_to(&encoder.encode(sequence, &raw).unwrap(), vehicle.gcs).expect("send");
     };
@@ -358,7 +368,11 @@ fn a_vehicle_under_a_50k_per_second_flood_keeps_its_rates_clock_memory_and_answe
     for (command, sent_at, sends) in &commands[..settled] {
         match heard.iter().find(|h| h.ack.is_some_and(|a| a.command == *command)) {
             Some(h) => {
-                assert_eq!(h.ack.unwrap().result, 3, "command {command} is unknown: UNSUPPORTED");
+                assert_eq!(
+                    h.ack.unwrap().result,
+                    MavResult::MAV_RESULT_UNSUPPORTED as u8,
+                    "command {command} is unknown: UNSUPPORTED"
+                );
                 let latency = h.at.saturating_duration_since(*sent_at);
                 worst = worst.max(latency);
                 if *sends == 1 {

@@ -2,19 +2,25 @@
 //! their offboard-loss action, then `ground land --attach` brings them down), and a vehicle
 //! restarted with the same instance (a clean vehicle the ground can fly again).
 
-use mavlink::dialects::common::{MavMessage, MavParamType, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA};
-use rendezvous_tests::attached::{
-    MODE_AUTO_LAND, MODE_OFFBOARD, MODE_POSCTL, PAPER_VEHICLES, ProxiedTeam, Seen, Watcher, read_report,
-    scratch_dir,
+use mavlink::dialects::common::{
+    MavCmd, MavMessage, MavParamType, MavResult, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
 };
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_tests::attached::{PAPER_VEHICLES, ProxiedTeam, Seen, Watcher};
+use rendezvous_tests::gcs::runtime;
+use rendezvous_tests::load;
 use rendezvous_tests::proxy::FaultModel;
+use rendezvous_tests::scratch::{read_report, scratch_dir};
 use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap()
-}
+/// PX4's custom modes these tests see (`custom_mode` of HEARTBEAT; the numbers themselves
+/// are checked against PX4's in `rendezvous_common::proto::mode`'s tests).
+const POSCTL: u32 = Px4Mode::Posctl.custom_mode();
+const OFFBOARD: u32 = Px4Mode::Offboard.custom_mode();
+const AUTO_LOITER: u32 = Px4Mode::AutoLoiter.custom_mode();
+const AUTO_LAND: u32 = Px4Mode::AutoLand.custom_mode();
 
 /// Geofence of every vehicle in these tests: 3 m around home, 4 m up (the paper's paths
 /// stay within 1.2 m and 3 m).
@@ -67,8 +73,7 @@ fn team_in_flight(dir: &Path, seed: u64, extra_params: &str) -> (ProxiedTeam, Ch
 async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (Watcher, Instant) {
     let mut watcher = Watcher::new(team.vehicles.iter().map(|v| v.process().gcs).collect()).await;
     let flying = |seen: &[Seen]| {
-        seen.iter()
-            .all(|s| s.mode() == Some((MODE_OFFBOARD, true)) && s.position_m().is_some_and(|p| p[2] > 1.0))
+        seen.iter().all(|s| s.mode() == Some((OFFBOARD, true)) && s.position_m().is_some_and(|p| p[2] > 1.0))
     };
     assert!(watcher.until(Duration::from_secs(30), flying).await, "never mid-flight");
     ground.kill().unwrap();
@@ -79,7 +84,9 @@ async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (W
 
 #[test]
 fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down() {
-    let dir = scratch_dir("killed-ground");
+    // When the offboard loss comes after the kill, to within 50 ms: alone.
+    let _heavy = load::heavy();
+    let dir = scratch_dir("process-faults", "killed-ground");
     let (team, ground) = team_in_flight(&dir, 1, "");
     runtime().block_on(async {
         let (mut watcher, killed) = kill_the_ground_mid_flight(&team, ground).await;
@@ -104,7 +111,7 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
         let hold_from = watcher.seen.iter().map(|s| s.positions_m.len()).collect::<Vec<_>>();
         watcher.until(Duration::from_secs(5), |_| false).await;
         for (index, seen) in watcher.seen.iter().enumerate() {
-            assert_eq!(seen.mode(), Some((MODE_POSCTL, true)), "vehicle {} holds", index + 1);
+            assert_eq!(seen.mode(), Some((POSCTL, true)), "vehicle {} holds", index + 1);
             let held: Vec<[f64; 3]> = seen.positions_m[hold_from[index]..].iter().map(|&(_, p)| p).collect();
             let first = held[0];
             let drift_m = held
@@ -139,24 +146,22 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
     });
 }
 
-/// PX4's AUTO.LOITER (main mode AUTO, sub mode LOITER), written out here from PX4's
-/// px4_custom_mode layout rather than taken from the vehicle's code.
-const MODE_AUTO_LOITER: u32 = (4 << 16) | (3 << 24);
-
 #[test]
 fn a_killed_ground_with_a_landing_failsafe_holds_then_lands_by_itself() {
     // COM_OBL_RC_ACT 4 (land) with COM_FAIL_ACT_T: hold that long, then land, as PX4 does.
     const FAILSAFE_DELAY_S: f64 = 2.0;
-    let dir = scratch_dir("killed-ground-failsafe");
+    // When the hold and the landing come after the kill, to within 100 ms: alone.
+    let _heavy = load::heavy();
+    let dir = scratch_dir("process-faults", "killed-ground-failsafe");
     let failsafe = format!(r#", "COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": {FAILSAFE_DELAY_S}"#);
     let (team, ground) = team_in_flight(&dir, 2, &failsafe);
     runtime().block_on(async {
         let (mut watcher, killed) = kill_the_ground_mid_flight(&team, ground).await;
-        let holding = |seen: &[Seen]| seen.iter().all(|s| s.mode() == Some((MODE_AUTO_LOITER, true)));
+        let holding = |seen: &[Seen]| seen.iter().all(|s| s.mode() == Some((AUTO_LOITER, true)));
         assert!(watcher.until(Duration::from_secs(3), holding).await, "no failsafe hold");
         let held_s = killed.elapsed().as_secs_f64();
         // Landing begins COM_FAIL_ACT_T after the loss, itself COM_OF_LOSS_T after the kill.
-        let landing = |seen: &[Seen]| seen.iter().all(|s| s.mode().is_some_and(|(m, _)| m == MODE_AUTO_LAND));
+        let landing = |seen: &[Seen]| seen.iter().all(|s| s.mode().is_some_and(|(m, _)| m == AUTO_LAND));
         assert!(watcher.until(Duration::from_secs(5), landing).await, "no failsafe landing");
         let landing_s = killed.elapsed().as_secs_f64();
         println!("holding {held_s:.2} s after the kill, landing {landing_s:.2} s after it");
@@ -179,17 +184,19 @@ fn a_killed_ground_with_a_landing_failsafe_holds_then_lands_by_itself() {
 
 #[test]
 fn ground_land_names_a_vehicle_that_does_not_answer() {
+    let _light = load::light();
     let team = ProxiedTeam::paper(FaultModel::PERFECT, 2);
     // Vehicle 1 is disarmed on its pad: nothing to do. Vehicle 2 is armed, so it must be
     // landed, but every command to it vanishes: it is heard and never acknowledges.
     team.vehicles[1].proxy.blackhole(rendezvous_tests::proxy::Direction::ToVehicle, true);
     runtime().block_on(async {
         let watcher = Watcher::new(vec![team.vehicles[1].process().gcs]).await;
+        let arm = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
         let ack = watcher
             .gcs()
-            .command(team.vehicles[1].process().gcs, 2, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .command(team.vehicles[1].process().gcs, 2, arm, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
             .await;
-        assert_eq!(ack.map(|a| a.result), Some(0), "armed on the pad");
+        assert_eq!(ack.map(|a| a.result), Some(MavResult::MAV_RESULT_ACCEPTED as u8), "armed on the pad");
     });
     let started = Instant::now();
     let output = team.ground("land").args(["--timeout-s", "3"]).output().unwrap();
@@ -223,7 +230,8 @@ async fn read_param(watcher: &Watcher, to: std::net::SocketAddr, id: u8, name: &
 
 #[test]
 fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
-    let dir = scratch_dir("restart");
+    let _light = load::light();
+    let dir = scratch_dir("process-faults", "restart");
     let mut team = ProxiedTeam::paper(FaultModel::PERFECT, 3);
     let output = team.ground_fly(&dir, &["--hold-s", "0.5"]).output().unwrap();
     assert!(output.status.success(), "first flight: {}", String::from_utf8_lossy(&output.stderr));

@@ -9,6 +9,7 @@
 //! The venvs (`target/interop-venv-mavsdk`, `target/interop-venv-mavsdk-grpc`, pinned) are
 //! made once; without PyPI these tests fail with pip's output rather than skip.
 
+use rendezvous_tests::load;
 use rendezvous_tests::process::{VehicleProcess, free_udp_port};
 use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
@@ -77,6 +78,7 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 /// circle streamed with velocity and acceleration feed-forward, followed within 0.5 m.
 #[test]
 fn mavsdk_flies_takeoff_land_and_offboard() {
+    let _light = load::light();
     let results = run_group("flight", &[0]);
     let flight = &check(&results, "arm_takeoff_hold_land")["detail"]["1"];
     let modes: Vec<&str> = flight["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
@@ -91,6 +93,7 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
 /// on the ground by their own telemetry; then they follow, and all land).
 #[test]
 fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
+    let _light = load::light();
     let results = run_group("several", &[0, 1, 2]);
     let found = check(&results, "discovered_each_under_its_sysid")["detail"].as_object().unwrap();
     let mut ids: Vec<&String> = found.keys().collect();
@@ -110,6 +113,7 @@ fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
 /// pos+vel+acc setpoints to two points (within 0.1 m), land.
 #[test]
 fn mavsdk_grpc_and_mavsdk_server_fly_one_vehicle() {
+    let _light = load::light();
     let env = python::mavsdk_grpc();
     let port = free_udp_port();
     let grpc_port = TcpListener::bind("127.0.0.1:0")

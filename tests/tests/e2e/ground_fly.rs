@@ -1,27 +1,14 @@
 //! `ground fly` end to end: the ground and real vehicle processes over loopback UDP.
 
-use rendezvous_tests::process::{binary, free_udp_port, processes_of};
-use serde_json::Value;
+use rendezvous_tests::load;
+use rendezvous_tests::process::{binary, free_udp_port, private_copy, processes_of};
+use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rendezvous-fly-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)
-}
-
-/// A copy of the vehicle binary under a unique name, so that the test can find exactly the
-/// vehicle processes its ground started.
-fn private_vehicle_binary(dir: &Path) -> PathBuf {
-    let path = dir.join("vehicle-under-test");
-    std::fs::copy(binary("vehicle"), &path).unwrap();
-    path
 }
 
 fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
@@ -30,7 +17,9 @@ fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
     if let Some(scenario) = scenario {
         command.arg(scenario);
     }
-    let vehicle = private_vehicle_binary(dir);
+    // A copy of the vehicle binary under a unique name, so that the test can find exactly
+    // the vehicle processes its ground started.
+    let vehicle = private_copy("vehicle", dir, "vehicle-under-test");
     command
         .args(["--free-ports", "--gcs-target", "none"])
         .arg("--vehicle-bin")
@@ -44,11 +33,6 @@ fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
     command
 }
 
-fn report(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("report.json")).expect("the report is written");
-    serde_json::from_str(&text).unwrap()
-}
-
 fn assert_ran(output: &Output) {
     assert!(
         output.status.success(),
@@ -59,26 +43,23 @@ fn assert_ran(output: &Output) {
     );
 }
 
-fn f(value: &Value) -> f64 {
-    value.as_f64().unwrap_or_else(|| panic!("{value} is not a number"))
-}
-
 #[test]
 fn the_papers_vehicles_arrive_together_at_real_time() {
-    let dir = scratch_dir("paper");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "paper");
     let output = ground_fly(&dir, None, &[]).output().unwrap();
     assert_ran(&output);
-    let report = report(&dir);
+    let report = read_report(&dir);
     assert_eq!(report["ending"], "completed");
-    let spread = f(&report["arrival_spread_s"]);
+    let spread = number(&report["arrival_spread_s"]);
     assert!(spread <= 0.1, "arrival spread {spread} s");
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed");
-        assert!(f(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
-        assert!(f(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+        assert!(number(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
+        assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
         // Arrival happens near θ*: within the last second of the plan.
-        let arrival = f(&vehicle["arrival_time_s"]);
-        let theta_star = f(&report["theta_star_s"]);
+        let arrival = number(&vehicle["arrival_time_s"]);
+        let theta_star = number(&report["theta_star_s"]);
         assert!(
             arrival <= theta_star + 0.1 && arrival >= theta_star - 1.0,
             "arrival {arrival} s, θ* {theta_star}"
@@ -95,33 +76,36 @@ fn the_papers_vehicles_arrive_together_at_real_time() {
 
 #[test]
 fn without_coordination_the_arrivals_are_over_a_second_apart() {
-    let dir = scratch_dir("uncoordinated");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "uncoordinated");
     let scenario = repo_file("scenarios/paper-two-uav-uncoordinated.json");
     let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
     assert_ran(&output);
-    let spread = f(&report(&dir)["arrival_spread_s"]);
+    let spread = number(&read_report(&dir)["arrival_spread_s"]);
     assert!(spread > 1.0, "arrival spread {spread} s");
 }
 
 #[test]
 fn five_vehicles_at_twice_real_time_arrive_together() {
-    let dir = scratch_dir("five");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "five");
     let scenario = repo_file("scenarios/five-vehicles.json");
     let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
     assert_ran(&output);
-    let report = report(&dir);
+    let report = read_report(&dir);
     assert_eq!(report["vehicles"].as_array().unwrap().len(), 5);
-    let spread = f(&report["arrival_spread_s"]);
+    let spread = number(&report["arrival_spread_s"]);
     assert!(spread <= 0.1, "arrival spread {spread} s");
     for vehicle in report["vehicles"].as_array().unwrap() {
-        assert!(f(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
-        assert!(f(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+        assert!(number(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
+        assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
     }
 }
 
 #[test]
 fn a_bad_scenario_exits_2_and_starts_no_vehicle() {
-    let dir = scratch_dir("bad");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "bad");
     let scenario = dir.join("bad.json");
     std::fs::write(&scenario, r#"{"name": "bad", "time_allocation": {"method": "uniform"}, "vehicles": []}"#)
         .unwrap();
@@ -134,7 +118,8 @@ fn a_bad_scenario_exits_2_and_starts_no_vehicle() {
 
 #[test]
 fn a_missing_vehicle_binary_says_how_to_build_it() {
-    let dir = scratch_dir("nobinary");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "nobinary");
     let output = Command::new(binary("ground"))
         .args(["fly", "--free-ports", "--gcs-target", "none", "--vehicle-bin"])
         .arg(dir.join("no-such-vehicle"))
@@ -147,7 +132,8 @@ fn a_missing_vehicle_binary_says_how_to_build_it() {
 
 #[test]
 fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
-    let dir = scratch_dir("killed");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "killed");
     let vehicle_binary = dir.join("vehicle-under-test");
     let mut ground: Child = ground_fly(&dir, None, &["--hold-s", "1"]).stdout(Stdio::null()).spawn().unwrap();
     // Wait for both vehicles, then for the flight to be under way.
@@ -172,7 +158,7 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(!status.success(), "the ground must fail when a vehicle dies");
-    let report = report(&dir);
+    let report = read_report(&dir);
     assert_eq!(report["ending"], "aborted");
     let statuses: Vec<&str> =
         report["vehicles"].as_array().unwrap().iter().map(|v| v["status"].as_str().unwrap()).collect();
@@ -188,7 +174,8 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
 #[test]
 fn the_ground_attaches_to_vehicles_that_are_already_running() {
     use rendezvous_tests::process::VehicleProcess;
-    let dir = scratch_dir("attach");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "attach");
     // The paper's vehicles, started by hand at their first waypoints, pushing their API
     // telemetry where the ground will listen.
     let ports = [free_udp_port(), free_udp_port()];
@@ -224,14 +211,15 @@ fn the_ground_attaches_to_vehicles_that_are_already_running() {
         .output()
         .unwrap();
     assert_ran(&output);
-    let report = report(&dir);
+    let report = read_report(&dir);
     assert_eq!(report["ending"], "completed");
-    assert!(f(&report["arrival_spread_s"]) <= 0.1);
+    assert!(number(&report["arrival_spread_s"]) <= 0.1);
 }
 
 #[test]
 fn ctrl_c_mid_flight_lands_everyone_and_keeps_the_record() {
-    let dir = scratch_dir("interrupt");
+    let _light = load::light();
+    let dir = scratch_dir("fly", "interrupt");
     let vehicle_binary = dir.join("vehicle-under-test");
     let mut ground = ground_fly(&dir, None, &[]).stdout(Stdio::null()).spawn().unwrap();
     // Well into the flight (vehicles up, plans running), then Ctrl-C.
@@ -246,7 +234,7 @@ fn ctrl_c_mid_flight_lands_everyone_and_keeps_the_record() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(!status.success(), "an interrupted flight is not a success");
-    let report = report(&dir);
+    let report = read_report(&dir);
     assert_eq!(report["ending"], "aborted");
     assert_eq!(report["reason"], "interrupted");
     for vehicle in report["vehicles"].as_array().unwrap() {

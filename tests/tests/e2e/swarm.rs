@@ -4,26 +4,18 @@
 
 use mavlink::Message as _;
 use mavlink::dialects::common::MavMessage;
+use rendezvous_tests::load;
 use rendezvous_tests::process::{binary, fly_and_report, private_copy, processes_of, ring_scenario};
+use rendezvous_tests::scratch::{number, scratch_dir};
 use rendezvous_vehicle::telemetry::DEFAULT_RATES_HZ;
-use serde_json::Value;
-use std::path::PathBuf;
 use std::process::Command;
-
-fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rendezvous-swarm-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn f(value: &Value) -> f64 {
-    value.as_f64().unwrap_or_else(|| panic!("{value} is not a number"))
-}
 
 #[test]
 fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     const VEHICLES: usize = 10;
-    let dir = scratch_dir("ten");
+    // Rates, setpoint latency, socket drops and arrival times of ten processes: alone.
+    let _heavy = load::heavy();
+    let dir = scratch_dir("swarm", "ten");
     let scenario = dir.join("ring-10.json");
     ring_scenario(VEHICLES, 1, &scenario);
     let vehicle = private_copy("vehicle", &dir, "vehicle-under-test");
@@ -41,8 +33,8 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     // The generated ring's paths are rotations of one another, so their plans enter the
     // arrival radius together (a few ms apart from the file's 0.1 mm rounding): the flown
     // spread is the system's own.
-    let spread = f(&report["arrival_spread_s"]);
-    let planned = f(&report["planned_arrival_spread_s"]);
+    let spread = number(&report["arrival_spread_s"]);
+    let planned = number(&report["planned_arrival_spread_s"]);
     assert!(planned <= 0.005, "planned arrival spread {planned} s");
     assert!(spread <= 0.1, "arrival spread {spread} s (planned {planned} s)");
     // The ground's socket had room for everything the vehicles sent.
@@ -52,28 +44,28 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     for v in vehicles {
         assert_eq!(v["status"], "completed", "{v}");
         // Each arrives when its plan says, to within a few telemetry periods.
-        let late_s = f(&v["arrival_time_s"]) - f(&v["planned_arrival_time_s"]);
+        let late_s = number(&v["arrival_time_s"]) - number(&v["planned_arrival_time_s"]);
         assert!(late_s.abs() <= 0.05, "vehicle {} arrives {late_s} s off its plan", v["id"]);
-        assert!(f(&v["tracking_rms_m"]) <= 0.02, "{v}");
-        assert!(f(&v["final_error_m"]) <= 0.05, "{v}");
+        assert!(number(&v["tracking_rms_m"]) <= 0.02, "{v}");
+        assert!(number(&v["final_error_m"]) <= 0.05, "{v}");
         // Every stream the vehicle sends by default reaches the ground at its rate ±10 %.
         for (message_id, rate_hz) in DEFAULT_RATES_HZ {
             let name = MavMessage::default_message_from_id(message_id)
                 .map(|m| m.message_name())
                 .unwrap_or_else(|| panic!("message {message_id} is in the dialect"));
-            let delivered = f(&v["telemetry_hz"][name]);
+            let delivered = number(&v["telemetry_hz"][name]);
             assert!(
                 (delivered - rate_hz).abs() <= 0.1 * rate_hz,
                 "vehicle {}: {name} at {delivered} Hz, configured {rate_hz} Hz",
                 v["id"]
             );
         }
-        let setpoint_hz = f(&v["setpoint_hz"]);
+        let setpoint_hz = number(&v["setpoint_hz"]);
         assert!((setpoint_hz - 50.0).abs() <= 5.0, "vehicle {}: setpoints at {setpoint_hz} Hz", v["id"]);
         // The next LOCAL_POSITION_NED (50 Hz) shows a setpoint: within a period or two.
-        let p95_s = f(&v["setpoint_latency"]["p95_s"]);
+        let p95_s = number(&v["setpoint_latency"]["p95_s"]);
         assert!(p95_s > 0.0 && p95_s <= 0.05, "vehicle {}: setpoint latency p95 {p95_s} s", v["id"]);
-        assert!(f(&v["cpu"]["cpu_s"]) > 0.0, "{v}");
+        assert!(number(&v["cpu"]["cpu_s"]) > 0.0, "{v}");
     }
     assert!(processes_of(&vehicle).is_empty(), "vehicles left running");
 }

@@ -14,6 +14,7 @@
 //! The venv (`target/interop-venv-mavproxy`: pymavlink and MAVProxy, pinned) is made once;
 //! without PyPI this test fails with pip's output rather than skip.
 
+use rendezvous_tests::load;
 use rendezvous_tests::process::{VehicleProcess, free_udp_port};
 use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
@@ -73,6 +74,10 @@ fn assert_passed(run: &ScriptRun, checks: &[&str], what: &str) -> Vec<Value> {
 
 #[test]
 fn a_mavproxy_session_connects_reads_parameters_and_flies() {
+    // Its OFFBOARD stream is `velocity` typed into MAVProxy five times a wall second, 2.5 Hz
+    // of sim time at speed 2, against the vehicle's floor of 2 Hz: a starved MAVProxy falls
+    // below it. Alone.
+    let _heavy = load::heavy();
     let env = python::mavproxy();
     let vehicle = VehicleProcess::spawn(&["--speed", SPEED]);
     assert!(vehicle.gcs.ip().is_loopback(), "MAVProxy only ever talks to loopback: {}", vehicle.gcs);
@@ -100,6 +105,7 @@ fn a_mavproxy_session_connects_reads_parameters_and_flies() {
 /// its API link with pymavlink.
 #[test]
 fn one_mavproxy_sees_three_vehicles_and_flies_only_the_chosen_one() {
+    let _light = load::light();
     let env = python::mavproxy();
     let port = free_udp_port();
     let target = format!("127.0.0.1:{port}");

@@ -2,27 +2,42 @@
 //! peers and process life. The sim's behaviour in depth is tested without sockets in the
 //! vehicle crate; here each test checks what only a real process can show.
 
-use mavlink::MavlinkVersion;
 use mavlink::dialects::common::{
-    MISSION_REQUEST_LIST_DATA, MavFrame, MavMessage, MavMissionType, MavModeFlag, MavParamType,
-    PARAM_REQUEST_LIST_DATA, PARAM_SET_DATA, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA, MISSION_REQUEST_LIST_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage,
+    MavMissionType, MavModeFlag, MavParamType, MavProtocolCapability, MavResult, MavSeverity, MavState,
+    MavType, PARAM_REQUEST_LIST_DATA, PARAM_SET_DATA, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, SYS_STATUS_DATA,
 };
-use rendezvous_tests::gcs::TestGcs;
+use mavlink::{MavlinkVersion, MessageData};
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_common::proto::command::COMMAND_ACK_ID;
+use rendezvous_common::proto::mask::masks;
+use rendezvous_ground::link::{
+    self, AUTOPILOT_COMPONENT_ID, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID, VehicleMessage,
+};
+use rendezvous_tests::gcs::{TestGcs, set_mode_params};
+use rendezvous_tests::load;
 use rendezvous_tests::process::{VehicleProcess, binary};
 use std::collections::BTreeSet;
 use std::net::SocketAddr;
 use std::time::Duration;
 
-const ARM: u16 = 400;
-const TAKEOFF: u16 = 22;
-const LAND: u16 = 21;
-const SET_MODE: u16 = 176;
-const ACCEPTED: u8 = 0;
-const TEMPORARILY_REJECTED: u8 = 1;
-const UNSUPPORTED: u8 = 3;
-const POSCTL: u32 = 196_608;
-const OFFBOARD: u32 = 393_216;
-const AUTO_LOITER: u32 = 50_593_792;
+const ARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
+const TAKEOFF: u16 = MavCmd::MAV_CMD_NAV_TAKEOFF as u16;
+const LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
+const SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
+const REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
+/// A command number MAVLink does not define.
+const UNKNOWN_COMMAND: u16 = 31_999;
+const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
+const TEMPORARILY_REJECTED: u8 = MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u8;
+const UNSUPPORTED: u8 = MavResult::MAV_RESULT_UNSUPPORTED as u8;
+/// PX4's custom modes (the numbers are checked against PX4's in
+/// `rendezvous_common::proto::mode`'s tests).
+const POSCTL: u32 = Px4Mode::Posctl.custom_mode();
+const OFFBOARD: u32 = Px4Mode::Offboard.custom_mode();
+const AUTO_LOITER: u32 = Px4Mode::AutoLoiter.custom_mode();
 
 fn nan7() -> [f32; 7] {
     [f32::NAN; 7]
@@ -39,6 +54,8 @@ fn heartbeat(
 
 #[tokio::test]
 async fn heartbeat_and_telemetry_arrive_at_their_rates_in_mavlink_2() {
+    // Rates and frames per datagram, which a busy machine changes: alone.
+    let _heavy = load::heavy();
     let vehicle = VehicleProcess::spawn(&[]);
     let gcs = TestGcs::bind().await;
     gcs.hello(vehicle.gcs).await;
@@ -66,9 +83,15 @@ async fn heartbeat_and_telemetry_arrive_at_their_rates_in_mavlink_2() {
     );
 
     let count = |id: u32| from_vehicle.iter().filter(|f| f.message_id == id).count() as f64;
-    let heartbeats = count(0);
+    let heartbeats = count(HEARTBEAT_DATA::ID);
     assert!((3.0..=5.0).contains(&heartbeats), "{heartbeats} heartbeats in {seconds} s");
-    for (id, rate_hz) in [(32, 50.0), (30, 50.0), (33, 50.0), (245, 5.0), (1, 1.0)] {
+    for (id, rate_hz) in [
+        (LOCAL_POSITION_NED_DATA::ID, 50.0),
+        (ATTITUDE_DATA::ID, 50.0),
+        (GLOBAL_POSITION_INT_DATA::ID, 50.0),
+        (EXTENDED_SYS_STATE_DATA::ID, 5.0),
+        (SYS_STATUS_DATA::ID, 1.0),
+    ] {
         let measured = count(id) / seconds;
         assert!(
             (measured - rate_hz).abs() <= 0.1 * rate_hz + 0.5,
@@ -78,19 +101,20 @@ async fn heartbeat_and_telemetry_arrive_at_their_rates_in_mavlink_2() {
 
     // MAVLINK.md 1: MAVLink 2 from S/C, sequence up by one frame to frame.
     assert!(from_vehicle.iter().all(|f| f.version == MavlinkVersion::V2));
-    assert!(from_vehicle.iter().all(|f| (f.system_id, f.component_id) == (vehicle.system_id, 1)));
+    assert!(from_vehicle.iter().all(|f| link::from_autopilot(f, vehicle.system_id)));
     for pair in from_vehicle.windows(2) {
         assert_eq!(pair[1].sequence, pair[0].sequence.wrapping_add(1), "a gap in the sequence");
     }
     // MAVLINK.md 2: a disarmed PX4 quadrotor in POSCTL.
     let h = from_vehicle.iter().find_map(|f| heartbeat(f)).unwrap();
-    assert_eq!((h.mavtype as u8, h.autopilot as u8), (2, 12));
+    assert_eq!((h.mavtype, h.autopilot), (MavType::MAV_TYPE_QUADROTOR, MavAutopilot::MAV_AUTOPILOT_PX4));
     assert_eq!((h.base_mode, h.custom_mode), (MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL));
-    assert_eq!((h.system_status as u8, h.mavlink_version), (3, 3));
+    assert_eq!((h.system_status, h.mavlink_version), (MavState::MAV_STATE_STANDBY, 3));
 }
 
 #[tokio::test]
 async fn push_targets_get_telemetry_without_speaking_first() {
+    let _light = load::light();
     let gcs = TestGcs::bind().await;
     let target = gcs.local_addr().to_string();
     let vehicle = VehicleProcess::spawn(&["--api-target", &target]);
@@ -102,6 +126,7 @@ async fn push_targets_get_telemetry_without_speaking_first() {
 
 #[tokio::test]
 async fn arms_takes_off_to_the_takeoff_altitude_lands_and_disarms() {
+    let _light = load::light();
     // Three times real time: the whole flight takes a few wall seconds.
     let vehicle = VehicleProcess::spawn(&["--speed", "3"]);
     let gcs = TestGcs::bind().await;
@@ -112,7 +137,11 @@ async fn arms_takes_off_to_the_takeoff_altitude_lands_and_disarms() {
     assert_eq!(ack.result, TEMPORARILY_REJECTED, "takeoff while disarmed");
     let ack = gcs.command(to, id, ARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await.expect("arm acknowledged");
     assert_eq!(ack.result, ACCEPTED);
-    assert_eq!((ack.target_system, ack.target_component), (255, 190), "the ACK is addressed to its sender");
+    assert_eq!(
+        (ack.target_system, ack.target_component),
+        (GROUND_SYSTEM_ID, GROUND_COMPONENT_ID),
+        "the ACK is addressed to its sender"
+    );
     let ack = gcs.command(to, id, TAKEOFF, nan7()).await.expect("takeoff acknowledged");
     assert_eq!(ack.result, ACCEPTED);
 
@@ -154,9 +183,9 @@ fn hold_setpoint(time_boot_ms: u32, target: u8) -> MavMessage {
         x: 0.0,
         y: 0.0,
         z: -1.0,
-        type_mask: PositionTargetTypemask::from_bits_retain(0x09F8),
+        type_mask: PositionTargetTypemask::from_bits_retain(masks::POSITION_YAW),
         target_system: target,
-        target_component: 1,
+        target_component: AUTOPILOT_COMPONENT_ID,
         coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
         ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
     })
@@ -164,10 +193,11 @@ fn hold_setpoint(time_boot_ms: u32, target: u8) -> MavMessage {
 
 #[tokio::test]
 async fn offboard_needs_a_setpoint_stream_and_falls_back_when_it_stops() {
+    let _light = load::light();
     let vehicle = VehicleProcess::spawn(&[]);
     let gcs = TestGcs::bind().await;
     let (to, id) = (vehicle.gcs, vehicle.system_id);
-    let offboard = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let offboard = set_mode_params(Px4Mode::Offboard);
 
     let ack = gcs.command(to, id, SET_MODE, offboard).await.unwrap();
     assert_eq!(ack.result, TEMPORARILY_REJECTED, "OFFBOARD without setpoints");
@@ -196,7 +226,7 @@ async fn offboard_needs_a_setpoint_stream_and_falls_back_when_it_stops() {
     // Stop: after COM_OF_LOSS_T (1 s) the vehicle leaves OFFBOARD and says so.
     let warning = gcs
         .wait_message(to, Duration::from_secs(3), |m| match m {
-            MavMessage::STATUSTEXT(t) if (t.severity as u8) <= 4 => {
+            MavMessage::STATUSTEXT(t) if (t.severity as u8) <= MavSeverity::MAV_SEVERITY_WARNING as u8 => {
                 Some(t.text.to_str().unwrap_or("").to_owned())
             }
             _ => None,
@@ -214,12 +244,16 @@ async fn offboard_needs_a_setpoint_stream_and_falls_back_when_it_stops() {
 
 #[tokio::test]
 async fn the_whole_parameter_list_arrives_and_a_set_is_echoed() {
+    let _light = load::light();
     let vehicle = VehicleProcess::spawn(&[]);
     let gcs = TestGcs::bind().await;
     let (to, id) = (vehicle.gcs, vehicle.system_id);
     gcs.send(
         to,
-        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: id, target_component: 1 }),
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: id,
+            target_component: AUTOPILOT_COMPONENT_ID,
+        }),
     )
     .await;
     let mut indices = BTreeSet::new();
@@ -246,7 +280,7 @@ async fn the_whole_parameter_list_arrives_and_a_set_is_echoed() {
         &MavMessage::PARAM_SET(PARAM_SET_DATA {
             param_value: 3.5,
             target_system: id,
-            target_component: 1,
+            target_component: AUTOPILOT_COMPONENT_ID,
             param_id: "MIS_TAKEOFF_ALT".into(),
             param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
         }),
@@ -265,6 +299,7 @@ async fn the_whole_parameter_list_arrives_and_a_set_is_echoed() {
 
 #[tokio::test]
 async fn missions_unknown_commands_and_autopilot_version_are_answered() {
+    let _light = load::light();
     let vehicle = VehicleProcess::spawn(&[]);
     let gcs = TestGcs::bind().await;
     let (to, id) = (vehicle.gcs, vehicle.system_id);
@@ -273,7 +308,7 @@ async fn missions_unknown_commands_and_autopilot_version_are_answered() {
             to,
             &MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
                 target_system: id,
-                target_component: 1,
+                target_component: AUTOPILOT_COMPONENT_ID,
                 mission_type,
             }),
         )
@@ -287,29 +322,44 @@ async fn missions_unknown_commands_and_autopilot_version_are_answered() {
         assert_eq!(count, Some((0, mission_type)));
     }
 
-    let ack = gcs.command(to, id, 31_999, [0.0; 7]).await.expect("an unknown command is acknowledged");
+    let ack =
+        gcs.command(to, id, UNKNOWN_COMMAND, [0.0; 7]).await.expect("an unknown command is acknowledged");
     assert_eq!(ack.result, UNSUPPORTED);
 
-    let ack = gcs.command(to, id, 512, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await.unwrap();
+    let autopilot_version = AUTOPILOT_VERSION_DATA::ID as f32;
+    let ack = gcs
+        .command(to, id, REQUEST_MESSAGE, [autopilot_version, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .await
+        .unwrap();
     assert_eq!(ack.result, ACCEPTED);
     let version = gcs
         .wait_message(to, Duration::from_secs(2), |m| match m {
-            MavMessage::AUTOPILOT_VERSION(v) => Some((v.capabilities.bits(), v.flight_sw_version)),
+            MavMessage::AUTOPILOT_VERSION(v) => Some((v.capabilities, v.flight_sw_version)),
             _ => None,
         })
         .await
         .expect("AUTOPILOT_VERSION");
-    // MAV_PROTOCOL_CAPABILITY: MISSION_INT 1<<2, COMMAND_INT 1<<3, PARAM_ENCODE_BYTEWISE 1<<4,
-    // SET_POSITION_TARGET_LOCAL_NED 1<<7, MAVLINK2 1<<13; and no FTP (1<<5).
-    for bit in [2, 3, 4, 7, 13] {
-        assert!(version.0 & (1 << bit) != 0, "capability bit {bit} missing");
+    // MAV_PROTOCOL_CAPABILITY: MISSION_INT, COMMAND_INT, PARAM_ENCODE_BYTEWISE,
+    // SET_POSITION_TARGET_LOCAL_NED, MAVLINK2; and no FTP.
+    for capability in [
+        MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+        MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+    ] {
+        assert!(version.0.contains(capability), "capability {capability:?} missing");
     }
-    assert_eq!(version.0 & (1 << 5), 0, "FTP must not be offered");
+    assert!(
+        !version.0.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_FTP),
+        "FTP must not be offered"
+    );
     assert!(version.1 >= (1 << 24 | 15 << 16), "flight_sw_version {:#x}", version.1);
 }
 
 #[tokio::test]
 async fn two_vehicles_push_to_one_gcs_port_and_each_obeys_only_its_own_commands() {
+    let _light = load::light();
     let gcs = TestGcs::bind().await;
     let port = gcs.local_addr().to_string();
     let first = VehicleProcess::spawn(&["--instance", "0", "--gcs-target", &port]);
@@ -320,7 +370,7 @@ async fn two_vehicles_push_to_one_gcs_port_and_each_obeys_only_its_own_commands(
     let mut seen = BTreeSet::new();
     let _ = gcs
         .wait_for(Duration::from_secs(3), |_, f| {
-            if f.message_id == 0 {
+            if f.message_id == HEARTBEAT_DATA::ID {
                 seen.insert(f.system_id);
             }
             (seen.len() == 2).then_some(())
@@ -329,21 +379,20 @@ async fn two_vehicles_push_to_one_gcs_port_and_each_obeys_only_its_own_commands(
     assert_eq!(seen, BTreeSet::from([1, 2]));
 
     // An ARM for system 2 sent to both vehicles: only vehicle 2 answers and arms.
-    let arm = rendezvous_tests::gcs::command_long(2, ARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let arm = link::command(2, ARM, 0, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     gcs.send(first.gcs, &arm).await;
     gcs.send(second.gcs, &arm).await;
     let frames = gcs.collect(Duration::from_millis(1500)).await;
-    let acks_from =
-        |addr: SocketAddr| frames.iter().filter(|(from, f)| *from == addr && f.message_id == 77).count();
+    let acks_from = |addr: SocketAddr| {
+        frames.iter().filter(|(from, f)| *from == addr && f.message_id == COMMAND_ACK_ID).count()
+    };
     assert_eq!(acks_from(second.gcs), 1, "exactly one ACK from vehicle 2");
     assert_eq!(acks_from(first.gcs), 0, "vehicle 1 must ignore a command for system 2");
     let armed = |addr: SocketAddr| {
-        frames
-            .iter()
-            .rev()
-            .filter(|(from, _)| *from == addr)
-            .find_map(|(_, f)| heartbeat(f))
-            .map(|h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        frames.iter().rev().filter(|(from, _)| *from == addr).find_map(|(_, f)| match link::read(f) {
+            Some(VehicleMessage::Heartbeat { armed, .. }) => Some(armed),
+            _ => None,
+        })
     };
     assert_eq!(armed(second.gcs), Some(true));
     assert_eq!(armed(first.gcs), Some(false));
@@ -351,6 +400,7 @@ async fn two_vehicles_push_to_one_gcs_port_and_each_obeys_only_its_own_commands(
 
 #[test]
 fn a_port_in_use_is_named_and_the_vehicle_exits_non_zero() {
+    let _light = load::light();
     let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = taken.local_addr().unwrap().port().to_string();
     let output = std::process::Command::new(binary("vehicle"))
@@ -366,6 +416,7 @@ fn a_port_in_use_is_named_and_the_vehicle_exits_non_zero() {
 
 #[test]
 fn sigterm_ends_the_vehicle_cleanly() {
+    let _light = load::light();
     let vehicle = VehicleProcess::spawn(&[]);
     std::thread::sleep(Duration::from_millis(300));
     let status = vehicle.terminate();
@@ -374,6 +425,7 @@ fn sigterm_ends_the_vehicle_cleanly() {
 
 #[test]
 fn bad_flags_are_refused_with_a_message() {
+    let _light = load::light();
     for args in
         [&["--spawn", "1,2"][..], &["--model", "no-such-model"], &["--speed", "0"], &["--origin", "95,0,0"]]
     {

@@ -2,15 +2,18 @@
 //! same ports (as PX4 SITL instance 0 on separate machines), the ground attached to them by
 //! address with `--vehicle-hosts`.
 
+use rendezvous_tests::load;
 use rendezvous_tests::process::{VehicleProcess, binary, fly_and_report, port_free_on_all, ring_scenario};
+use rendezvous_tests::scratch::scratch_dir;
 use serde_json::Value;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::process::Command;
 
 #[test]
 fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
-    let dir = std::env::temp_dir().join(format!("rendezvous-hosts-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Arrival times at real time, each within 50 ms of its plan: alone, as it used to run.
+    let _heavy = load::heavy();
+    let dir = scratch_dir("hosts", "three");
     let hosts: Vec<IpAddr> = (2..=4).map(|last| IpAddr::V4(Ipv4Addr::new(127, 0, 0, last))).collect();
     // The same two ports on every host, free on all three (PX4's 18570 and 14580 would be
     // the same, but a test takes free ports).

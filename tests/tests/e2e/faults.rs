@@ -1,14 +1,14 @@
 //! The paper's flight through a faulty link: `ground fly --attach` with both vehicles behind
 //! fault proxies (loss, delay with jitter, duplicates, reordering, a blackholed direction).
 
-use rendezvous_tests::attached::{ProxiedTeam, read_report, scratch_dir};
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_tests::attached::ProxiedTeam;
+use rendezvous_tests::gcs::runtime;
+use rendezvous_tests::load;
 use rendezvous_tests::proxy::{Direction, FaultModel};
+use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use serde_json::Value;
 use std::process::Output;
-
-fn f(value: &Value) -> f64 {
-    value.as_f64().unwrap_or_else(|| panic!("{value} is not a number"))
-}
 
 fn describe(output: &Output) -> String {
     format!(
@@ -31,21 +31,21 @@ struct Measured {
 
 fn measure(report: &Value) -> Measured {
     let vehicles = report["vehicles"].as_array().expect("vehicles");
-    let wall_s = f(&report["wall_time_s"]);
-    let per_vehicle = |key: &str| vehicles.iter().map(|v| f(&v[key])).fold(0.0, f64::max);
+    let wall_s = number(&report["wall_time_s"]);
+    let per_vehicle = |key: &str| vehicles.iter().map(|v| number(&v[key])).fold(0.0, f64::max);
     Measured {
-        spread_s: f(&report["arrival_spread_s"]),
+        spread_s: number(&report["arrival_spread_s"]),
         worst_rms_m: per_vehicle("tracking_rms_m"),
         worst_max_m: per_vehicle("tracking_max_m"),
-        first_setpoint_s: f(&report["time_to_first_setpoint_s"]),
-        telemetry_hz: vehicles.iter().map(|v| f(&v["samples"]) / wall_s).fold(f64::INFINITY, f64::min),
+        first_setpoint_s: number(&report["time_to_first_setpoint_s"]),
+        telemetry_hz: vehicles.iter().map(|v| number(&v["samples"]) / wall_s).fold(f64::INFINITY, f64::min),
     }
 }
 
 /// Flies the paper's scenario with `faults` on every link both ways and checks that both
 /// vehicles arrive together and track their plans.
 fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f64) {
-    let dir = scratch_dir(name);
+    let dir = scratch_dir("faults", name);
     let team = ProxiedTeam::paper(faults, seed);
     let output = team.ground_fly(&dir, &["--hold-s", "1"]).output().expect("ground runs");
     let summary = team.summary();
@@ -66,7 +66,7 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
         "{name}: arrival spread {:.1} ms (planned {:.1} ms), worst RMS {:.2} cm, worst max {:.2} cm, \
          first setpoint after {:.3} s, telemetry {:.1} Hz per vehicle",
         m.spread_s * 1e3,
-        f(&report["planned_arrival_spread_s"]) * 1e3,
+        number(&report["planned_arrival_spread_s"]) * 1e3,
         m.worst_rms_m * 100.0,
         m.worst_max_m * 100.0,
         m.first_setpoint_s,
@@ -87,6 +87,7 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
 
 #[test]
 fn five_percent_loss_and_20_ms_delay() {
+    let _light = load::light();
     fly_the_paper_through("loss5", FaultModel::lossy(0.05, 0.020, 0.010), 5, 0.03);
 }
 
@@ -96,13 +97,15 @@ fn five_percent_loss_and_20_ms_delay() {
 /// alive; and ten tries per command fail together about 4e-5 of the time.
 #[test]
 fn twenty_percent_loss_and_50_ms_delay() {
+    let _light = load::light();
     fly_the_paper_through("loss20", FaultModel::lossy(0.20, 0.050, 0.020), 20, 0.03);
 }
 
 #[test]
 fn a_vehicle_whose_heartbeat_stops_is_lost_and_the_other_holds_and_lands() {
     use std::time::{Duration, Instant};
-    let dir = scratch_dir("blackhole");
+    let _light = load::light();
+    let dir = scratch_dir("faults", "blackhole");
     let team = ProxiedTeam::paper(FaultModel::PERFECT, 1);
     let mut ground =
         team.ground_fly(&dir, &["--hold-s", "1"]).stdout(std::process::Stdio::null()).spawn().unwrap();
@@ -143,13 +146,13 @@ fn a_vehicle_whose_heartbeat_stops_is_lost_and_the_other_holds_and_lands() {
     // cut off, to its own offboard-loss action.
     let counters = team.vehicles[0].proxy.counters(Direction::ToGround);
     assert!(counters.blackholed > 100, "{counters}");
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    rt.block_on(async {
-        use rendezvous_tests::attached::{MODE_POSCTL, Watcher};
+    runtime().block_on(async {
+        use rendezvous_tests::attached::Watcher;
         let mut watcher = Watcher::new(team.vehicles.iter().map(|v| v.process().gcs).collect()).await;
+        let posctl = Px4Mode::Posctl.custom_mode();
         let settled = watcher
             .until(Duration::from_secs(5), |seen| {
-                seen[0].mode() == Some((MODE_POSCTL, true)) && seen[1].mode().is_some_and(|(_, armed)| !armed)
+                seen[0].mode() == Some((posctl, true)) && seen[1].mode().is_some_and(|(_, armed)| !armed)
             })
             .await;
         let p = watcher.seen[1].position_m();
@@ -170,17 +173,18 @@ fn a_vehicle_whose_heartbeat_stops_is_lost_and_the_other_holds_and_lands() {
 /// (west) setpoint were applied after the step, the vehicle would turn back west.
 #[test]
 fn duplicated_and_reordered_setpoints_never_send_the_vehicle_back() {
-    use mavlink::dialects::common::{
-        MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
-    };
-    use rendezvous_tests::attached::{MODE_OFFBOARD, Watcher};
-    use rendezvous_tests::gcs::TestGcs;
+    use mavlink::dialects::common::{MavCmd, MavResult};
+    use nalgebra::Vector3;
+    use rendezvous_ground::link;
+    use rendezvous_ground::mission::flight::SetpointEnu;
+    use rendezvous_tests::attached::Watcher;
+    use rendezvous_tests::gcs::{TestGcs, set_mode_params};
     use rendezvous_tests::process::VehicleProcess;
     use rendezvous_tests::proxy::{FaultProxy, ProxyConfig};
     use std::time::{Duration, Instant};
 
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    rt.block_on(async {
+    let _light = load::light();
+    runtime().block_on(async {
         let gcs = TestGcs::bind().await;
         let shuffling = FaultModel {
             duplicate_probability: 0.5,
@@ -195,19 +199,14 @@ fn duplicated_and_reordered_setpoints_never_send_the_vehicle_back() {
         let id = vehicle.system_id;
         let to = proxy.ground_facing_addr();
         let mut watcher = Watcher::new(vec![vehicle.gcs]).await;
-        // ENU (east, north, up) → the setpoint in NED, hold (no velocity, acceleration).
-        let setpoint = |time_boot_ms: u32, east_m: f32| {
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms,
-                x: 0.0,
-                y: east_m,
-                z: -1.5,
-                type_mask: PositionTargetTypemask::from_bits_retain(0x0800),
-                target_system: id,
-                target_component: 1,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
-            })
+        // A hold (no velocity, acceleration) `east_m` east at 1.5 m, facing north (NED yaw 0),
+        // as the ground sends one.
+        let setpoint = |time_boot_ms: u32, east_m: f64| {
+            let hold = SetpointEnu::hold(Vector3::new(east_m, 0.0, 1.5), std::f64::consts::FRAC_PI_2);
+            link::setpoint(id, time_boot_ms, &hold)
+        };
+        let accepted = |ack: Option<rendezvous_common::proto::CommandAck>| {
+            ack.is_some_and(|a| a.result == MavResult::MAV_RESULT_ACCEPTED as u8)
         };
         let started = Instant::now();
         let clock_ms = || started.elapsed().as_millis() as u32 + 1;
@@ -223,17 +222,13 @@ fn duplicated_and_reordered_setpoints_never_send_the_vehicle_back() {
                 next_ms += 20;
             }
             if sent == 25 && !armed {
-                armed = gcs
-                    .command(to, id, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await
-                    .is_some_and(|a| a.result == 0);
+                let arm = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
+                armed = accepted(gcs.command(to, id, arm, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await);
                 assert!(armed, "arming through the proxy");
             }
             if sent == 50 && !offboard {
-                offboard = gcs
-                    .command(to, id, 176, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-                    .await
-                    .is_some_and(|a| a.result == 0);
+                let set_mode = MavCmd::MAV_CMD_DO_SET_MODE as u16;
+                offboard = accepted(gcs.command(to, id, set_mode, set_mode_params(Px4Mode::Offboard)).await);
                 assert!(offboard, "OFFBOARD through the proxy");
             }
             watcher.until(Duration::ZERO, |_| true).await;
@@ -243,7 +238,7 @@ fn duplicated_and_reordered_setpoints_never_send_the_vehicle_back() {
             (before[2] - 1.5).abs() < 0.1 && before[0].abs() < 0.1,
             "hovering at the west point: {before:?}"
         );
-        assert_eq!(watcher.seen[0].mode(), Some((MODE_OFFBOARD, true)));
+        assert_eq!(watcher.seen[0].mode(), Some((Px4Mode::Offboard.custom_mode(), true)));
         // The step east, then only 5 Hz of fresh setpoints while the old ones trickle in.
         let step = Instant::now();
         let step_index = watcher.seen[0].positions_m.len();

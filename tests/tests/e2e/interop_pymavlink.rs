@@ -5,10 +5,13 @@
 //! without ours.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
-//! one to finish also prints how many of the 19 items this binary checked. The venv
+//! one to finish also prints how many of the 19 items the run checked. The venv
 //! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
 //! these tests fail with pip's output rather than skip.
 
+use mavlink::dialects::common::MavLandedState;
+use rendezvous_common::proto::Px4Mode;
+use rendezvous_tests::load;
 use rendezvous_tests::process::VehicleProcess;
 use rendezvous_tests::python::{self, PythonEnv};
 use serde_json::Value;
@@ -22,7 +25,7 @@ const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 const FAST: &str = "3";
 /// MAVLINK.md items 1 to 19, all checked here.
 const ITEMS: usize = 19;
-/// Items checked so far by this test binary.
+/// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
 /// How one MAVLINK.md item is checked: its title, the protocol versions the script speaks
@@ -107,6 +110,7 @@ macro_rules! item {
         $(#[$doc])*
         #[test]
         fn $name() {
+            let _light = load::light();
             check_item(Item { number: $number, title: $title, mavlink: $mavlink, speed: $speed });
         }
     };
@@ -179,9 +183,10 @@ item!(
     item_14_offboard_entry_rules, 14, "OFFBOARD entry rules, a restarted client", &[2], FAST
 );
 item!(
-    /// Type masks 0x09F8, 0x09C7, 0x0800, 0x0C3F and 0x09C0 flown in LOCAL_NED, 0x09C7 in
-    /// BODY_NED (along the heading); a partial mask, a NaN and an unsupported frame refused
-    /// without moving the vehicle.
+    /// Type masks flown in LOCAL_NED: position and yaw, velocity and yaw, position, velocity,
+    /// acceleration and yaw, acceleration alone, and position, velocity and yaw; velocity and
+    /// yaw in BODY_NED (along the heading). A partial mask, a NaN and an unsupported frame
+    /// refused without moving the vehicle.
     item_15_type_masks, 15, "type masks flown, partial masks refused", &[2], FAST
 );
 item!(
@@ -208,6 +213,7 @@ item!(
 /// OFFBOARD, streams each its setpoints, reads their telemetry, lands them.
 #[test]
 fn a_pymavlink_ground_flies_two_vehicles_without_ours() {
+    let _light = load::light();
     let env = python::pymavlink();
     let first = VehicleProcess::spawn(&["--instance", "0", "--speed", FAST, "--spawn", "0,0,0"]);
     let second = VehicleProcess::spawn(&["--instance", "1", "--speed", FAST, "--spawn", "3,0,0"]);
@@ -238,9 +244,11 @@ fn a_pymavlink_ground_flies_two_vehicles_without_ours() {
         assert!((relative_alt + reached[2]).abs() <= 0.1, "{v}");
         // OFFBOARD, then AUTO.LAND; landed → in air → landing → landed.
         let modes: Vec<u64> = serde_json::from_value(v["modes_seen"].clone()).unwrap();
-        assert!(modes.contains(&393_216) && modes.contains(&100_925_440), "{v}");
+        let (offboard, auto_land) = (Px4Mode::Offboard.custom_mode(), Px4Mode::AutoLand.custom_mode());
+        assert!(modes.contains(&u64::from(offboard)) && modes.contains(&u64::from(auto_land)), "{v}");
         let states: Vec<u64> = serde_json::from_value(v["landed_states_seen"].clone()).unwrap();
-        assert_eq!(states.last(), Some(&1), "{v}");
+        let on_ground = MavLandedState::MAV_LANDED_STATE_ON_GROUND as u64;
+        assert_eq!(states.last(), Some(&on_ground), "{v}");
         uids.insert(v["uid"].as_u64().unwrap());
     }
     // MAVLINK.md item 9: uid unique per instance; the two vehicles in one shared frame stand

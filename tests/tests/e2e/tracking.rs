@@ -6,12 +6,14 @@ use rendezvous_ground::planning::plan::Trajectory;
 use rendezvous_ground::planning::team::plan_team;
 use rendezvous_ground::scenario::{CoordinationConfig, Scenario};
 use rendezvous_tests::flight::fly_plan;
+use rendezvous_tests::load;
 use rendezvous_vehicle::VehicleModel;
 
 const DT_S: f64 = 1e-3;
 
 #[test]
 fn the_papers_uav_1_is_tracked_within_a_centimetre_and_a_half() {
+    let _light = load::light();
     let team = plan_team(&Scenario::paper()).unwrap();
     let plan = &team.vehicles[0].coordinated;
     let model = VehicleModel::builtin("crazyflie").unwrap();
@@ -25,17 +27,21 @@ fn the_papers_uav_1_is_tracked_within_a_centimetre_and_a_half() {
 
 #[test]
 fn coordinated_vehicles_arrive_together_and_uncoordinated_ones_do_not() {
+    let _light = load::light();
     let model = VehicleModel::builtin("crazyflie").unwrap();
     let target = Vector3::new(0.0, 2.0, 3.0);
     // (flown, planned) arrival of each vehicle: the first moment within the arrival radius of
-    // the target after which it stays there.
+    // the target after which it stays there; flown as the ground measures it (between two
+    // steps), planned by dense sampling.
     let arrivals = |scenario: &Scenario| -> Vec<(f64, f64)> {
         let team = plan_team(scenario).unwrap();
         team.vehicles
             .iter()
             .map(|vehicle| {
                 let record = fly_plan(&model, &vehicle.coordinated, DT_S, 2.0);
-                let flown = record.arrival_time_s(&target, scenario.arrival_radius_m);
+                let log = record.vehicle_log(vehicle);
+                assert_eq!(log.target_m(), target, "vehicle {} ends at the target", vehicle.vehicle_id);
+                let flown = log.arrival_time_s(scenario.arrival_radius_m);
                 let planned = planned_arrival_s(&vehicle.coordinated, &target, scenario.arrival_radius_m);
                 (flown.expect("the vehicle settles at the target"), planned)
             })
