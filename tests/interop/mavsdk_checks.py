@@ -200,8 +200,8 @@ async def check_arm_takeoff_hold_land(ctx):
 
 
 async def check_offboard_pattern(ctx):
-    """Offboard with position+velocity+acceleration setpoints (MAVSDK's type mask 0x0800 or
-    its variant): arm, an initial setpoint, Offboard.start → OFFBOARD; climb, then a square
+    """Offboard with position+velocity+acceleration setpoints (MAVSDK's type mask with every
+    field but yaw rate used, or its variant): arm, an initial setpoint, Offboard.start → OFFBOARD; climb, then a square
     flown with velocity and acceleration feed-forward; position telemetry follows."""
     out = {}
     for d in ctx["drones"]:

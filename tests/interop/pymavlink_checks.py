@@ -49,23 +49,47 @@ from pymavlink import mavutil  # noqa: E402  (after MAVLINK20 is decided)
 mavlink = mavutil.mavlink
 
 GCS_SYSID, GCS_COMPID = 255, 190
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# PX4 custom modes (MAVLINK.md item 11): main << 16 | sub << 24.
-POSCTL = 3 << 16
-OFFBOARD = 6 << 16
-AUTO_TAKEOFF = 4 << 16 | 2 << 24
-AUTO_LOITER = 4 << 16 | 3 << 24
-AUTO_LAND = 4 << 16 | 6 << 24
-# MAV_LANDED_STATE
-ON_GROUND, IN_AIR, TAKEOFF, LANDING = 1, 2, 3, 4
-# MAV_SYS_STATUS_SENSOR bits every PX4 multicopter reports (MAVLINK.md item 4).
-SENSORS = {"GYRO": 1, "ACCEL": 2, "MAG": 4, "ABS_PRESSURE": 8, "GPS": 32, "PREARM_CHECK": 1 << 28}
-PREARM_CHECK = 1 << 28
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = (
+    mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_DENIED,
+    mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED,
+)
 
 
 def px4_mode(main, sub=0):
+    """PX4's custom mode (MAVLINK.md item 11): main << 16 | sub << 24."""
     return main << 16 | sub << 24
+
+
+# PX4's modes, from pymavlink's PX4 main and sub mode numbers.
+POSCTL = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL)
+OFFBOARD = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
+AUTO_TAKEOFF = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF)
+AUTO_LOITER = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER)
+AUTO_LAND = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND)
+# SET_POSITION_TARGET_LOCAL_NED type masks (MAVLINK.md item 15) from pymavlink's
+# POSITION_TARGET_TYPEMASK_* bits, a set bit ignoring its field; named by what they use, as
+# MAVSDK's setters send them.
+_POSITION = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_VELOCITY = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+             | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_ACCELERATION = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                 | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+_YAW, _YAW_RATE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE, mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+POSITION_YAW = _VELOCITY | _ACCELERATION | _YAW_RATE  # set_position_ned
+VELOCITY_YAW = _POSITION | _ACCELERATION | _YAW_RATE  # set_velocity_ned
+POS_VEL_YAW = _ACCELERATION | _YAW_RATE  # set_position_velocity_ned
+POS_VEL_ACC_YAW = _YAW_RATE  # set_position_velocity_acceleration_ned
+ACCELERATION = _POSITION | _VELOCITY | _YAW | _YAW_RATE  # set_acceleration_ned
+# Position on x and y, z ignored: a partial group, which the vehicle refuses.
+PARTIAL_POSITION = POSITION_YAW | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+ON_GROUND, IN_AIR, TAKEOFF, LANDING = (
+    mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING,
+)
+# MAV_SYS_STATUS_SENSOR bits every PX4 multicopter reports (MAVLINK.md item 4).
+SENSORS = {"GYRO": 1, "ACCEL": 2, "MAG": 4, "ABS_PRESSURE": 8, "GPS": 32, "PREARM_CHECK": 1 << 28}
+PREARM_CHECK = 1 << 28
 
 
 def int_to_float_bytewise(value):
@@ -727,7 +751,7 @@ def missions(v):
 
 
 # -- Flight: arming, modes, takeoff and landing (items 4, 5, 10, 11, 12) ------------------------
-def hold_here(v, mask=0x09F8):
+def hold_here(v, mask=POSITION_YAW):
     lp = v.latest.get("LOCAL_POSITION_NED") or v.wait(1.0, "LOCAL_POSITION_NED")
     x, y, z = lp.x, lp.y, lp.z
     return lambda: {"mask": mask, "x": x, "y": y, "z": z}
@@ -963,71 +987,71 @@ def type_masks(v):
     ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
     expect(ack is not None and ack.result == ACCEPTED, f"arm in OFFBOARD: {ack}")
 
-    # 0x09F8 position: up 2 m, then 1.5 m north.
+    # Position (POSITION_YAW): up 2 m, then 1.5 m north.
     target = (x0, y0, -2.0)
-    v.stream = lambda: {"mask": 0x09F8, "x": target[0], "y": target[1], "z": target[2]}
-    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.2)), f"0x09F8 climb: at {local(v)}")
+    v.stream = lambda: {"mask": POSITION_YAW, "x": target[0], "y": target[1], "z": target[2]}
+    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.2)), f"POSITION_YAW climb: at {local(v)}")
     target = (x0 + 1.5, y0, -2.0)
-    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.2) and abs(m.vx) < 0.2), f"0x09F8 north: at {local(v)}")
-    detail["0x09F8"] = {"reached": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
+    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.2) and abs(m.vx) < 0.2), f"POSITION_YAW north: at {local(v)}")
+    detail["POSITION_YAW"] = {"reached": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
 
-    # 0x09C7 velocity: 0.8 m/s east, level.
-    v.stream = lambda: {"mask": 0x09C7, "vx": 0.0, "vy": 0.8, "vz": 0.0}
+    # Velocity (VELOCITY_YAW): 0.8 m/s east, level.
+    v.stream = lambda: {"mask": VELOCITY_YAW, "vx": 0.0, "vy": 0.8, "vz": 0.0}
     y_before = local(v).y
-    expect(fly_until(v, 6.0, lambda m: abs(m.vy - 0.8) < 0.1), f"0x09C7: vy {local(v).vy}")
+    expect(fly_until(v, 6.0, lambda m: abs(m.vy - 0.8) < 0.1), f"VELOCITY_YAW: vy {local(v).vy}")
     v.run(v.wall(1.0))
     m = local(v)
-    expect(abs(m.vy - 0.8) < 0.1 and abs(m.vx) < 0.15 and abs(m.vz) < 0.15, f"0x09C7 steady: {m}")
-    expect(m.y - y_before > 0.5, f"0x09C7 moved only {m.y - y_before:.2f} m east")
-    detail["0x09C7"] = {"vy": round(m.vy, 3), "east_m": round(m.y - y_before, 2)}
+    expect(abs(m.vy - 0.8) < 0.1 and abs(m.vx) < 0.15 and abs(m.vz) < 0.15, f"VELOCITY_YAW steady: {m}")
+    expect(m.y - y_before > 0.5, f"VELOCITY_YAW moved only {m.y - y_before:.2f} m east")
+    detail["VELOCITY_YAW"] = {"vy": round(m.vy, 3), "east_m": round(m.y - y_before, 2)}
 
-    # 0x0800 position + velocity + acceleration + yaw (MAVSDK's): a point, facing east.
+    # Position, velocity, acceleration and yaw (POS_VEL_ACC_YAW, MAVSDK's): a point, facing east.
     here = local(v)
     target = (here.x, here.y + 0.5, -2.5)
     yaw = math.pi / 2
-    v.stream = lambda: {"mask": 0x0800, "x": target[0], "y": target[1], "z": target[2], "yaw": yaw}
-    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.15) and math.hypot(m.vx, m.vy) < 0.1), f"0x0800: at {local(v)}")
+    v.stream = lambda: {"mask": POS_VEL_ACC_YAW, "x": target[0], "y": target[1], "z": target[2], "yaw": yaw}
+    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.15) and math.hypot(m.vx, m.vy) < 0.1), f"POS_VEL_ACC_YAW: at {local(v)}")
     att = v.wait(1.0, "ATTITUDE")
     yaw_err = abs((att.yaw - yaw + math.pi) % (2 * math.pi) - math.pi)
-    expect(yaw_err < 0.1, f"0x0800: yaw {att.yaw:.3f} for {yaw:.3f}")
-    detail["0x0800"] = {"yaw": round(att.yaw, 3)}
+    expect(yaw_err < 0.1, f"POS_VEL_ACC_YAW: yaw {att.yaw:.3f} for {yaw:.3f}")
+    detail["POS_VEL_ACC_YAW"] = {"yaw": round(att.yaw, 3)}
 
-    # 0x0C3F acceleration only, 0.5 m/s² north: accepted, and the vehicle moves north, level.
+    # Acceleration only (ACCELERATION), 0.5 m/s² north: accepted, and the vehicle moves north, level.
     # (How far it accelerates is the check acceleration_only_mask_accelerates.)
     v.run(v.wall(0.5))
     before, sent = local(v), time.monotonic()
-    v.stream = lambda: {"mask": 0x0C3F, "afx": 0.5, "afy": 0.0, "afz": 0.0}
+    v.stream = lambda: {"mask": ACCELERATION, "afx": 0.5, "afy": 0.0, "afz": 0.0}
     v.run(v.wall(1.0))
     after = local(v)
-    expect(after.vx - before.vx > 0.02, f"0x0C3F: vx {before.vx:.3f} -> {after.vx:.3f} at +0.5 m/s^2 north")
-    expect(abs(after.vz) < 0.3 and abs(after.vy) < 0.1, f"0x0C3F: vy {after.vy:.3f} vz {after.vz:.3f}")
-    expect(not v.texts_since(sent), f"0x0C3F refused: {v.texts_since(sent)}")
-    detail["0x0C3F"] = {"vx_mps": round(after.vx, 3), "north_m": round(after.x - before.x, 3)}
+    expect(after.vx - before.vx > 0.02, f"ACCELERATION: vx {before.vx:.3f} -> {after.vx:.3f} at +0.5 m/s^2 north")
+    expect(abs(after.vz) < 0.3 and abs(after.vy) < 0.1, f"ACCELERATION: vy {after.vy:.3f} vz {after.vz:.3f}")
+    expect(not v.texts_since(sent), f"ACCELERATION refused: {v.texts_since(sent)}")
+    detail["ACCELERATION"] = {"vx_mps": round(after.vx, 3), "north_m": round(after.x - before.x, 3)}
 
     # Back to a position hold; then an unsupported mask and a NaN are ignored, not half-applied.
     hold = local(v)
     hold_at = (hold.x + 0.5, hold.y, -2.0)
-    v.stream = lambda: {"mask": 0x09F8, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2]}
+    v.stream = lambda: {"mask": POSITION_YAW, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2]}
     expect(fly_until(v, 15.0, lambda m: near(m, *hold_at, 0.15) and abs(m.vx) < 0.1), f"hold: {local(v)}")
-    # A sender that switches to a mask we do not support (X used, Y and Z ignored): four in
+    # A sender that switches to a mask we do not support (x and y used, z ignored): four in
     # 0.3 s of sim time, then the valid stream again (before COM_OF_LOSS_T runs out).
     # (Interleaved with valid setpoints, each refused one gets its own STATUSTEXT: the
     # once-per-reason memory resets on every applied setpoint.)
     sent = time.monotonic()
     hold_stream, v.stream = v.stream, None
     for _ in range(4):
-        v.send_setpoint({"mask": 0x09FC, "x": hold_at[0] + 20.0, "y": 0, "z": -10.0})
+        v.send_setpoint({"mask": PARTIAL_POSITION, "x": hold_at[0] + 20.0, "y": 0, "z": -10.0})
         v.run(v.wall(0.075))
     v.stream = hold_stream
     v.run(v.wall(1.0))
     texts = [t for _, t in v.texts_since(sent)]
-    expect(len(texts) == 1, f"partial mask 0x09FC: STATUSTEXTs {texts}")
+    expect(len(texts) == 1, f"partial mask PARTIAL_POSITION: STATUSTEXTs {texts}")
     expect(near(local(v), *hold_at, 0.2), f"partial mask moved the vehicle: {local(v)}")
-    detail["0x09FC refused"] = texts[0]
+    detail["PARTIAL_POSITION refused"] = texts[0]
     sent = time.monotonic()
     v.stream = None
     for _ in range(4):
-        v.send_setpoint({"mask": 0x09F8, "x": float("nan"), "y": hold_at[1], "z": hold_at[2]})
+        v.send_setpoint({"mask": POSITION_YAW, "x": float("nan"), "y": hold_at[1], "z": hold_at[2]})
         v.run(v.wall(0.075))
     v.stream = hold_stream
     v.run(v.wall(1.0))
@@ -1043,12 +1067,12 @@ def acceleration_only(v):
     try:
         v.run(v.wall(0.5))
         samples = []
-        v.stream = lambda: {"mask": 0x0C3F, "afx": 0.5, "afy": 0.0, "afz": 0.0}
+        v.stream = lambda: {"mask": ACCELERATION, "afx": 0.5, "afy": 0.0, "afz": 0.0}
         for _ in range(4):
             v.run(v.wall(0.5))
             samples.append(round(local(v).vx, 3))
         # 0.5 m/s² for 2 s: about 1 m/s; drag takes a little.
-        expect(samples[-1] >= 0.6, f"0x0C3F +0.5 m/s^2 north for 2 s: vx every 0.5 s {samples}")
+        expect(samples[-1] >= 0.6, f"ACCELERATION +0.5 m/s^2 north for 2 s: vx every 0.5 s {samples}")
         return {"vx_every_0.5s": samples}
     finally:
         v.stream = hold
@@ -1059,25 +1083,25 @@ def acceleration_only(v):
 def position_velocity_and_body_ned(v):
     expect(v.stream is not None, "not streaming (type_masks_fly must run first)")
     detail = {}
-    # 0x09C0 position + velocity (+ yaw): 0.8 m east, at rest there, facing east, so that
+    # Position and velocity (+ yaw, POS_VEL_YAW): 0.8 m east, at rest there, facing east, so that
     # body axes differ from NED ones below.
     here = local(v)
     target = (here.x, here.y + 0.8, here.z)
     east = math.pi / 2
-    v.stream = lambda: {"mask": 0x09C0, "x": target[0], "y": target[1], "z": target[2], "yaw": east}
+    v.stream = lambda: {"mask": POS_VEL_YAW, "x": target[0], "y": target[1], "z": target[2], "yaw": east}
 
     def settled(m):
         att = v.latest.get("ATTITUDE")
         return (near(m, *target, 0.15) and math.hypot(m.vx, m.vy) < 0.1 and att is not None
                 and abs((att.yaw - east + math.pi) % (2 * math.pi) - math.pi) < 0.05)
 
-    expect(fly_until(v, 15.0, settled), f"0x09C0: at {local(v)} for {target}, {v.latest.get('ATTITUDE')}")
-    detail["0x09C0"] = {"reached_ned": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
+    expect(fly_until(v, 15.0, settled), f"POS_VEL_YAW: at {local(v)} for {target}, {v.latest.get('ATTITUDE')}")
+    detail["POS_VEL_YAW"] = {"reached_ned": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
 
     # BODY_NED (8) velocity 0.6 m/s forward for 2 s of sim time: along the heading, level.
     yaw = v.wait(1.0, "ATTITUDE").yaw  # NED, from north, clockwise
     start = local(v)
-    v.stream = lambda: {"mask": 0x09C7, "frame": 8, "vx": 0.6, "vy": 0.0, "vz": 0.0, "yaw": east}
+    v.stream = lambda: {"mask": VELOCITY_YAW, "frame": 8, "vx": 0.6, "vy": 0.0, "vz": 0.0, "yaw": east}
     v.run(v.wall(2.0))
     end = local(v)
     dn, de = end.x - start.x, end.y - start.y
@@ -1086,18 +1110,18 @@ def position_velocity_and_body_ned(v):
     expect(0.5 <= along <= 1.4 and abs(across) <= 0.2 and abs(end.z - start.z) <= 0.2,
            f"BODY_NED 0.6 m/s forward at yaw {yaw:.2f} for 2 s: moved {along:.2f} along, {across:.2f} across, "
            f"{end.z - start.z:.2f} down")
-    detail["BODY_NED 0x09C7"] = {"yaw_rad": round(yaw, 3), "along_m": round(along, 2), "across_m": round(across, 2)}
+    detail["BODY_NED VELOCITY_YAW"] = {"yaw_rad": round(yaw, 3), "along_m": round(along, 2), "across_m": round(across, 2)}
 
     # Position hold again; then a frame we do not support (BODY_OFFSET_NED, 9) is refused
     # with one STATUSTEXT and moves nothing.
     hold_at = (end.x, end.y, end.z)
-    hold_stream = lambda: {"mask": 0x09F8, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2], "yaw": east}  # noqa: E731
+    hold_stream = lambda: {"mask": POSITION_YAW, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2], "yaw": east}  # noqa: E731
     v.stream = hold_stream
     expect(fly_until(v, 15.0, lambda m: near(m, *hold_at, 0.2) and math.hypot(m.vx, m.vy) < 0.1), f"hold: {local(v)}")
     sent = time.monotonic()
     v.stream = None
     for _ in range(4):
-        v.send_setpoint({"mask": 0x09F8, "frame": 9, "x": 5.0, "y": 0.0, "z": 0.0})
+        v.send_setpoint({"mask": POSITION_YAW, "frame": 9, "x": 5.0, "y": 0.0, "z": 0.0})
         v.run(v.wall(0.075))
     v.stream = hold_stream
     v.run(v.wall(1.0))
@@ -1116,8 +1140,8 @@ def offboard_climb(v):
     ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
     expect(ack is not None and ack.result == ACCEPTED, f"arm in OFFBOARD: {ack}")
     target = (start.x, start.y, -1.5)
-    v.stream = lambda: {"mask": 0x09F8, "x": target[0], "y": target[1], "z": target[2]}
-    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.15)), f"0x09F8 climb to 1.5 m: at {local(v)}")
+    v.stream = lambda: {"mask": POSITION_YAW, "x": target[0], "y": target[1], "z": target[2]}
+    expect(fly_until(v, 15.0, lambda m: near(m, *target, 0.15)), f"POSITION_YAW climb to 1.5 m: at {local(v)}")
     return {"reached_ned": [round(c, 2) for c in (local(v).x, local(v).y, local(v).z)]}
 
 
@@ -1154,7 +1178,7 @@ def setpoint_loss_holds(v):
         expect(v.armed(), f"{label}: disarmed in the air")
         detail[label]["held_ned"] = [round(c, 2) for c in (m.x, m.y, m.z)]
         # Back to OFFBOARD for the next action.
-        v.stream = lambda: {"mask": 0x09F8, "x": target[0], "y": target[1], "z": target[2]}
+        v.stream = lambda: {"mask": POSITION_YAW, "x": target[0], "y": target[1], "z": target[2]}
         v.run(0.6)
         ack, _ = v.ack(mavlink.MAV_CMD_DO_SET_MODE, (1, 6, 0))
         expect(ack is not None and ack.result == ACCEPTED, f"{label}: OFFBOARD again: {ack}")

@@ -21,8 +21,15 @@ os.environ["MAVLINK20"] = "1"  # PX4 speaks MAVLink 2; pymavlink wants this befo
 from pymavlink import mavutil  # noqa: E402
 
 mavlink = mavutil.mavlink
-OFFBOARD = 6 << 16
-POSITION_ONLY = 0x09F8
+# PX4's OFFBOARD custom mode (main mode << 16), from pymavlink's PX4 numbers.
+OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD << 16
+# Position and yaw, velocity, acceleration and yaw rate ignored.
+POSITION_ONLY = (
+    mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
 
 
 class Failed(Exception):
