@@ -13,7 +13,9 @@
 //! - [`trajectory`]: [`Trajectory`], [`Segment`], [`FlatState`], [`AxisCosts`], [`Peaks`].
 //!
 //! [`plan`] takes the fast path when no inequality is configured, Clarabel otherwise. Yaw
-//! never has inequalities, so it always takes the closed form.
+//! never has inequalities, so it always takes the closed form. [`plan_with_yaw_start`] plans
+//! a rest that continues another plan in flight (its yaw starting at that plan's yaw rate and
+//! acceleration); [`Trajectory::spliced`] joins the two.
 
 mod band;
 pub mod fast;
@@ -45,6 +47,42 @@ pub fn plan(request: &PlanRequest) -> Result<Trajectory, PlanError> {
 
 /// Plans with the chosen solver. The fast path refuses inequalities.
 pub fn plan_with(request: &PlanRequest, solver: Solver) -> Result<Trajectory, PlanError> {
+    plan_yaw_from(request, solver, None)
+}
+
+/// The yaw's rate and acceleration at the start of a plan that continues another in flight.
+/// Without them a fixed start velocity fixes the yaw rate to 0 and leaves the yaw
+/// acceleration free, so the yaw would kink where the two plans meet.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct YawStart {
+    /// [rad/s]
+    pub rate_radps: f64,
+    /// [rad/s²]
+    pub accel_radps2: f64,
+}
+
+/// [`plan_with`], with the yaw (when it is not constant) starting at `yaw_start`'s rate and
+/// acceleration.
+pub fn plan_with_yaw_start(
+    request: &PlanRequest,
+    solver: Solver,
+    yaw_start: YawStart,
+) -> Result<Trajectory, PlanError> {
+    for (what, value) in
+        [("yaw_start.rate_radps", yaw_start.rate_radps), ("yaw_start.accel_radps2", yaw_start.accel_radps2)]
+    {
+        if !value.is_finite() {
+            return Err(PlanError::NonFinite { what: what.into(), value });
+        }
+    }
+    plan_yaw_from(request, solver, Some(yaw_start))
+}
+
+fn plan_yaw_from(
+    request: &PlanRequest,
+    solver: Solver,
+    yaw_start: Option<YawStart>,
+) -> Result<Trajectory, PlanError> {
     let v = request.validate()?;
     let fam = position_family(request, &v);
     let x = match solver {
@@ -56,7 +94,7 @@ pub fn plan_with(request: &PlanRequest, solver: Solver) -> Result<Trajectory, Pl
         }
         Solver::Clarabel => qp::solve(request, &v, &fam)?,
     };
-    assemble(request, &v, &fam, &x)
+    assemble(request, &v, &fam, &x, yaw_start)
 }
 
 fn fixes(end: &EndState) -> Vec<EndFix> {
@@ -81,10 +119,22 @@ pub(crate) fn position_family(request: &PlanRequest, v: &Validated) -> Family {
 
 /// The yaw family (`None` for constant yaw). Yaw rate is fixed to 0 at an end whose
 /// velocity is fixed.
+#[cfg(test)]
 fn yaw_family(request: &PlanRequest, v: &Validated) -> Option<Family> {
+    yaw_family_from(request, v, None)
+}
+
+/// The yaw family, its start fixed to `yaw_start` when given.
+fn yaw_family_from(request: &PlanRequest, v: &Validated, yaw_start: Option<YawStart>) -> Option<Family> {
     let yaw = v.yaw.as_ref()?;
     let rest = |e: &EndState| -> Vec<EndFix> {
         if e.velocity_mps.is_some() { vec![(1, [0.0; 3])] } else { Vec::new() }
+    };
+    let start = match yaw_start {
+        Some(YawStart { rate_radps, accel_radps2 }) => {
+            vec![(1, [rate_radps, 0.0, 0.0]), (2, [accel_radps2, 0.0, 0.0])]
+        }
+        None => rest(&request.start),
     };
     Some(Family::new(
         "yaw",
@@ -94,20 +144,21 @@ fn yaw_family(request: &PlanRequest, v: &Validated) -> Option<Family> {
         &v.times,
         yaw.iter().map(|&y| [y, 0.0, 0.0]).collect(),
         request.settings.yaw_continuity,
-        &rest(&request.start),
+        &start,
         &rest(&request.end),
     ))
 }
 
 /// Builds the trajectory from the position unknowns, solving yaw alongside.
-pub(crate) fn assemble(
+fn assemble(
     request: &PlanRequest,
     v: &Validated,
     fam: &Family,
     x: &[Vec<f64>],
+    yaw_start: Option<YawStart>,
 ) -> Result<Trajectory, PlanError> {
     let n = v.order;
-    let yaw = match yaw_family(request, v) {
+    let yaw = match yaw_family_from(request, v, yaw_start) {
         Some(yf) => Some((yf.solve_equalities()?.x.remove(0), yf)),
         None => None,
     };

@@ -229,6 +229,10 @@ pub enum PlanError {
     Singular { family: &'static str, row: usize },
     #[error("the fast path cannot enforce corridor or limits: use the Clarabel solver")]
     InequalitiesNeedClarabel,
+    #[error("cannot splice a plan of order {plan} with a rest of order {rest}: the orders must match")]
+    OrderMismatch { plan: usize, rest: usize },
+    #[error("{what} = {time_s} s is outside the plan, which lasts from 0 to {total_s} s")]
+    OutsidePlan { what: &'static str, time_s: f64, total_s: f64 },
     #[error("clarabel: {0}")]
     Solver(String),
     #[error(

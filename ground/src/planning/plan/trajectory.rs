@@ -68,6 +68,18 @@ pub struct Peaks {
 /// Room for the coefficients of the highest order the planner accepts.
 const MAX_COEFFICIENTS: usize = super::poly::MAX_ORDER + 1;
 
+/// One segment's coefficients of x, y, z, yaw, inline.
+type Coefficients = [[f64; MAX_COEFFICIENTS]; 4];
+
+/// A time this close to a segment boundary, relative to the boundary's time (and at least
+/// this many seconds), is at the boundary: cutting there would leave a sliver of a segment
+/// whose higher derivatives, scaled by its duration to the minus j, are rounding noise.
+const BOUNDARY_TOLERANCE_REL: f64 = 1e-12;
+
+fn at_or_before(a_s: f64, b_s: f64) -> bool {
+    a_s <= b_s + BOUNDARY_TOLERANCE_REL * b_s.abs().max(1.0)
+}
+
 /// One polynomial piece. Its coefficients live inline (no allocation per segment: long
 /// chains build and copy trajectories of many thousands of them).
 #[derive(Debug, Clone, PartialEq)]
@@ -133,6 +145,71 @@ impl Segment {
             a[axis] = d[2] * inv * inv;
         }
         (v, a)
+    }
+
+    /// The Bernstein coefficients of the pieces on [0, τ_c] and [τ_c, 1], per axis, each on
+    /// its own normalised time (de Casteljau's subdivision: the first and last points of its
+    /// successive levels). Exact up to rounding for any τ_c, and stable for τ_c in [0, 1]
+    /// since every level is a convex combination of the one before.
+    fn subdivided(&self, tau_c: f64) -> (Coefficients, Coefficients) {
+        let n = self.coefficients - 1;
+        let (mut left, mut right) = ([[0.0; MAX_COEFFICIENTS]; 4], [[0.0; MAX_COEFFICIENTS]; 4]);
+        for axis in 0..4 {
+            let mut level = self.bernstein[axis];
+            left[axis][0] = level[0];
+            right[axis][n] = level[n];
+            for r in 1..=n {
+                for i in 0..=n - r {
+                    level[i] = (1.0 - tau_c) * level[i] + tau_c * level[i + 1];
+                }
+                left[axis][r] = level[0];
+                right[axis][n - r] = level[n - r];
+            }
+        }
+        (left, right)
+    }
+
+    /// Its piece on [0, τ_c], lasting `duration_s` [s] (τ_c of it) from the same start.
+    /// The monomial coefficients are this one's scaled, a_k τ_c^k (p(τ_c σ) term by term), so
+    /// that the piece evaluates as this segment does to the last few bits; the Bernstein ones
+    /// (for the costs) come from de Casteljau.
+    fn left_piece(&self, tau_c: f64, duration_s: f64) -> Segment {
+        let (bernstein, _) = self.subdivided(tau_c);
+        let mut monomial = self.monomial;
+        for axis in &mut monomial {
+            let mut power = 1.0;
+            for a in axis.iter_mut().take(self.coefficients) {
+                *a *= power;
+                power *= tau_c;
+            }
+        }
+        Segment { duration_s, bernstein, monomial, ..self.clone() }
+    }
+
+    /// Its piece on [τ_c, 1], lasting `duration_s` [s] and starting at `start_s` [s]. The
+    /// monomial coefficients are the Taylor coefficients at τ_c, p⁽ʲ⁾(τ_c) (1 − τ_c)ʲ / j!
+    /// (found as [`Self::eval_tau`] finds derivatives); the Bernstein ones come from de
+    /// Casteljau.
+    fn right_piece(&self, tau_c: f64, start_s: f64, duration_s: f64) -> Segment {
+        let (_, bernstein) = self.subdivided(tau_c);
+        let mut monomial = [[0.0; MAX_COEFFICIENTS]; 4];
+        for (axis, out) in monomial.iter_mut().enumerate() {
+            let derivatives = monomial_derivatives::<MAX_COEFFICIENTS>(self.coeffs(axis), tau_c);
+            let (mut factorial, mut power) = (1.0, 1.0);
+            for (j, o) in out.iter_mut().enumerate().take(self.coefficients) {
+                if j > 0 {
+                    factorial *= j as f64;
+                    power *= 1.0 - tau_c;
+                }
+                *o = derivatives[j] * power / factorial;
+            }
+        }
+        Segment { duration_s, start_s, bernstein, monomial, ..self.clone() }
+    }
+
+    /// The same segment starting at `start_s` [s].
+    fn moved_to(&self, start_s: f64) -> Segment {
+        Segment { start_s, ..self.clone() }
     }
 
     /// Position at τ. [m]
@@ -300,6 +377,91 @@ impl Trajectory {
         }
         out.total_s = start;
         Ok(out)
+    }
+
+    /// This plan up to `switch_s` [s], then `rest` from its own time 0 on, shifted to start at
+    /// `switch_s`: how a plan in flight changes without touching what has already been flown.
+    ///
+    /// The segment of `self` that contains `switch_s` is cut there: its piece before the cut
+    /// is the same polynomial on every axis and yaw (Bernstein coefficients by de Casteljau's
+    /// subdivision, monomial ones scaled, so it evaluates as the uncut segment does);
+    /// a switch at a segment boundary cuts nothing, a switch at 0 gives `rest`, a switch at the
+    /// end appends `rest`. Whether the two meet smoothly is up to `rest`: the result is
+    /// continuous at `switch_s` exactly as far as `rest` starts from `self`'s state there.
+    ///
+    /// Waypoints: those of `self` reached before `switch_s`, then `rest`'s (its first, where
+    /// the result is at `switch_s`, is the switch point), so that they stay one per segment
+    /// boundary ([`Self::waypoint_times_s`]).
+    pub fn spliced(&self, switch_s: f64, rest: &Trajectory) -> Result<Trajectory, super::PlanError> {
+        if rest.order != self.order {
+            return Err(super::PlanError::OrderMismatch { plan: self.order, rest: rest.order });
+        }
+        let (mut segments, mut waypoints) = self.before(switch_s)?;
+        segments.extend(rest.segments.iter().map(|seg| seg.moved_to(switch_s + seg.start_s)));
+        waypoints.extend_from_slice(&rest.waypoints);
+        Ok(Trajectory { order: self.order, segments, waypoints, total_s: switch_s + rest.total_s })
+    }
+
+    /// The rest of this plan from `from_s` [s] on, on its own clock (`from_s` becomes 0): the
+    /// segment containing `from_s` cut there as in [`Self::spliced`]. Waypoints: the point at
+    /// `from_s`, then those reached after it. Nothing is left from the end on: an error.
+    pub fn remainder(&self, from_s: f64) -> Result<Trajectory, super::PlanError> {
+        self.check_inside("from_s", from_s)?;
+        let times = self.waypoint_times_s();
+        // The segment in which from_s lies, a boundary counting as the next segment's start.
+        let Some(first) = (0..self.segments.len()).find(|&i| !at_or_before(times[i + 1], from_s)) else {
+            return Err(super::PlanError::OutsidePlan {
+                what: "from_s",
+                time_s: from_s,
+                total_s: self.total_s,
+            });
+        };
+        let seg = &self.segments[first];
+        let (head, point) = if at_or_before(from_s, times[first]) {
+            (seg.moved_to(0.0), self.waypoints[first])
+        } else {
+            let tau_c = (from_s - seg.start_s) / seg.duration_s;
+            let head = seg.right_piece(tau_c, 0.0, times[first + 1] - from_s);
+            let point = head.position(0.0);
+            (head, point)
+        };
+        let mut segments = Vec::with_capacity(self.segments.len() - first);
+        segments.push(head);
+        segments.extend(self.segments[first + 1..].iter().map(|seg| seg.moved_to(seg.start_s - from_s)));
+        let mut waypoints = vec![point];
+        waypoints.extend_from_slice(&self.waypoints[first + 1..]);
+        Ok(Trajectory { order: self.order, segments, waypoints, total_s: self.total_s - from_s })
+    }
+
+    /// The segments flown before `switch_s` [s] (the one containing it cut there) and the
+    /// waypoints at their starts.
+    fn before(&self, switch_s: f64) -> Result<(Vec<Segment>, Vec<Vector3<f64>>), super::PlanError> {
+        self.check_inside("switch_s", switch_s)?;
+        let times = self.waypoint_times_s();
+        let mut segments = Vec::new();
+        let mut waypoints = Vec::new();
+        for (i, seg) in self.segments.iter().enumerate() {
+            if at_or_before(switch_s, times[i]) {
+                break;
+            }
+            waypoints.push(self.waypoints[i]);
+            if at_or_before(times[i + 1], switch_s) {
+                segments.push(seg.clone());
+                continue;
+            }
+            let duration_s = switch_s - seg.start_s;
+            segments.push(seg.left_piece(duration_s / seg.duration_s, duration_s));
+            break;
+        }
+        Ok((segments, waypoints))
+    }
+
+    fn check_inside(&self, what: &'static str, time_s: f64) -> Result<(), super::PlanError> {
+        if (0.0..=self.total_s).contains(&time_s) {
+            Ok(())
+        } else {
+            Err(super::PlanError::OutsidePlan { what, time_s, total_s: self.total_s })
+        }
     }
 
     /// Peaks over the whole trajectory, accurate to ~1e-9 relative (dense samples, then
@@ -471,3 +633,7 @@ pub(crate) fn golden_max(f: &dyn Fn(f64) -> f64, lo: f64, hi: f64) -> (f64, f64)
     }
     best
 }
+
+#[cfg(test)]
+#[path = "splice_tests.rs"]
+mod splice_tests;
