@@ -1,9 +1,12 @@
 //! The paper's pipeline, pure: [`plan`] is each vehicle's trajectory planner (TP),
 //! [`coordination`] its coordination manager (CM) and the coordination unit (CU), [`team`]
 //! the whole of Figure 3 (plan, coordinate, replan, check); [`progress`] is how a CM follows
-//! its vehicle along its plan in flight (progress, lag, ETA).
+//! its vehicle along its plan in flight (progress, lag, ETA), and [`recoordination`] what the
+//! CU and the TPs do when those ETAs spread (a new θ*, each vehicle's rest replanned to it and
+//! spliced onto what it flies).
 
 pub mod coordination;
 pub mod plan;
 pub mod progress;
+pub mod recoordination;
 pub mod team;
