@@ -5,12 +5,13 @@ use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, Ring
 use anyhow::Context as _;
 use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
-use rendezvous_ground::mission::flight::MissionConfig;
+use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig};
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
 use rendezvous_ground::output::report::{FlightReport, PlanSummary};
-use rendezvous_ground::planning::team::plan_team;
+use rendezvous_ground::planning::recoordination::RecoordinationPolicy;
+use rendezvous_ground::planning::team::{coordination_function, plan_team};
 use rendezvous_ground::scenario::generate::ring_json;
 use rendezvous_ground::scenario::{Scenario, ScenarioError};
 use rendezvous_ground::shell::fly::{FlyOptions, fly};
@@ -83,6 +84,13 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         connect_timeout_s: (CONNECT_TIMEOUT_WALL_S
             + CONNECT_TIMEOUT_PER_VEHICLE_WALL_S * scenario.vehicles.len() as f64)
             * args.speed,
+        recoordination: scenario.recoordination.enabled.then(|| InFlightCoordination {
+            function: coordination_function(&scenario.coordination),
+            policy: RecoordinationPolicy {
+                threshold_s: scenario.recoordination.threshold_s,
+                min_interval_s: scenario.recoordination.min_interval_s,
+            },
+        }),
         ..MissionConfig::default()
     };
     let rrd = args.rrd.clone().unwrap_or_else(|| default_run_file(&scenario.name));
@@ -115,7 +123,8 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         outcome.time_to_first_setpoint_s,
         started.elapsed().as_secs_f64(),
     )
-    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops);
+    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
+    .with_recoordinations(outcome.recoordinations);
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());

@@ -8,8 +8,14 @@
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
 //! falls silent or dies fails the mission: the others hold where they are, then land.
 
+use crate::planning::coordination::{CoordinationFunction, CoordinationReport};
+use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
 use crate::planning::progress::{ProgressEstimate, ProgressEstimator, ProgressSettings};
+use crate::planning::recoordination::{
+    InFlightReport, MeasuredStart, RecoordinationPolicy, is_far_off_plan, recoordinate, replan_rest,
+    should_recoordinate,
+};
 use mavlink::dialects::common::{MavCmd, MavResult};
 use nalgebra::Vector3;
 use rendezvous_common::proto::Px4Mode;
@@ -21,6 +27,10 @@ pub const CMD_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
 pub const CMD_SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
 pub use crate::mission::landing::CMD_LAND;
 const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
+/// A re-coordination's plans take over this long (mission time) after the decision, beyond
+/// the setpoints' lead: time for the CU and the TPs to run off the event loop, so that no
+/// setpoint already sent came from the plan being replaced. [s]
+pub const RECOORDINATION_AHEAD_S: f64 = 0.1;
 
 /// Timings of the executor, in mission-clock seconds (sim seconds).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +61,15 @@ pub struct MissionConfig {
     pub land: bool,
     /// Landing (to disarmed) may take this long. [s]
     pub land_timeout_s: f64,
+    /// When and how to re-coordinate in flight; `None` never.
+    pub recoordination: Option<InFlightCoordination>,
+}
+
+/// Coordination kept closed in flight: the CU's function and when it acts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InFlightCoordination {
+    pub function: CoordinationFunction,
+    pub policy: RecoordinationPolicy,
 }
 
 impl Default for MissionConfig {
@@ -70,6 +89,7 @@ impl Default for MissionConfig {
             abort_hold_s: 1.0,
             land: true,
             land_timeout_s: 30.0,
+            recoordination: None,
         }
     }
 }
@@ -161,8 +181,91 @@ pub enum Action {
     PlanFrom {
         positions_m: Vec<Vector3<f64>>,
     },
+    /// The CMs' ETAs spread: the CU and every TP should re-coordinate the team (off the
+    /// event loop, [`crate::planning::recoordination`]) and hand the result to
+    /// [`Mission::apply_recoordination`].
+    Recoordinate(RecoordinationRequest),
     /// A line for the user.
     Say(String),
+}
+
+/// What the CU and the TPs need to re-coordinate in flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecoordinationRequest {
+    /// Mission time the decision was taken at. [s]
+    pub now_s: f64,
+    /// Where the new plans take over from the old: ahead of every setpoint already sent. [s]
+    pub switch_s: f64,
+    /// θ* the plans fly to now. [s]
+    pub theta_star_s: f64,
+    /// The vehicles still flying, with what their CMs report now, in vehicle order.
+    pub vehicles: Vec<RecoordinatingVehicle>,
+    /// Why: the spread of the ETAs. [s]
+    pub spread_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecoordinatingVehicle {
+    pub vehicle: usize,
+    pub report: InFlightReport,
+    /// The plan it flies now, on the mission clock.
+    pub plan: Trajectory,
+    /// Where it will be at the switch, when it is too far off its plan to start from the
+    /// plan's state there.
+    pub measured: Option<MeasuredStart>,
+}
+
+/// The CU and every TP on a [`RecoordinationRequest`]: the new θ* from the ETAs, then each
+/// vehicle's rest replanned so that the vehicle arrives then (`plan_requests[vehicle]`, its
+/// problem as the team planned it). Pure; what [`Mission::apply_recoordination`] takes.
+///
+/// A vehicle's ETA is its plan's end plus its lag, so its plan must end its lag before θ*
+/// (plus its offset) for the vehicle to arrive at θ*: a vehicle that keeps a steady lag
+/// (slowed by wind, a slow controller) then keeps its plan, and the others wait for it,
+/// once. Planning every plan to end at θ* would give the late one its lag again, and the
+/// next re-coordination would add it once more, and so on. A vehicle replanned from its
+/// measured state has no lag on its new plan.
+pub fn recoordinate_team(
+    function: CoordinationFunction,
+    request: &RecoordinationRequest,
+    plan_requests: &[PlanRequest],
+) -> Result<(f64, Vec<(usize, Trajectory)>), String> {
+    let reports: Vec<InFlightReport> = request.vehicles.iter().map(|v| v.report).collect();
+    let decision = recoordinate(function, &reports, request.theta_star_s, request.now_s)
+        .map_err(|err| err.to_string())?
+        .ok_or("the coordination function does not coordinate")?;
+    let mut plans = Vec::with_capacity(request.vehicles.len());
+    for (v, (_, arrival_s)) in request.vehicles.iter().zip(&decision.arrivals_s) {
+        let plan_request = plan_requests.get(v.vehicle).ok_or("no plan request for a vehicle")?;
+        let lag_s =
+            if v.measured.is_some() { 0.0 } else { (v.report.eta_s - v.plan.total_time_s()).max(0.0) };
+        let end_s = arrival_s - lag_s;
+        let replanned = replan_rest(plan_request, &v.plan, request.switch_s, end_s, v.measured.as_ref())
+            .map_err(|err| format!("vehicle {}: {err}", v.report.vehicle_id))?;
+        plans.push((v.vehicle, replanned.plan));
+    }
+    Ok((decision.theta_star_s, plans))
+}
+
+/// One re-coordination, as it was applied.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RecoordinationRecord {
+    /// Mission time of the decision and of the switch to the new plans. [s]
+    pub at_s: f64,
+    pub switch_s: f64,
+    pub reason: String,
+    pub theta_star_before_s: f64,
+    pub theta_star_after_s: f64,
+    /// Per vehicle: its ETA then, and whether it replanned from its measured state.
+    pub vehicles: Vec<RecoordinatedVehicle>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RecoordinatedVehicle {
+    pub vehicle_id: u8,
+    /// [s]
+    pub eta_s: f64,
+    pub from_measured_state: bool,
 }
 
 /// Where the team is.
@@ -219,6 +322,8 @@ struct VehicleState {
     custom_mode: u32,
     armed: bool,
     position_m: Option<Vector3<f64>>,
+    /// With the last position. [m/s]
+    velocity_mps: Vector3<f64>,
     pending: Option<PendingCommand>,
     /// The command the current phase needs from this vehicle has been accepted.
     done: bool,
@@ -247,6 +352,12 @@ pub struct Mission {
     flight_start_s: Option<f64>,
     /// When the landing (or the end without landing) began, on the ground clock. [s]
     landing_start_s: Option<f64>,
+    /// The CU's decision the plans fly to and each vehicle's report before the flight; set
+    /// by [`Mission::set_coordination`], needed to re-coordinate.
+    coordination: Option<(f64, Vec<CoordinationReport>)>,
+    /// A re-coordination asked for and not yet applied.
+    recoordinating: Option<RecoordinationRequest>,
+    recoordinations: Vec<RecoordinationRecord>,
 }
 
 impl Mission {
@@ -262,6 +373,7 @@ impl Mission {
                 custom_mode: 0,
                 armed: false,
                 position_m: None,
+                velocity_mps: Vector3::zeros(),
                 pending: None,
                 done: false,
                 failure: None,
@@ -282,6 +394,9 @@ impl Mission {
             plans_end_s: 0.0,
             flight_start_s: None,
             landing_start_s: None,
+            coordination: None,
+            recoordinating: None,
+            recoordinations: Vec::new(),
         }
     }
 
@@ -325,6 +440,150 @@ impl Mission {
     /// flying).
     pub fn progress(&self, vehicle: usize) -> Option<ProgressEstimate> {
         self.vehicles.get(vehicle)?.progress.as_ref()?.last()
+    }
+
+    /// θ* and what each vehicle's CM reported before the flight (in vehicle order): what
+    /// re-coordinating in flight starts from.
+    pub fn set_coordination(&mut self, theta_star_s: f64, reports: Vec<CoordinationReport>) {
+        self.coordination = Some((theta_star_s, reports));
+    }
+
+    /// θ* the plans fly to now, once coordinated.
+    pub fn theta_star_s(&self) -> Option<f64> {
+        self.coordination.as_ref().map(|(theta_star_s, _)| *theta_star_s)
+    }
+
+    /// The plan a vehicle flies now (after any re-coordination), on the mission clock.
+    pub fn plan(&self, vehicle: usize) -> Option<&Trajectory> {
+        self.vehicles.get(vehicle)?.plan.as_ref()
+    }
+
+    /// Every re-coordination applied so far.
+    pub fn recoordinations(&self) -> &[RecoordinationRecord] {
+        &self.recoordinations
+    }
+
+    /// The new plans of a re-coordination asked for by [`Action::Recoordinate`] (vehicle,
+    /// its whole new plan), and the new θ*; an `Err` (the CU or a TP could not) keeps the
+    /// plans as they are and says why. Applied only while still flying.
+    pub fn apply_recoordination(
+        &mut self,
+        result: Result<(f64, Vec<(usize, Trajectory)>), String>,
+        now_s: f64,
+    ) -> Vec<Action> {
+        let Some(request) = self.recoordinating.take() else { return Vec::new() };
+        let mut actions = Vec::new();
+        let (theta_star_s, plans) = match result {
+            Ok(result) => result,
+            Err(reason) => {
+                actions.push(Action::Say(format!("re-coordination failed, the plans stay: {reason}")));
+                return actions;
+            }
+        };
+        if !matches!(self.phase, Phase::Flying { .. }) {
+            return actions;
+        }
+        let mut vehicles = Vec::new();
+        for (vehicle, plan) in plans {
+            let Some(entry) = request.vehicles.iter().find(|v| v.vehicle == vehicle) else { continue };
+            let Some(v) = self.vehicles.get_mut(vehicle) else { continue };
+            if let Some(progress) = v.progress.as_mut() {
+                progress.replanned(plan.total_time_s(), request.switch_s, entry.measured.is_some());
+            }
+            v.plan = Some(plan);
+            vehicles.push(RecoordinatedVehicle {
+                vehicle_id: entry.report.vehicle_id,
+                eta_s: entry.report.eta_s,
+                from_measured_state: entry.measured.is_some(),
+            });
+        }
+        self.plans_end_s = self
+            .vehicles
+            .iter()
+            .filter_map(|v| v.plan.as_ref())
+            .map(Trajectory::total_time_s)
+            .fold(0.0, f64::max);
+        let before_s = request.theta_star_s;
+        if let Some((theta, _)) = self.coordination.as_mut() {
+            *theta = theta_star_s;
+        }
+        let record = RecoordinationRecord {
+            at_s: request.now_s,
+            switch_s: request.switch_s,
+            reason: format!("the ETAs spread by {:.0} ms", request.spread_s * 1000.0),
+            theta_star_before_s: before_s,
+            theta_star_after_s: theta_star_s,
+            vehicles,
+        };
+        let late_s = self.mission_time_s(now_s).map_or(0.0, |t| t - request.switch_s);
+        actions.push(Action::Say(format!(
+            "re-coordinated at t = {:.2} s ({}): θ* {:.3} → {:.3} s, from t = {:.2} s{}",
+            record.at_s,
+            record.reason,
+            before_s,
+            theta_star_s,
+            record.switch_s,
+            if late_s > 0.0 {
+                format!(" ({:.0} ms after the switch)", late_s * 1000.0)
+            } else {
+                String::new()
+            }
+        )));
+        self.recoordinations.push(record);
+        actions
+    }
+
+    /// While flying: whether the CMs' ETAs ask for a re-coordination now, and if so the
+    /// request for it.
+    fn recoordination_due(&self, now_s: f64) -> Option<RecoordinationRequest> {
+        let InFlightCoordination { function, policy } = self.config.recoordination?;
+        let Phase::Flying { start_s } = self.phase else { return None };
+        let (theta_star_s, reports) = self.coordination.as_ref()?;
+        if self.recoordinating.is_some() {
+            return None;
+        }
+        let t_s = now_s - start_s;
+        let flying = || {
+            self.vehicles.iter().enumerate().filter(|(_, v)| v.failure.is_none() && !v.exited).zip(reports)
+        };
+        let mut in_flight = Vec::new();
+        for ((_, v), report) in flying() {
+            in_flight.push(InFlightReport::new(report, v.progress.as_ref()?.last()?.eta_s, 0.0));
+        }
+        let last_s = self.recoordinations.last().map(|r| r.at_s);
+        if !should_recoordinate(&policy, function, &in_flight, last_s, t_s) {
+            return None;
+        }
+        let thetas = in_flight.iter().map(InFlightReport::theta_s);
+        let spread_s =
+            thetas.clone().fold(f64::NEG_INFINITY, f64::max) - thetas.fold(f64::INFINITY, f64::min);
+        // Ahead of every setpoint already sent, and of the time the TPs take.
+        let lead_s = self.vehicles.iter().map(|v| v.setpoint_lead_s).fold(0.0, f64::max);
+        let switch_s = t_s + lead_s + RECOORDINATION_AHEAD_S;
+        let vehicles = flying()
+            .map(|((vehicle, v), report)| {
+                let plan = v.plan.clone().expect("flying vehicles have plans");
+                let estimate = v.progress.as_ref().and_then(ProgressEstimator::last).expect("checked above");
+                let remaining = plan
+                    .remainder(estimate.progress_s.min(plan.total_time_s()))
+                    .map(|r| r.snap_cost().total());
+                let position_m = v.position_m.unwrap_or_default();
+                let velocity_mps = v.velocity_mps;
+                let ahead_m = position_m + velocity_mps * (switch_s - t_s);
+                let measured = is_far_off_plan(&plan, t_s, &position_m).then_some(MeasuredStart {
+                    position_m: ahead_m,
+                    velocity_mps,
+                    progress_s: estimate.progress_s,
+                });
+                RecoordinatingVehicle {
+                    vehicle,
+                    report: InFlightReport::new(report, estimate.eta_s, remaining.unwrap_or(0.0)),
+                    plan,
+                    measured,
+                }
+            })
+            .collect();
+        Some(RecoordinationRequest { now_s: t_s, switch_s, theta_star_s: *theta_star_s, vehicles, spread_s })
     }
 
     /// Why each vehicle failed, if it did.
@@ -385,6 +644,10 @@ impl Mission {
         self.check_health(now_s, &mut actions);
         self.resend_pending(now_s, &mut actions);
         self.advance(now_s, &mut actions);
+        if let Some(request) = self.recoordination_due(now_s) {
+            self.recoordinating = Some(request.clone());
+            actions.push(Action::Recoordinate(request));
+        }
         self.stream(now_s, &mut actions);
         actions
     }
@@ -413,6 +676,7 @@ impl Mission {
                     && position_m.iter().all(|c| c.is_finite())
                 {
                     v.position_m = Some(position_m);
+                    v.velocity_mps = velocity_mps;
                     if let (Phase::Flying { start_s }, Some(plan), Some(progress)) =
                         (&self.phase, &v.plan, &mut v.progress)
                     {
@@ -755,6 +1019,10 @@ mod tests {
         /// A following vehicle reports the setpoint it was sent this long ago as its state
         /// (an ideal tracker behind by that much); the others report a fixed position.
         follow_s: Vec<Option<f64>>,
+        /// How long each vehicle's plan (a 1 m climb) lasts. [s]
+        plan_s: f64,
+        /// Each vehicle's problem, for re-coordinating.
+        plan_requests: Vec<PlanRequest>,
         commands: Vec<(f64, usize, u16)>,
         said: Vec<String>,
     }
@@ -776,6 +1044,8 @@ mod tests {
                 deaf: vec![false; n],
                 setpoints: vec![Vec::new(); n],
                 follow_s: vec![None; n],
+                plan_s: 2.0,
+                plan_requests: Vec::new(),
                 commands: Vec::new(),
                 said: Vec::new(),
             }
@@ -837,11 +1107,18 @@ mod tests {
                         self.setpoints[vehicle].push((self.now_s, setpoint))
                     }
                     Action::PlanFrom { positions_m } => {
-                        let plans = positions_m
+                        self.plan_requests = positions_m
                             .iter()
-                            .map(|p| line([p.x, p.y, p.z], [p.x, p.y, p.z + 1.0], 2.0))
+                            .map(|p| PlanRequest::new(vec![*p, p + Vector3::z()], vec![self.plan_s]))
                             .collect();
+                        let plans = self.plan_requests.iter().map(|r| plan(r).unwrap()).collect();
                         let actions = self.mission.start(Ok(plans), self.now_s);
+                        self.react(actions);
+                    }
+                    Action::Recoordinate(request) => {
+                        let result =
+                            recoordinate_team(CoordinationFunction::Max, &request, &self.plan_requests);
+                        let actions = self.mission.apply_recoordination(result, self.now_s);
                         self.react(actions);
                     }
                     Action::Say(text) => self.said.push(text),
@@ -1061,6 +1338,59 @@ mod tests {
         assert!(on_plan.lag_s.abs() <= 0.02 + 1e-3, "{on_plan:?}");
         assert!((behind.lag_s - 0.25).abs() <= 0.02 + 1e-3, "{behind:?}");
         assert!((behind.eta_s - on_plan.eta_s - 0.25).abs() <= 0.02 + 1e-3, "{behind:?} {on_plan:?}");
+    }
+
+    #[test]
+    fn a_lagging_vehicle_makes_the_team_recoordinate_without_a_setpoint_jump() {
+        let mut team = Team::new(2);
+        let policy = RecoordinationPolicy { threshold_s: 0.05, min_interval_s: 0.5 };
+        team.mission.config.recoordination =
+            Some(InFlightCoordination { function: CoordinationFunction::Max, policy });
+        team.plan_s = 6.0;
+        // Vehicle 2 tracks its setpoints 0.25 s late.
+        team.follow_s = vec![Some(0.0), Some(0.25)];
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        let reports = (1..=2)
+            .map(|id| CoordinationReport {
+                vehicle_id: id,
+                theta_s: 6.0,
+                feasible: crate::planning::coordination::FeasibleSet { min_s: 1.0, max_s: f64::INFINITY },
+                arrival_offset_s: 0.0,
+                snap_cost_at_theta: 1.0,
+            })
+            .collect();
+        team.mission.set_coordination(6.0, reports);
+        team.run_until_done(60.0);
+        let records = team.mission.recoordinations();
+        // The lag is found as it builds up (the estimate is smoothed over 0.25 s), so θ*
+        // moves in a step or two, and then the ETAs agree: no further re-coordination.
+        assert!((1..=3).contains(&records.len()), "{records:?}");
+        assert!(records.iter().all(|r| r.vehicles.iter().all(|v| !v.from_measured_state)), "{records:?}");
+        // Each plan now ends its vehicle's delay before θ*: vehicle 2's plan 0.25 s before
+        // vehicle 1's, so both arrive together (within what is left after the last
+        // re-coordination, the threshold, and a setpoint period: the setpoint a vehicle
+        // follows is up to one period older than its delay). Measured: θ* 6.222 s, plans
+        // ending at 6.208 s and 6.000 s.
+        let period_s = 1.0 / MissionConfig::default().setpoint_rate_hz;
+        let end_s = |vehicle: usize| team.mission.plan(vehicle).unwrap().total_time_s();
+        let arrivals_apart_s = (end_s(1) + 0.25) - end_s(0);
+        assert!(arrivals_apart_s.abs() <= policy.threshold_s + period_s, "{arrivals_apart_s}");
+        let theta_star_s = records.last().unwrap().theta_star_after_s;
+        assert!((end_s(0) - theta_star_s).abs() <= period_s, "{} {theta_star_s}", end_s(0));
+        // No setpoint jumps: consecutive setpoints differ by no more than the plans' own
+        // motion in one period, their peak speed times 20 ms, plus 1 µm.
+        for (vehicle, setpoints) in team.setpoints.iter().enumerate() {
+            let period_s = 1.0 / MissionConfig::default().setpoint_rate_hz;
+            let motion_m = team.mission.plan(vehicle).unwrap().peaks().max_speed_mps * period_s;
+            let largest_m = setpoints
+                .windows(2)
+                .filter(|pair| pair[1].0 - pair[0].0 < period_s + 1e-3)
+                .map(|pair| (pair[1].1.position_m - pair[0].1.position_m).norm())
+                .fold(0.0, f64::max);
+            assert!(largest_m <= motion_m + 1e-6, "{largest_m} > {motion_m}");
+        }
     }
 
     #[test]

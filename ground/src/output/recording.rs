@@ -617,6 +617,11 @@ impl Recorder {
         Ok(())
     }
 
+    /// θ* from mission time `t_s` on, after a re-coordination in flight. [s]
+    pub fn log_theta_star(&mut self, t_s: f64, theta_star_s: f64) -> Result<(), VizError> {
+        self.log_at(t_s, "plots/coordination/theta_star", &rerun::Scalars::single(theta_star_s))
+    }
+
     /// One progress estimate of a vehicle's CM: its ETA as a series, at the estimate's
     /// mission time.
     pub fn log_progress(&mut self, vehicle_id: u8, estimate: &ProgressEstimate) -> Result<(), VizError> {

@@ -1,5 +1,6 @@
 //! What the ground reports: the plan as JSON and as a table.
 
+use crate::mission::flight::RecoordinationRecord;
 use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu, VehicleOutcome};
 use crate::planning::plan::{AxisCosts, Trajectory};
 use crate::planning::progress::ProgressEstimate;
@@ -287,6 +288,8 @@ pub struct FlightReport {
     /// Datagrams the kernel dropped at the ground's sockets because their receive buffers
     /// were full (Linux /proc/net/udp); null where the system cannot tell.
     pub ground_socket_drops: Option<u64>,
+    /// Every re-coordination in flight: when, why, θ* before and after, each vehicle's ETA.
+    pub recoordinations: Vec<RecoordinationRecord>,
     pub vehicles: Vec<VehicleFlightSummary>,
 }
 
@@ -374,6 +377,7 @@ impl FlightReport {
             wall_time_s,
             ground_cpu: None,
             ground_socket_drops: None,
+            recoordinations: Vec::new(),
             vehicles: log
                 .vehicles
                 .iter()
@@ -435,6 +439,12 @@ impl FlightReport {
         self
     }
 
+    /// Adds the re-coordinations made in flight.
+    pub fn with_recoordinations(mut self, recoordinations: Vec<RecoordinationRecord>) -> Self {
+        self.recoordinations = recoordinations;
+        self
+    }
+
     /// Whether the flight did all it set out to: the mission ran to its end and every
     /// vehicle arrived.
     pub fn succeeded(&self) -> bool {
@@ -478,6 +488,13 @@ impl FlightReport {
             opt(self.time_to_first_setpoint_s, 1.0, 3),
             self.wall_time_s
         );
+        for r in &self.recoordinations {
+            let _ = writeln!(
+                out,
+                "  re-coordinated at t = {:.2} s ({}): θ* {:.3} → {:.3} s",
+                r.at_s, r.reason, r.theta_star_before_s, r.theta_star_after_s
+            );
+        }
         if let Some(missing) = &self.arrival_spread_missing {
             let _ = writeln!(out, "  no arrival spread: {missing}");
         }

@@ -90,6 +90,30 @@ impl ProgressEstimator {
         ProgressEstimator { settings, planned_arrival_s, matched_s: 0.0, last: None }
     }
 
+    /// The plan was replanned at `switch_s`: it arrives at `planned_arrival_s` now. Before
+    /// the switch the new plan is the old one, so the estimate carries on; a plan that
+    /// restarts from the vehicle's own state at the switch (`restarted`) has it there at
+    /// the switch, so its progress jumps to the switch and its lag starts afresh.
+    pub fn replanned(&mut self, planned_arrival_s: f64, switch_s: f64, restarted: bool) {
+        self.planned_arrival_s = planned_arrival_s;
+        if restarted {
+            self.matched_s = switch_s;
+            self.last = self.last.map(|last| {
+                let lag_s = last.mission_time_s.max(0.0) - switch_s;
+                ProgressEstimate {
+                    progress_s: switch_s,
+                    lag_s,
+                    eta_s: planned_arrival_s + lag_s.max(0.0),
+                    ..last
+                }
+            });
+        } else {
+            self.last = self
+                .last
+                .map(|last| ProgressEstimate { eta_s: planned_arrival_s + last.lag_s.max(0.0), ..last });
+        }
+    }
+
     /// The latest estimate, if a sample has been taken.
     pub fn last(&self) -> Option<ProgressEstimate> {
         self.last

@@ -234,7 +234,8 @@ pub fn capabilities(vehicle: &VehicleSpec, model: &VehicleModel) -> Capabilities
     }
 }
 
-fn coordination_function(config: &CoordinationConfig) -> CoordinationFunction {
+/// The CU's function for a scenario's `coordination`.
+pub fn coordination_function(config: &CoordinationConfig) -> CoordinationFunction {
     match *config {
         CoordinationConfig::Max => CoordinationFunction::Max,
         CoordinationConfig::MinCost { time_weight } => CoordinationFunction::MinCost { time_weight },

@@ -41,7 +41,44 @@ pub struct Scenario {
     /// A vehicle has arrived once it stays within this distance of its final waypoint. [m]
     #[serde(default = "default_arrival_radius_m")]
     pub arrival_radius_m: f64,
+    /// Coordination kept closed in flight: when the ETAs the CMs estimate spread, the CU
+    /// sets a new θ* and every TP replans the rest of its path.
+    #[serde(default)]
+    pub recoordination: RecoordinationConfig,
     pub vehicles: Vec<VehicleSpec>,
+}
+
+/// When the team re-coordinates in flight.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecoordinationConfig {
+    /// Off unless asked for: the CMs estimate and report their vehicles' ETAs either way.
+    #[serde(default)]
+    pub enabled: bool,
+    /// Re-coordinate once the ETAs (less their arrival offsets) spread by more than this. [s]
+    #[serde(default = "default_recoordination_threshold_s")]
+    pub threshold_s: f64,
+    /// At most one re-coordination this often (mission time). [s]
+    #[serde(default = "default_recoordination_min_interval_s")]
+    pub min_interval_s: f64,
+}
+
+impl Default for RecoordinationConfig {
+    fn default() -> Self {
+        RecoordinationConfig {
+            enabled: false,
+            threshold_s: default_recoordination_threshold_s(),
+            min_interval_s: default_recoordination_min_interval_s(),
+        }
+    }
+}
+
+fn default_recoordination_threshold_s() -> f64 {
+    0.05
+}
+
+fn default_recoordination_min_interval_s() -> f64 {
+    0.5
 }
 
 fn default_setpoint_rate_hz() -> f64 {
@@ -325,6 +362,15 @@ impl Scenario {
         }
         self.planner.validate()?;
         self.time_allocation.validate()?;
+        require_positive("recoordination.threshold_s", self.recoordination.threshold_s)?;
+        require_within("recoordination.threshold_s", self.recoordination.threshold_s, MAX_DURATION_S, "s")?;
+        require_non_negative("recoordination.min_interval_s", self.recoordination.min_interval_s)?;
+        require_within(
+            "recoordination.min_interval_s",
+            self.recoordination.min_interval_s,
+            MAX_DURATION_S,
+            "s",
+        )?;
         if let CoordinationConfig::MinCost { time_weight } = self.coordination {
             require_non_negative("coordination.time_weight", time_weight)?;
         }
@@ -576,6 +622,30 @@ mod tests {
             }
             other => panic!("expected an invalid scenario, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn recoordination_is_off_by_default_and_checked() {
+        let scenario = parse(&with_vehicle(r#"{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]]}"#)).unwrap();
+        assert_eq!(
+            scenario.recoordination,
+            RecoordinationConfig { enabled: false, threshold_s: 0.05, min_interval_s: 0.5 }
+        );
+        let text = |recoordination: &str| {
+            format!(
+                r#"{{"name": "t", "time_allocation": {{"method": "uniform", "v_pre_mps": 1}}, "recoordination": {recoordination},
+                    "vehicles": [{{"id": 1, "waypoints_m": [[0,0,0],[1,0,0]]}}]}}"#
+            )
+        };
+        let on = parse(&text(r#"{"enabled": true}"#)).unwrap();
+        assert!(on.recoordination.enabled && on.recoordination.threshold_s == 0.05);
+        let (at, message) = invalid_at(&text(r#"{"threshold_s": 0}"#));
+        assert_eq!(at, "recoordination.threshold_s");
+        assert!(message.contains("must be positive"), "{message}");
+        let (at, _) = invalid_at(&text(r#"{"min_interval_s": -1}"#));
+        assert_eq!(at, "recoordination.min_interval_s");
+        let (at, _) = invalid_at(&text(r#"{"every_s": 1}"#));
+        assert_eq!(at, "recoordination.every_s");
     }
 
     #[test]

@@ -11,13 +11,16 @@ use super::vehicles::{
 };
 use crate::link::{self, VehicleMessage};
 use crate::mission::clock_sync::{ClockSync, RoundTrip};
-use crate::mission::flight::{Action, Ending, Event, Mission, MissionConfig, Phase};
+use crate::mission::flight::{
+    Action, Ending, Event, Mission, MissionConfig, Phase, RecoordinationRecord, recoordinate_team,
+};
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
 use crate::output::recording::{LiveViewer, Recorder};
 use crate::output::report::PlanSummary;
+use crate::planning::plan::PlanRequest;
 use crate::planning::plan::Trajectory;
 use crate::planning::progress::ProgressEstimate;
-use crate::planning::team::{TeamPlan, plan_team};
+use crate::planning::team::{TeamPlan, plan_request, plan_team};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -90,6 +93,8 @@ pub struct FlyOutcome {
     /// Datagrams the kernel dropped at the ground's sockets (full receive buffers), where
     /// the system tells.
     pub ground_socket_drops: Option<u64>,
+    /// Every re-coordination in flight, in order.
+    pub recoordinations: Vec<RecoordinationRecord>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -174,6 +179,11 @@ struct Connected {
     peers: Vec<Peer>,
 }
 
+/// The team planned, with each vehicle's problem; or why not.
+type Planned = Result<(TeamPlan, Vec<PlanRequest>), crate::planning::team::TeamPlanError>;
+/// θ* and every vehicle's new plan after a re-coordination; or why not.
+type Recoordinated = Result<(f64, Vec<(usize, Trajectory)>), String>;
+
 /// How often the executor runs: twice per setpoint period in wall time, so that no
 /// setpoint slips a whole period, within the timer's reach. [s of wall time]
 pub fn tick_wall_s(setpoint_rate_hz: f64, speed: f64) -> f64 {
@@ -204,9 +214,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut mission = Mission::new(options.mission, names, 0.0);
     let mut team: Option<TeamPlan> = None;
     let mut plans: Vec<Option<Trajectory>> = vec![None; peers.len()];
-    let mut planning: Option<
-        tokio::task::JoinHandle<Result<TeamPlan, crate::planning::team::TeamPlanError>>,
-    > = None;
+    let mut planning: Option<tokio::task::JoinHandle<Planned>> = None;
+    // Each vehicle's problem as the team planned it, for re-coordinating in flight.
+    let mut plan_requests: Arc<Vec<PlanRequest>> = Arc::default();
+    let mut recoordinating: Option<tokio::task::JoinHandle<Recoordinated>> = None;
     let mut first_setpoint: Option<f64> = None;
     let mut progress = Progress::on_stderr();
     let mut events = Vec::new();
@@ -243,7 +254,8 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     Err(err) => Err(format!("the planner stopped: {err}")),
                 };
                 match &result {
-                    Ok(planned) => {
+                    Ok((planned, requests)) => {
+                        plan_requests = Arc::new(requests.clone());
                         if let Some(recorder) = recorder.as_mut()
                             && let Err(err) = recorder.log_scenario(planned)
                         {
@@ -257,8 +269,24 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     }
                     Err(err) => eprintln!("error: planning: {err}"),
                 }
-                let flown = result.map(|planned| planned.vehicles.into_iter().map(|v| v.coordinated).collect());
+                if let Ok((TeamPlan { theta_star_s: Some(theta_star_s), vehicles, .. }, _)) = &result {
+                    mission.set_coordination(*theta_star_s, vehicles.iter().map(|v| v.report).collect());
+                }
+                let flown =
+                    result.map(|(planned, _)| planned.vehicles.into_iter().map(|v| v.coordinated).collect());
                 actions.extend(mission.start(flown, now_s));
+            }
+            replanned = async { recoordinating.as_mut().expect("polled only while re-coordinating").await }, if recoordinating.is_some() => {
+                recoordinating = None;
+                let now_s = clock_s(Instant::now());
+                let result = replanned.unwrap_or_else(|err| Err(format!("the re-coordination stopped: {err}")));
+                actions.extend(mission.apply_recoordination(result, now_s));
+                plans = (0..peers.len()).map(|index| mission.plan(index).cloned()).collect();
+                if let (Some(recorder), Some(record)) = (recorder.as_mut(), mission.recoordinations().last())
+                    && let Err(err) = recorder.log_theta_star(record.switch_s, record.theta_star_after_s)
+                {
+                    tracing::warn!("Rerun recording: {err}");
+                }
             }
             _ = child_check.tick() => {
                 for (index, peer) in peers.iter_mut().enumerate() {
@@ -325,6 +353,16 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     }
                     peer.awaiting_effect.push_back(now_s);
                 }
+                Action::Recoordinate(request) => {
+                    // The CU and every TP: about a millisecond for two vehicles, tens for a
+                    // hundred; off the event loop, which keeps streaming the old plans.
+                    let function = options.mission.recoordination.map(|c| c.function);
+                    let requests = plan_requests.clone();
+                    recoordinating = Some(tokio::task::spawn_blocking(move || {
+                        let function = function.ok_or("re-coordination is off")?;
+                        recoordinate_team(function, &request, &requests)
+                    }));
+                }
                 Action::Say(text) => tracing::info!("{text}"),
             }
         }
@@ -367,6 +405,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         flying_until_s,
         ground_cpu,
         ground_socket_drops,
+        recoordinations: mission.recoordinations().to_vec(),
     })
 }
 
@@ -505,15 +544,26 @@ fn peer(id: u8, link: usize, address: Option<SocketAddr>, process: Option<Vehicl
 
 /// The scenario planned from where the vehicles really are: each first waypoint replaced
 /// by the vehicle's position.
-fn plan_from(
-    scenario: &Scenario,
-    positions_m: &[Vector3<f64>],
-) -> Result<TeamPlan, crate::planning::team::TeamPlanError> {
+/// and each vehicle's problem as planned (what it replans from in flight).
+fn plan_from(scenario: &Scenario, positions_m: &[Vector3<f64>]) -> Planned {
     let mut actual = scenario.clone();
     for (vehicle, position) in actual.vehicles.iter_mut().zip(positions_m) {
         vehicle.waypoints_m[0] = [position.x, position.y, position.z];
     }
-    plan_team(&actual)
+    let team = plan_team(&actual)?;
+    let requests = actual
+        .vehicles
+        .iter()
+        .enumerate()
+        .map(|(index, vehicle)| {
+            plan_request(&actual, vehicle).map_err(|source| crate::planning::team::TeamPlanError::Plan {
+                index,
+                vehicle_id: vehicle.id,
+                source,
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    Ok((team, requests))
 }
 
 /// Turns a datagram heard on link `link` into events and recorded samples, each frame for
@@ -675,6 +725,8 @@ fn flight_log(
         return FlightLog { scenario: scenario.name.clone(), theta_star_s: None, vehicles: Vec::new() };
     };
     let mut log = FlightLog::of_team(&scenario.name, team);
+    // The plans as flown, re-coordinated or not, and the θ* they ended at.
+    log.theta_star_s = mission.theta_star_s().or(log.theta_star_s);
     let measured_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
     for ((index, vehicle), peer) in log.vehicles.iter_mut().enumerate().zip(peers) {
         let offset_s = peer.clock.offset_s().unwrap_or(0.0);
@@ -685,6 +737,9 @@ fn flight_log(
             .filter(|s| s.mission_time_s.is_finite())
             .collect();
         vehicle.measured_until_s = measured_until_s;
+        if let Some(plan) = mission.plan(index) {
+            vehicle.plan = plan.clone();
+        }
         vehicle.outcome = match (mission.failure(index), ending) {
             (Some(reason), _) => VehicleOutcome::Failed { reason: reason.to_owned() },
             (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
