@@ -188,7 +188,7 @@ def run(s, checks):
 
     def parameters():
         # MAVProxy asks for @PARAM/param.pck over MAVFTP first; our vehicle has no files and
-        # answers with a NAK at once (MAVLINK.md item 19), so MAVProxy falls back to
+        # answers with a NAK at once (docs/interop.md item 19), so MAVProxy falls back to
         # PARAM_REQUEST_LIST within a second instead of after its ~11 s of retries.
         m, at = s.wait_timed(r"Received (\d+) parameters( \(ftp\))?", 30.0)
         _, detected = s.wait_timed(rf"Detected vehicle {ARGS.sysid}:1 on link", 1.0)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""MAVLINK.md's user-visible behaviour checked with MAVSDK's own client code: the native
+"""docs/interop.md's user-visible behaviour checked with MAVSDK's own client code: the native
 Python binding of PyPI `mavsdk` 4.x (`mavsdk.asyncio`, ctypes over libcmavsdk), with its
 Action, Telemetry, Param and Offboard plugins, as a MAVSDK application would fly a PX4.
 
@@ -7,7 +7,7 @@ Action, Telemetry, Param and Offboard plugins, as a MAVSDK application would fly
 
 MAVSDK listens (`udpin://127.0.0.1:PORT`); the vehicles push to it (`--api-target`).
 Prints one JSON line per check, `{"name": s, "ok": bool, "detail": ...}` (items are
-MAVLINK.md's numbers), and exits 0 only if every check passed. `--speed` must be the
+docs/interop.md's numbers), and exits 0 only if every check passed. `--speed` must be the
 vehicles' `--speed`: their timeouts are sim time, this script waits in wall time.
 """
 
@@ -175,7 +175,7 @@ async def check_takeoff_altitude_param(ctx):
 
 async def check_arm_takeoff_hold_land(ctx):
     """Action.arm, Action.takeoff → TAKEOFF then HOLD at MIS_TAKEOFF_ALT; Action.land → LAND,
-    on the ground, disarmed (MAVLINK.md items 10 to 12 as MAVSDK sees them)."""
+    on the ground, disarmed (docs/interop.md items 10 to 12 as MAVSDK sees them)."""
     out = {}
     for d in ctx["drones"]:
         await d.action.arm()

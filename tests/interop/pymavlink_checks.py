@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""MAVLINK.md's observable items checked against one running `vehicle` with pymavlink's own
+"""docs/interop.md's observable items checked against one running `vehicle` with pymavlink's own
 client code (mavutil connections, its encoders, parameter and mode helpers), as a user's
 script or a ground station built on pymavlink would talk to it.
 
     python pymavlink_checks.py --gcs 127.0.0.1:18570 --sysid 1 --item 3 --mavlink 1
 
-`--item N` runs the checks of MAVLINK.md item N (with the checks it builds on first, such as
+`--item N` runs the checks of docs/interop.md item N (with the checks it builds on first, such as
 entering OFFBOARD before flying type masks). Prints `{"item": n, "plan": [names]}` first,
 then one JSON line per check, `{"item": n, "name": s, "ok": bool, "detail": ...}` (the item a
 check belongs to), and exits 0 only if every planned check ran and passed. `--speed` must be the vehicle's `--speed`:
@@ -30,7 +30,7 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--gcs", required=True, help="the vehicle's GCS link, HOST:PORT")
     parser.add_argument("--sysid", type=int, required=True, help="the vehicle's system id")
-    parser.add_argument("--item", type=int, action="append", default=[], help="a MAVLINK.md item (repeatable)")
+    parser.add_argument("--item", type=int, action="append", default=[], help="a docs/interop.md item (repeatable)")
     parser.add_argument("--checks", default="", help="comma-separated check names")
     parser.add_argument("--mavlink", type=int, choices=[1, 2], default=2, help="protocol we send in")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's --speed")
@@ -56,7 +56,7 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = (
 
 
 def px4_mode(main, sub=0):
-    """PX4's custom mode (MAVLINK.md item 11): main << 16 | sub << 24."""
+    """PX4's custom mode (docs/interop.md item 11): main << 16 | sub << 24."""
     return main << 16 | sub << 24
 
 
@@ -66,7 +66,7 @@ OFFBOARD = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
 AUTO_TAKEOFF = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF)
 AUTO_LOITER = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER)
 AUTO_LAND = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND)
-# SET_POSITION_TARGET_LOCAL_NED type masks (MAVLINK.md item 15) from pymavlink's
+# SET_POSITION_TARGET_LOCAL_NED type masks (docs/interop.md item 15) from pymavlink's
 # POSITION_TARGET_TYPEMASK_* bits, a set bit ignoring its field; named by what they use, as
 # MAVSDK's setters send them.
 _POSITION = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
@@ -87,7 +87,7 @@ ON_GROUND, IN_AIR, TAKEOFF, LANDING = (
     mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
     mavlink.MAV_LANDED_STATE_LANDING,
 )
-# MAV_SYS_STATUS_SENSOR bits every PX4 multicopter reports (MAVLINK.md item 4).
+# MAV_SYS_STATUS_SENSOR bits every PX4 multicopter reports (docs/interop.md item 4).
 SENSORS = {"GYRO": 1, "ACCEL": 2, "MAG": 4, "ABS_PRESSURE": 8, "GPS": 32, "PREARM_CHECK": 1 << 28}
 PREARM_CHECK = 1 << 28
 
@@ -383,7 +383,7 @@ def sys_status(v):
 
 def consistency(v, frames):
     """GLOBAL_POSITION_INT against LOCAL_POSITION_NED at the same time_boot_ms, and
-    HOME_POSITION (MAVLINK.md item 5)."""
+    HOME_POSITION (docs/interop.md item 5)."""
     local = {m.time_boot_ms: m for _, m in frames if m.get_type() == "LOCAL_POSITION_NED"}
     pairs = [(m, local[m.time_boot_ms]) for _, m in frames if m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms in local]
     expect(pairs, "no GLOBAL_POSITION_INT and LOCAL_POSITION_NED with one time_boot_ms")
@@ -899,7 +899,7 @@ def takeoff_land(v):
     g = [m for _, m in hover if m.get_type() == "GLOBAL_POSITION_INT"][-1]
     expect(abs(g.relative_alt / 1000.0 - alt) <= 0.15, f"hovering at {g.relative_alt / 1000.0} m, MIS_TAKEOFF_ALT {alt}")
     detail["hover_m"] = g.relative_alt / 1000.0
-    detail["item5_in_air"] = consistency(v, hover)  # MAVLINK.md item 5 at altitude
+    detail["item5_in_air"] = consistency(v, hover)  # docs/interop.md item 5 at altitude
     expect(landed_states(hover)[-1:] == [IN_AIR], f"landed_state while hovering {landed_states(hover)}")
 
     ack, _ = v.ack(mavlink.MAV_CMD_NAV_LAND, (nan,) * 7)
@@ -1224,7 +1224,7 @@ def setpoint_loss(v):
     return {"after_s_sim": round(after, 2), "warning": warning.text, "then": landed_states(frames)}
 
 
-# What each MAVLINK.md item runs, in order: its own checks, after the ones it builds on.
+# What each docs/interop.md item runs, in order: its own checks, after the ones it builds on.
 ITEMS = {
     1: ["input_in_our_protocol_version_is_accepted", "wire_mavlink2_from_s_c_with_sequence"],
     2: ["heartbeat_fields_and_rate"],

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""MAVLink 2 signing (MAVLINK.md item 20) against one running `vehicle`, with pymavlink's
+"""MAVLink 2 signing (docs/interop.md item 20) against one running `vehicle`, with pymavlink's
 own signing as the second implementation: a user with the right key flies the vehicle while
 attackers without it (unsigned, a wrong key, a replay of a captured signed frame, a frame
 from a new stream over a minute old) try to take it over.
@@ -44,7 +44,7 @@ FORCE = 21196.0
 # PX4's custom modes (main << 16 | sub << 24), from pymavlink's PX4 numbers.
 OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD << 16
 AUTO_LOITER = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16 | mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER << 24
-# Position and yaw, velocity, acceleration and yaw rate ignored (MAVLINK.md item 15).
+# Position and yaw, velocity, acceleration and yaw rate ignored (docs/interop.md item 15).
 POSITION_MASK = (
     mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE

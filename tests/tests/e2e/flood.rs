@@ -30,14 +30,14 @@ const FLOOD_SOCKETS: usize = 8;
 const SETTLE: Duration = Duration::from_millis(500);
 /// Commands the client sends during the flood, one every this long.
 const COMMAND_PERIOD: Duration = Duration::from_millis(100);
-/// A COMMAND_ACK must come within this (MAVLINK.md item 8).
+/// A COMMAND_ACK must come within this (docs/interop.md item 8).
 const ACK_DEADLINE: Duration = Duration::from_millis(100);
 /// A command is sent at most this often (the first time and resends, one per period).
 const MAX_SENDS: u8 = 5;
 /// [s] How far the physics clock may lag the wall clock at worst while it catches up.
 const MAX_CLOCK_SPREAD_S: f64 = 0.25;
 
-/// Message ids and their configured rates [Hz] (the vehicle's defaults, MAVLINK.md item 3).
+/// Message ids and their configured rates [Hz] (the vehicle's defaults, docs/interop.md item 3).
 const HIGH_RATE_STREAMS: [(u32, f64); 5] = [
     (ATTITUDE_DATA::ID, 50.0),
     (ATTITUDE_QUATERNION_DATA::ID, 50.0),

@@ -1,5 +1,5 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks every MAVLINK.md item that can be seen from outside (1 to 19), one test per item,
+//! checks every docs/interop.md item that can be seen from outside (1 to 19), one test per item,
 //! each against a vehicle of its own on free ports, so the items run in parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
 //! without ours.
@@ -23,12 +23,12 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 /// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
-/// MAVLINK.md items 1 to 19, all checked here.
+/// docs/interop.md items 1 to 19, all checked here.
 const ITEMS: usize = 19;
 /// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
-/// How one MAVLINK.md item is checked: its title, the protocol versions the script speaks
+/// How one docs/interop.md item is checked: its title, the protocol versions the script speaks
 /// to the vehicle (one run each, MAVLink 1 as pymavlink and QGC start), and the speed.
 struct Item {
     number: u64,
@@ -100,11 +100,11 @@ fn check_item(item: Item) {
         summary.join("; ")
     );
     if done == ITEMS {
-        eprintln!("interop: pymavlink checked all {ITEMS} observable MAVLINK.md items (1 to 19)");
+        eprintln!("interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19)");
     }
 }
 
-/// One test per MAVLINK.md item: `item!(test_name, number, title, [versions], speed)`.
+/// One test per docs/interop.md item: `item!(test_name, number, title, [versions], speed)`.
 macro_rules! item {
     ($(#[$doc:meta])* $name:ident, $number:expr, $title:expr, $mavlink:expr, $speed:expr) => {
         $(#[$doc])*
@@ -239,7 +239,7 @@ fn a_pymavlink_ground_flies_two_vehicles_without_ours() {
         let reached: Vec<f64> = serde_json::from_value(v["reached_ned"].clone()).unwrap();
         let error = target.iter().zip(&reached).map(|(t, r)| (t - r).powi(2)).sum::<f64>().sqrt();
         assert!(error <= 0.15, "vehicle {}: {error} m from its target: {v}", v["sysid"]);
-        // MAVLINK.md item 5 from a user's point of view: height above home = −z.
+        // docs/interop.md item 5 from a user's point of view: height above home = −z.
         let relative_alt = v["relative_alt_m"].as_f64().unwrap();
         assert!((relative_alt + reached[2]).abs() <= 0.1, "{v}");
         // OFFBOARD, then AUTO.LAND; landed → in air → landing → landed.
@@ -251,7 +251,7 @@ fn a_pymavlink_ground_flies_two_vehicles_without_ours() {
         assert_eq!(states.last(), Some(&on_ground), "{v}");
         uids.insert(v["uid"].as_u64().unwrap());
     }
-    // MAVLINK.md item 9: uid unique per instance; the two vehicles in one shared frame stand
+    // docs/interop.md item 9: uid unique per instance; the two vehicles in one shared frame stand
     // 3 m apart in the world, so their GLOBAL_POSITION_INT differ.
     assert_eq!(uids.len(), 2, "uids {uids:?}");
     assert_ne!(vehicles[0]["lat_lon_1e7"], vehicles[1]["lat_lon_1e7"]);

@@ -11,7 +11,7 @@
 //!   address.
 //! - [`interop_mavproxy`]: MAVProxy driven through its stdin, one vehicle and three.
 //! - [`interop_mavsdk`]: MAVSDK's native and gRPC bindings fly vehicles.
-//! - [`interop_pymavlink`]: every observable MAVLINK.md item checked with pymavlink, and a
+//! - [`interop_pymavlink`]: every observable docs/interop.md item checked with pymavlink, and a
 //!   user's own pymavlink ground.
 //! - [`process_faults`]: the ground killed mid-flight (failsafes, `ground land`), a vehicle
 //!   that does not answer, a vehicle restarted.

@@ -1,4 +1,4 @@
-//! MAVLink 2 signing end to end (MAVLINK.md item 20): `vehicle --signing-key` attacked by
+//! MAVLink 2 signing end to end (docs/interop.md item 20): `vehicle --signing-key` attacked by
 //! pymavlink (its signing is the second implementation: `tests/interop/signing_attacker.py`),
 //! SETUP_SIGNING at run time, the vehicle's counters of refused frames, and the signed
 //! ground flying the paper's scenario.

@@ -99,13 +99,13 @@ async fn heartbeat_and_telemetry_arrive_at_their_rates_in_mavlink_2() {
         );
     }
 
-    // MAVLINK.md 1: MAVLink 2 from S/C, sequence up by one frame to frame.
+    // docs/interop.md 1: MAVLink 2 from S/C, sequence up by one frame to frame.
     assert!(from_vehicle.iter().all(|f| f.version == MavlinkVersion::V2));
     assert!(from_vehicle.iter().all(|f| link::from_autopilot(f, vehicle.system_id)));
     for pair in from_vehicle.windows(2) {
         assert_eq!(pair[1].sequence, pair[0].sequence.wrapping_add(1), "a gap in the sequence");
     }
-    // MAVLINK.md 2: a disarmed PX4 quadrotor in POSCTL.
+    // docs/interop.md 2: a disarmed PX4 quadrotor in POSCTL.
     let h = from_vehicle.iter().find_map(|f| heartbeat(f)).unwrap();
     assert_eq!((h.mavtype, h.autopilot), (MavType::MAV_TYPE_QUADROTOR, MavAutopilot::MAV_AUTOPILOT_PX4));
     assert_eq!((h.base_mode, h.custom_mode), (MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL));
