@@ -612,6 +612,35 @@ pub async fn receive_into<T: Copy>(
     }
 }
 
+/// Every datagram of every link in `links`, tagged with the link's index, through one queue
+/// of `queue` datagrams (when it is full the receivers wait and the sockets' buffers take
+/// the rest): one [`receive_into`] task per link, all ended when this is dropped.
+pub struct Receivers {
+    pub queue: tokio::sync::mpsc::Receiver<(usize, Received)>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Receivers {
+    /// Starts receiving on every link.
+    pub fn start(links: &[std::sync::Arc<MavLink>], queue: usize) -> Receivers {
+        let (sender, receiver) = tokio::sync::mpsc::channel(queue);
+        let tasks = links
+            .iter()
+            .enumerate()
+            .map(|(index, link)| tokio::spawn(receive_into(link.clone(), index, sender.clone())))
+            .collect();
+        Receivers { queue: receiver, tasks }
+    }
+}
+
+impl Drop for Receivers {
+    fn drop(&mut self) {
+        for task in &self.tasks {
+            task.abort();
+        }
+    }
+}
+
 /// A non-blocking UDP socket bound to `addr` with a receive buffer of (up to) `bytes`: the
 /// kernel grants at most its limit, and a smaller grant is logged, not an error.
 fn bind_with_recv_buffer(addr: SocketAddr, bytes: usize) -> io::Result<UdpSocket> {

@@ -17,14 +17,13 @@
 //! whose commands go unanswered learns why.
 
 use crate::sim::{Destination, Incoming, Outbound, SigningChange, Sim};
-use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Recipient, receive_into};
+use rendezvous_common::link::{LinkConfig, LinkError, LinkStats, MavLink, Receivers, Recipient};
 use rendezvous_common::proto::build::statustext;
 use rendezvous_common::signing::{SharedSigning, SigningStats};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 /// One MAVLink link of the vehicle: PX4 SITL has a GCS link and an offboard API link.
@@ -127,13 +126,7 @@ impl BoundLinks {
         let links: Vec<Arc<MavLink>> = links.into_iter().map(Arc::new).collect();
         // One receiver per link, each with its own pending receive: the pacing loop then
         // wakes for a datagram or a batch of steps, never to rebuild receive futures.
-        let (received_tx, mut received_rx) = mpsc::channel(RECEIVE_QUEUE_DATAGRAMS);
-        let receivers: Vec<_> = links
-            .iter()
-            .enumerate()
-            .map(|(index, link)| tokio::spawn(receive_into(link.clone(), index, received_tx.clone())))
-            .collect();
-        drop(received_tx);
+        let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
         let shell = RunningLinks { links, signing, refusals: Default::default() };
         let mut pacer = Pacer::new(Instant::now(), step_wall);
         let mut inbox: Vec<Incoming<Peer>> = Vec::new();
@@ -142,7 +135,7 @@ impl BoundLinks {
             tokio::select! {
                 biased;
                 () = &mut shutdown => break,
-                received = received_rx.recv() => {
+                received = receivers.queue.recv() => {
                     let Some((link, received)) = received else { break };
                     // The steps before its arrival run without it.
                     shell.run_due(&mut sim, &mut pacer, &mut inbox, Instant::now()).await;
@@ -150,7 +143,7 @@ impl BoundLinks {
                     // Whatever else is queued arrived by now too: taking it in the same wake-up
                     // keeps a flood from costing a timer and a select per datagram.
                     for _ in 0..RECEIVE_QUEUE_DATAGRAMS {
-                        let Ok((link, received)) = received_rx.try_recv() else { break };
+                        let Ok((link, received)) = receivers.queue.try_recv() else { break };
                         inbox.extend(received.frames.into_iter().map(|frame| Incoming::new((link, received.from), frame)));
                     }
                 }
@@ -159,9 +152,7 @@ impl BoundLinks {
                 }
             }
         }
-        for receiver in receivers {
-            receiver.abort();
-        }
+        drop(receivers);
         let link_stats =
             specs.iter().zip(&shell.links).map(|(spec, link)| (spec.name, link.stats())).collect();
         Ok(Stopped { sim, link_stats })

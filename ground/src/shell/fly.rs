@@ -24,7 +24,7 @@ use crate::planning::team::{TeamPlan, plan_request, plan_team};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
 use nalgebra::{UnitQuaternion, Vector3};
-use rendezvous_common::link::{LinkError, MavLink, Received, receive_into};
+use rendezvous_common::link::{LinkError, MavLink, Received, Receivers};
 use rendezvous_common::proto::encode::Outgoing;
 use rendezvous_common::signing::SharedSigning;
 use std::collections::VecDeque;
@@ -33,7 +33,6 @@ use std::net::{Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 /// How often the shell wakes to run the executor, at most (wall). [s]
@@ -203,13 +202,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     for (index, peer) in peers.iter().enumerate() {
         by_system_id[usize::from(peer.id)] = Some(index);
     }
-    let (received_tx, mut received_rx) = mpsc::channel(RECEIVE_QUEUE_DATAGRAMS);
-    let receivers: Vec<_> = links
-        .iter()
-        .enumerate()
-        .map(|(index, link)| tokio::spawn(receive_into(link.clone(), index, received_tx.clone())))
-        .collect();
-    drop(received_tx);
+    let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, links[p.link].local_addr())).collect();
     let mut mission = Mission::new(options.mission, names, 0.0);
     let mut team: Option<TeamPlan> = None;
@@ -242,7 +235,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 interrupted = true;
                 events.push(Event::Interrupt);
             }
-            Some((link, received)) = received_rx.recv() => {
+            Some((link, received)) = receivers.queue.recv() => {
                 let now_s = clock_s(Instant::now());
                 take_frames(&mut peers, &by_system_id, link, received, now_s, &mut events);
             }
@@ -370,9 +363,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
 
     progress.finish();
     warn_of_refused_frames(&links, &peers);
-    for receiver in receivers {
-        receiver.abort();
-    }
+    drop(receivers);
     let ending = mission.ending().unwrap_or(Ending::Aborted { reason: "unknown".into(), failed: Vec::new() });
     // Without a start there is no mission time: no samples are kept.
     let start_s = mission.flight_start_s().unwrap_or(f64::NAN);

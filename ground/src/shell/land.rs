@@ -4,13 +4,12 @@
 use super::vehicles::{send_to, vehicle_name};
 use crate::link::{self, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID, VehicleMessage};
 use crate::mission::landing::{CMD_LAND, Down, LandConfig, LandEvent, LandTimeout, Lander};
-use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received, receive_into};
+use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received, Receivers};
 use rendezvous_common::proto::encode::Outgoing;
 use rendezvous_common::signing::SharedSigning;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 /// How often the shell wakes to run the lander. [s]
@@ -69,13 +68,8 @@ pub async fn land_with_signing(
         peers.push(Peer { id: target.system_id, link: Arc::new(link), address: target.vehicle });
     }
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, p.link.local_addr())).collect();
-    let (received_tx, mut received_rx) = mpsc::channel(RECEIVE_QUEUE_DATAGRAMS);
-    let receivers: Vec<_> = peers
-        .iter()
-        .enumerate()
-        .map(|(index, peer)| tokio::spawn(receive_into(peer.link.clone(), index, received_tx.clone())))
-        .collect();
-    drop(received_tx);
+    let links: Vec<Arc<MavLink>> = peers.iter().map(|peer| peer.link.clone()).collect();
+    let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
     let start = Instant::now();
     let clock_s = || start.elapsed().as_secs_f64();
     let mut lander = Lander::new(config, names, 0.0);
@@ -85,7 +79,7 @@ pub async fn land_with_signing(
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let outcome = loop {
         tokio::select! {
-            Some((index, received)) = received_rx.recv() => {
+            Some((index, received)) = receivers.queue.recv() => {
                 take_frames(&mut peers[index], index, &received, &mut events);
             }
             _ = ticker.tick() => {
@@ -107,9 +101,7 @@ pub async fn land_with_signing(
             }
         }
     };
-    for receiver in receivers {
-        receiver.abort();
-    }
+    drop(receivers);
     Ok(outcome?)
 }
 
