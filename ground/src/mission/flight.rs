@@ -544,7 +544,11 @@ impl Mission {
         }
         let t_s = now_s - start_s;
         let flying = || {
-            self.vehicles.iter().enumerate().filter(|(_, v)| v.failure.is_none() && !v.exited).zip(reports)
+            self.vehicles
+                .iter()
+                .enumerate()
+                .zip(reports)
+                .filter(|((_, v), _)| v.failure.is_none() && !v.exited)
         };
         let mut in_flight = Vec::new();
         for ((_, v), report) in flying() {
