@@ -206,7 +206,6 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, links[p.link].local_addr())).collect();
     let mut mission = Mission::new(options.mission, names, 0.0);
     let mut team: Option<TeamPlan> = None;
-    let mut plans: Vec<Option<Trajectory>> = vec![None; peers.len()];
     let mut planning: Option<tokio::task::JoinHandle<Planned>> = None;
     // Each vehicle's problem as the team planned it, for re-coordinating in flight.
     let mut plan_requests: Arc<Vec<PlanRequest>> = Arc::default();
@@ -257,7 +256,6 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                         if options.print_plan {
                             print!("{}", PlanSummary::of(&scenario.name, planned).to_table());
                         }
-                        plans = planned.vehicles.iter().map(|v| Some(v.coordinated.clone())).collect();
                         team = Some(planned.clone());
                     }
                     Err(err) => eprintln!("error: planning: {err}"),
@@ -274,7 +272,6 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 let now_s = clock_s(Instant::now());
                 let result = replanned.unwrap_or_else(|err| Err(format!("the re-coordination stopped: {err}")));
                 actions.extend(mission.apply_recoordination(result, now_s));
-                plans = (0..peers.len()).map(|index| mission.plan(index).cloned()).collect();
                 if let (Some(recorder), Some(record)) = (recorder.as_mut(), mission.recoordinations().last())
                     && let Err(err) = recorder.log_theta_star(record.switch_s, record.theta_star_after_s)
                 {
@@ -309,10 +306,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 actions.extend(mission.update(now_s, &std::mem::take(&mut events)));
                 log_progress(&mission, &mut peers, recorder.as_mut());
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
-                    record_new_samples(recorder, &mut peers, &plans, start_s);
+                    record_new_samples(recorder, &mut peers, &mission, start_s);
                 }
                 if progress.due() {
-                    show_progress(&progress, &mission, now_s, &peers, &plans);
+                    show_progress(&progress, &mission, now_s, &peers);
                 }
             }
         }
@@ -658,18 +655,17 @@ fn log_progress(mission: &Mission, peers: &mut [Peer], mut recorder: Option<&mut
 }
 
 /// Shows the mission time and each vehicle's tracking error now on the progress line.
-fn show_progress(
-    progress: &Progress,
-    mission: &Mission,
-    now_s: f64,
-    peers: &[Peer],
-    plans: &[Option<Trajectory>],
-) {
+fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Peer]) {
     let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
-    let end_s = plans.iter().flatten().map(Trajectory::total_time_s).fold(0.0, f64::max);
+    let end_s = (0..peers.len())
+        .filter_map(|index| mission.plan(index))
+        .map(Trajectory::total_time_s)
+        .fold(0.0, f64::max);
     let mut vehicles = Vec::with_capacity(peers.len());
-    for (peer, plan) in peers.iter().zip(plans) {
-        if let (Some(plan), Some(raw), Some(offset_s)) = (plan, peer.raw.last(), peer.clock.offset_s()) {
+    for (index, peer) in peers.iter().enumerate() {
+        if let (Some(plan), Some(raw), Some(offset_s)) =
+            (mission.plan(index), peer.raw.last(), peer.clock.offset_s())
+        {
             let sample = raw.on_mission_clock(offset_s, now_s - t);
             let error_m = (sample.position_m - plan.eval(sample.mission_time_s.max(0.0)).position_m).norm();
             let lag_s = peer.progress_log.last().map(|estimate| estimate.lag_s);
@@ -681,14 +677,9 @@ fn show_progress(
 
 /// Sends every sample recorded since the last call to the Rerun recording, on the mission
 /// clock as the vehicles' clock offsets are known now.
-fn record_new_samples(
-    recorder: &mut Recorder,
-    peers: &mut [Peer],
-    plans: &[Option<Trajectory>],
-    start_s: f64,
-) {
-    for (peer, plan) in peers.iter_mut().zip(plans) {
-        let (Some(plan), Some(offset_s)) = (plan, peer.clock.offset_s()) else { continue };
+fn record_new_samples(recorder: &mut Recorder, peers: &mut [Peer], mission: &Mission, start_s: f64) {
+    for (index, peer) in peers.iter_mut().enumerate() {
+        let (Some(plan), Some(offset_s)) = (mission.plan(index), peer.clock.offset_s()) else { continue };
         for raw in &peer.raw[peer.recorded..] {
             let sample = raw.on_mission_clock(offset_s, start_s);
             if let Err(err) =
