@@ -5,7 +5,7 @@ use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, Ring
 use anyhow::Context as _;
 use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
-use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig};
+use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig, OnVehicleLoss};
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
@@ -13,7 +13,7 @@ use rendezvous_ground::output::report::{FlightReport, PlanSummary};
 use rendezvous_ground::planning::recoordination::RecoordinationPolicy;
 use rendezvous_ground::planning::team::{coordination_function, plan_team};
 use rendezvous_ground::scenario::generate::ring_json;
-use rendezvous_ground::scenario::{Scenario, ScenarioError};
+use rendezvous_ground::scenario::{Scenario, ScenarioError, VehicleLossPolicy};
 use rendezvous_ground::shell::fly::{FlyOptions, fly};
 use rendezvous_ground::shell::land::{LandTarget, land_with_signing};
 use rendezvous_ground::shell::vehicles::{SigningKeyFile, VehicleSource};
@@ -91,6 +91,10 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
                 min_interval_s: scenario.recoordination.min_interval_s,
             },
         }),
+        on_vehicle_loss: match scenario.on_vehicle_loss {
+            VehicleLossPolicy::Abort => OnVehicleLoss::Abort,
+            VehicleLossPolicy::Continue => OnVehicleLoss::Continue,
+        },
         ..MissionConfig::default()
     };
     let rrd = args.rrd.clone().unwrap_or_else(|| default_run_file(&scenario.name));
@@ -124,7 +128,8 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         started.elapsed().as_secs_f64(),
     )
     .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
-    .with_recoordinations(outcome.recoordinations);
+    .with_recoordinations(outcome.recoordinations)
+    .with_holds_and_losses(outcome.holds, outcome.losses);
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());

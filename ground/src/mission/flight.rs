@@ -13,8 +13,8 @@ use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
 use crate::planning::progress::{ProgressEstimate, ProgressEstimator, ProgressSettings};
 use crate::planning::recoordination::{
-    InFlightReport, MeasuredStart, RecoordinationPolicy, is_far_off_plan, recoordinate, replan_rest,
-    should_recoordinate,
+    InFlightReport, MIN_TIME_LEFT_S, MeasuredStart, RecoordinationPolicy, RestTiming, held_eta_floor_s,
+    is_far_off_plan, recoordinate, replan_rest_timed, should_recoordinate,
 };
 use mavlink::dialects::common::{MavCmd, MavResult};
 use nalgebra::Vector3;
@@ -63,6 +63,57 @@ pub struct MissionConfig {
     pub land_timeout_s: f64,
     /// When and how to re-coordinate in flight; `None` never.
     pub recoordination: Option<InFlightCoordination>,
+    /// What the others do when a vehicle is lost in flight.
+    pub on_vehicle_loss: OnVehicleLoss,
+}
+
+/// What the others do when a vehicle is lost in flight: its process ended, or it sent
+/// nothing for [`MissionConfig::silence_timeout_s`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OnVehicleLoss {
+    /// Hold where they are, then land: the mission fails.
+    #[default]
+    Abort,
+    /// Fly on without it (left to its own failsafe, told to land if it is heard again);
+    /// with re-coordination on, the CU sets θ* from the others and they replan to it.
+    Continue,
+}
+
+/// A hold of one vehicle in flight: from mission time `at_s` the ground holds it where its
+/// plan has it then, for `hold_s`, and then it goes on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hold {
+    /// [s]
+    pub at_s: f64,
+    /// [s]
+    pub hold_s: f64,
+}
+
+impl Hold {
+    /// When the vehicle goes on. [s]
+    pub fn end_s(&self) -> f64 {
+        self.at_s + self.hold_s
+    }
+}
+
+/// A hold as flown.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HoldRecord {
+    pub vehicle: usize,
+    /// Mission time it started and ended. [s]
+    pub at_s: f64,
+    pub end_s: f64,
+    /// Where the vehicle was held (its plan's point at `at_s`). [m]
+    pub position_m: Vector3<f64>,
+}
+
+/// A vehicle lost in flight while the others flew on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LossRecord {
+    pub vehicle: usize,
+    /// Mission time it was found lost. [s]
+    pub at_s: f64,
+    pub reason: String,
 }
 
 /// Coordination kept closed in flight: the CU's function and when it acts.
@@ -90,6 +141,7 @@ impl Default for MissionConfig {
             land: true,
             land_timeout_s: 30.0,
             recoordination: None,
+            on_vehicle_loss: OnVehicleLoss::Abort,
         }
     }
 }
@@ -200,8 +252,13 @@ pub struct RecoordinationRequest {
     pub theta_star_s: f64,
     /// The vehicles still flying, with what their CMs report now, in vehicle order.
     pub vehicles: Vec<RecoordinatingVehicle>,
-    /// Why: the spread of the ETAs. [s]
+    /// The spread of the ETAs. [s]
     pub spread_s: f64,
+    /// Why: the spread, a hold, a vehicle lost.
+    pub reason: String,
+    /// How each replanned rest takes up the new arrival: a hold's delay of seconds keeps
+    /// the final approaches as planned.
+    pub timing: RestTiming,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -213,6 +270,8 @@ pub struct RecoordinatingVehicle {
     /// Where it will be at the switch, when it is too far off its plan to start from the
     /// plan's state there.
     pub measured: Option<MeasuredStart>,
+    /// Held through the switch: its ETA bounds θ*, but its plan stays as it is.
+    pub keep_plan: bool,
 }
 
 /// The CU and every TP on a [`RecoordinationRequest`]: the new θ* from the ETAs, then each
@@ -236,12 +295,22 @@ pub fn recoordinate_team(
         .ok_or("the coordination function does not coordinate")?;
     let mut plans = Vec::with_capacity(request.vehicles.len());
     for (v, (_, arrival_s)) in request.vehicles.iter().zip(&decision.arrivals_s) {
+        if v.keep_plan {
+            continue;
+        }
         let plan_request = plan_requests.get(v.vehicle).ok_or("no plan request for a vehicle")?;
         let lag_s =
             if v.measured.is_some() { 0.0 } else { (v.report.eta_s - v.plan.total_time_s()).max(0.0) };
         let end_s = arrival_s - lag_s;
-        let replanned = replan_rest(plan_request, &v.plan, request.switch_s, end_s, v.measured.as_ref())
-            .map_err(|err| format!("vehicle {}: {err}", v.report.vehicle_id))?;
+        let replanned = replan_rest_timed(
+            plan_request,
+            &v.plan,
+            request.switch_s,
+            end_s,
+            v.measured.as_ref(),
+            request.timing,
+        )
+        .map_err(|err| format!("vehicle {}: {err}", v.report.vehicle_id))?;
         plans.push((v.vehicle, replanned.plan));
     }
     Ok((decision.theta_star_s, plans))
@@ -266,6 +335,8 @@ pub struct RecoordinatedVehicle {
     /// [s]
     pub eta_s: f64,
     pub from_measured_state: bool,
+    /// Whether it got a new plan (a held vehicle keeps its own).
+    pub replanned: bool,
 }
 
 /// Where the team is.
@@ -335,6 +406,40 @@ struct VehicleState {
     hold_m: Vector3<f64>,
     hold_yaw_rad: f64,
     exited: bool,
+    /// Holds still to come, in time order.
+    holds: Vec<Hold>,
+    /// The hold it is in, once written into its plan, until it goes on.
+    held: Option<ActiveHold>,
+    /// Mission time it was lost at, when the others flew on without it. [s]
+    lost_at_s: Option<f64>,
+    /// Told to land after it was lost (it was heard again).
+    landing_after_loss: bool,
+}
+
+impl VehicleState {
+    /// Neither failed, lost nor ended.
+    fn is_flying(&self) -> bool {
+        self.failure.is_none() && !self.exited
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ActiveHold {
+    hold: Hold,
+    /// Its plan's end before the hold was written into it. [s]
+    plan_end_s: f64,
+}
+
+/// A re-coordination the team owes, whatever the spread of the ETAs: around a hold, at its
+/// end, without a lost vehicle.
+#[derive(Debug, Clone, PartialEq)]
+struct ForcedRecoordination {
+    /// Due once the switch would be at or after this mission time. [s]
+    switch_from_s: f64,
+    reason: String,
+    /// The vehicle to replan from its measured state, from this plan time on (a held
+    /// vehicle at the end of its hold). [s]
+    restart: Option<(usize, f64)>,
 }
 
 /// The executor.
@@ -358,6 +463,9 @@ pub struct Mission {
     /// A re-coordination asked for and not yet applied.
     recoordinating: Option<RecoordinationRequest>,
     recoordinations: Vec<RecoordinationRecord>,
+    forced: Vec<ForcedRecoordination>,
+    hold_records: Vec<HoldRecord>,
+    losses: Vec<LossRecord>,
 }
 
 impl Mission {
@@ -382,6 +490,10 @@ impl Mission {
                 hold_m: Vector3::zeros(),
                 hold_yaw_rad: 0.0,
                 exited: false,
+                holds: Vec::new(),
+                held: None,
+                lost_at_s: None,
+                landing_after_loss: false,
             })
             .collect();
         Mission {
@@ -397,7 +509,33 @@ impl Mission {
             coordination: None,
             recoordinating: None,
             recoordinations: Vec::new(),
+            forced: Vec::new(),
+            hold_records: Vec::new(),
+            losses: Vec::new(),
         }
+    }
+
+    /// The holds a vehicle is to make in flight (the scenario's `events`), in time order.
+    pub fn set_holds(&mut self, vehicle: usize, mut holds: Vec<Hold>) {
+        holds.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        if let Some(v) = self.vehicles.get_mut(vehicle) {
+            v.holds = holds;
+        }
+    }
+
+    /// Every hold begun so far.
+    pub fn holds(&self) -> &[HoldRecord] {
+        &self.hold_records
+    }
+
+    /// The vehicles lost in flight while the others flew on.
+    pub fn losses(&self) -> &[LossRecord] {
+        &self.losses
+    }
+
+    /// When a vehicle was lost while the others flew on (mission time). [s]
+    pub fn lost_at_s(&self, vehicle: usize) -> Option<f64> {
+        self.vehicles.get(vehicle)?.lost_at_s
     }
 
     pub fn phase(&self) -> &Phase {
@@ -487,6 +625,10 @@ impl Mission {
         for (vehicle, plan) in plans {
             let Some(entry) = request.vehicles.iter().find(|v| v.vehicle == vehicle) else { continue };
             let Some(v) = self.vehicles.get_mut(vehicle) else { continue };
+            // A plan replaced meanwhile (a hold written into it) is not overwritten.
+            if v.plan.as_ref() != Some(&entry.plan) {
+                continue;
+            }
             if let Some(progress) = v.progress.as_mut() {
                 progress.replanned(plan.total_time_s(), request.switch_s, entry.measured.is_some());
             }
@@ -495,6 +637,15 @@ impl Mission {
                 vehicle_id: entry.report.vehicle_id,
                 eta_s: entry.report.eta_s,
                 from_measured_state: entry.measured.is_some(),
+                replanned: true,
+            });
+        }
+        for entry in request.vehicles.iter().filter(|v| v.keep_plan) {
+            vehicles.push(RecoordinatedVehicle {
+                vehicle_id: entry.report.vehicle_id,
+                eta_s: entry.report.eta_s,
+                from_measured_state: false,
+                replanned: false,
             });
         }
         self.plans_end_s = self
@@ -510,7 +661,7 @@ impl Mission {
         let record = RecoordinationRecord {
             at_s: request.now_s,
             switch_s: request.switch_s,
-            reason: format!("the ETAs spread by {:.0} ms", request.spread_s * 1000.0),
+            reason: request.reason.clone(),
             theta_star_before_s: before_s,
             theta_star_after_s: theta_star_s,
             vehicles,
@@ -538,56 +689,214 @@ impl Mission {
     fn recoordination_due(&self, now_s: f64) -> Option<RecoordinationRequest> {
         let InFlightCoordination { function, policy } = self.config.recoordination?;
         let Phase::Flying { start_s } = self.phase else { return None };
-        let (theta_star_s, reports) = self.coordination.as_ref()?;
+        let (_, reports) = self.coordination.as_ref()?;
         if self.recoordinating.is_some() {
             return None;
         }
         let t_s = now_s - start_s;
-        let flying = || {
-            self.vehicles
-                .iter()
-                .enumerate()
-                .zip(reports)
-                .filter(|((_, v), _)| v.failure.is_none() && !v.exited)
-        };
         let mut in_flight = Vec::new();
-        for ((_, v), report) in flying() {
-            in_flight.push(InFlightReport::new(report, v.progress.as_ref()?.last()?.eta_s, 0.0));
+        for ((vehicle, _), report) in self.indexed().zip(reports).filter(|((_, v), _)| v.is_flying()) {
+            in_flight.push(InFlightReport::new(report, self.eta_s(vehicle)?, 0.0));
         }
         let last_s = self.recoordinations.last().map(|r| r.at_s);
         if !should_recoordinate(&policy, function, &in_flight, last_s, t_s) {
             return None;
         }
-        let thetas = in_flight.iter().map(InFlightReport::theta_s);
-        let spread_s =
-            thetas.clone().fold(f64::NEG_INFINITY, f64::max) - thetas.fold(f64::INFINITY, f64::min);
-        // Ahead of every setpoint already sent, and of the time the TPs take.
+        let request = self.recoordination_request(t_s, None, RestTiming::Uniform, |spread_s| {
+            format!("the ETAs spread by {:.0} ms", spread_s * 1000.0)
+        })?;
+        // Held vehicles keep their plans: nothing to do if only they are off.
+        request.vehicles.iter().any(|v| !v.keep_plan).then_some(request)
+    }
+
+    /// A re-coordination the team owes (around a hold, at its end, without a lost vehicle),
+    /// once it is due and no other is under way: its request, taken off the list. One too
+    /// close to the arrival is dropped, and said so.
+    fn forced_recoordination_due(
+        &mut self,
+        now_s: f64,
+        actions: &mut Vec<Action>,
+    ) -> Option<RecoordinationRequest> {
+        self.config.recoordination?;
+        let Phase::Flying { start_s } = self.phase else { return None };
+        if self.recoordinating.is_some() || self.coordination.is_none() {
+            return None;
+        }
+        let t_s = now_s - start_s;
+        let switch_s = self.switch_s(t_s);
+        let index = self.forced.iter().position(|f| f.switch_from_s <= switch_s)?;
+        let forced = self.forced.remove(index);
+        let reason = forced.reason.clone();
+        let request =
+            self.recoordination_request(t_s, forced.restart, RestTiming::KeepApproach, |_| reason.clone())?;
+        let earliest_s = request.vehicles.iter().map(|v| v.report.eta_s).fold(f64::INFINITY, f64::min);
+        if earliest_s - t_s < MIN_TIME_LEFT_S {
+            actions.push(Action::Say(format!(
+                "no re-coordination ({}): the earliest arrival is {:.2} s away",
+                forced.reason,
+                earliest_s - t_s
+            )));
+            return None;
+        }
+        request.vehicles.iter().any(|v| !v.keep_plan).then_some(request)
+    }
+
+    /// Where a re-coordination decided at mission time `t_s` switches to the new plans:
+    /// ahead of every setpoint already sent, and of the time the TPs take. [s]
+    fn switch_s(&self, t_s: f64) -> f64 {
         let lead_s = self.vehicles.iter().map(|v| v.setpoint_lead_s).fold(0.0, f64::max);
-        let switch_s = t_s + lead_s + RECOORDINATION_AHEAD_S;
-        let vehicles = flying()
-            .map(|((vehicle, v), report)| {
-                let plan = v.plan.clone().expect("flying vehicles have plans");
-                let estimate = v.progress.as_ref().and_then(ProgressEstimator::last).expect("checked above");
-                let remaining = plan
-                    .remainder(estimate.progress_s.min(plan.total_time_s()))
-                    .map(|r| r.snap_cost().total());
-                let position_m = v.position_m.unwrap_or_default();
-                let velocity_mps = v.velocity_mps;
-                let ahead_m = position_m + velocity_mps * (switch_s - t_s);
-                let measured = is_far_off_plan(&plan, t_s, &position_m).then_some(MeasuredStart {
+        t_s + lead_s + RECOORDINATION_AHEAD_S
+    }
+
+    /// Every vehicle, with its index.
+    fn indexed(&self) -> impl Iterator<Item = (usize, &VehicleState)> + Clone {
+        self.vehicles.iter().enumerate()
+    }
+
+    /// Its CM's ETA now: the estimate, and for a held vehicle at least the hold's end plus
+    /// what its plan needs from the held point on.
+    fn eta_s(&self, vehicle: usize) -> Option<f64> {
+        let v = self.vehicles.get(vehicle)?;
+        let eta_s = v.progress.as_ref()?.last()?.eta_s;
+        Some(match v.held {
+            Some(held) => eta_s.max(held_eta_floor_s(held.hold.end_s(), held.plan_end_s, held.hold.at_s)),
+            None => eta_s,
+        })
+    }
+
+    /// What the CU and the TPs need to re-coordinate now (`t_s`, mission time): every
+    /// vehicle still flying with its report, its plan and, if it is far off its plan (or is
+    /// `restart`, from that plan time on), its measured state. `reason` is given the spread.
+    fn recoordination_request(
+        &self,
+        t_s: f64,
+        restart: Option<(usize, f64)>,
+        timing: RestTiming,
+        reason: impl FnOnce(f64) -> String,
+    ) -> Option<RecoordinationRequest> {
+        let (theta_star_s, reports) = self.coordination.as_ref()?;
+        let switch_s = self.switch_s(t_s);
+        let mut vehicles = Vec::new();
+        for ((vehicle, v), report) in self.indexed().zip(reports).filter(|((_, v), _)| v.is_flying()) {
+            let plan = v.plan.clone()?;
+            let estimate = v.progress.as_ref()?.last()?;
+            let eta_s = self.eta_s(vehicle)?;
+            let remaining =
+                plan.remainder(estimate.progress_s.min(plan.total_time_s())).map(|r| r.snap_cost().total());
+            let position_m = v.position_m.unwrap_or_default();
+            let velocity_mps = v.velocity_mps;
+            let ahead_m = position_m + velocity_mps * (switch_s - t_s);
+            let keep_plan = v.held.is_some_and(|held| held.hold.end_s() > switch_s);
+            let measured = match restart {
+                Some((restarted, from_s)) if restarted == vehicle => Some(MeasuredStart {
+                    position_m: ahead_m,
+                    velocity_mps,
+                    progress_s: estimate.progress_s.max(from_s),
+                }),
+                _ if keep_plan => None,
+                _ => is_far_off_plan(&plan, t_s, &position_m).then_some(MeasuredStart {
                     position_m: ahead_m,
                     velocity_mps,
                     progress_s: estimate.progress_s,
-                });
-                RecoordinatingVehicle {
-                    vehicle,
-                    report: InFlightReport::new(report, estimate.eta_s, remaining.unwrap_or(0.0)),
-                    plan,
-                    measured,
+                }),
+            };
+            vehicles.push(RecoordinatingVehicle {
+                vehicle,
+                report: InFlightReport::new(report, eta_s, remaining.unwrap_or(0.0)),
+                plan,
+                measured,
+                keep_plan,
+            });
+        }
+        let thetas = vehicles.iter().map(|v| v.report.theta_s());
+        let spread_s =
+            thetas.clone().fold(f64::NEG_INFINITY, f64::max) - thetas.fold(f64::INFINITY, f64::min);
+        Some(RecoordinationRequest {
+            now_s: t_s,
+            switch_s,
+            theta_star_s: *theta_star_s,
+            vehicles,
+            spread_s,
+            reason: reason(spread_s),
+            timing,
+        })
+    }
+
+    /// While flying: writes each hold into its vehicle's plan before the first setpoint it
+    /// changes is sent, says when it starts and ends, and owes the team a re-coordination
+    /// at both (with re-coordination on).
+    fn run_holds(&mut self, now_s: f64, actions: &mut Vec<Action>) {
+        let Phase::Flying { start_s } = self.phase else { return };
+        let t_s = now_s - start_s;
+        let period_s = 1.0 / self.config.setpoint_rate_hz;
+        let recoordinating = self.config.recoordination.is_some() && self.coordination.is_some();
+        for vehicle in 0..self.vehicles.len() {
+            let v = &mut self.vehicles[vehicle];
+            if !v.is_flying() {
+                continue;
+            }
+            if let Some(held) = v.held
+                && t_s >= held.hold.end_s()
+            {
+                v.held = None;
+                actions.push(Action::Say(format!(
+                    "{} goes on after its hold (t = {:.2} s)",
+                    v.name,
+                    held.hold.end_s()
+                )));
+            }
+            let Some(&hold) = v.holds.first() else { continue };
+            if v.held.is_some() || t_s + v.setpoint_lead_s + period_s < hold.at_s {
+                continue;
+            }
+            v.holds.remove(0);
+            let Some(plan) = v.plan.as_ref() else { continue };
+            let plan_end_s = plan.total_time_s();
+            let held = match plan.held(hold.at_s, hold.hold_s) {
+                Ok(held) => held,
+                Err(err) => {
+                    actions.push(Action::Say(format!(
+                        "{} not held at t = {:.2} s (its plan ends at {plan_end_s:.2} s): {err}",
+                        v.name, hold.at_s
+                    )));
+                    continue;
                 }
-            })
-            .collect();
-        Some(RecoordinationRequest { now_s: t_s, switch_s, theta_star_s: *theta_star_s, vehicles, spread_s })
+            };
+            let position_m = held.eval(hold.at_s).position_m;
+            if let Some(progress) = v.progress.as_mut() {
+                progress.replanned(held.total_time_s(), hold.at_s, false);
+            }
+            v.plan = Some(held);
+            v.held = Some(ActiveHold { hold, plan_end_s });
+            let name = v.name.clone();
+            actions.push(Action::Say(format!(
+                "{name} held at ({:.2}, {:.2}, {:.2}) from t = {:.2} s to {:.2} s",
+                position_m.x,
+                position_m.y,
+                position_m.z,
+                hold.at_s,
+                hold.end_s()
+            )));
+            self.hold_records.push(HoldRecord { vehicle, at_s: hold.at_s, end_s: hold.end_s(), position_m });
+            if recoordinating {
+                self.forced.push(ForcedRecoordination {
+                    switch_from_s: f64::NEG_INFINITY,
+                    reason: format!("hold of {name} from t = {:.2} s to {:.2} s", hold.at_s, hold.end_s()),
+                    restart: None,
+                });
+                self.forced.push(ForcedRecoordination {
+                    switch_from_s: hold.end_s(),
+                    reason: format!("end of the hold of {name} at t = {:.2} s", hold.end_s()),
+                    restart: Some((vehicle, hold.end_s())),
+                });
+            }
+        }
+        self.plans_end_s = self
+            .vehicles
+            .iter()
+            .filter_map(|v| v.plan.as_ref())
+            .map(Trajectory::total_time_s)
+            .fold(0.0, f64::max);
     }
 
     /// Why each vehicle failed, if it did.
@@ -648,7 +957,12 @@ impl Mission {
         self.check_health(now_s, &mut actions);
         self.resend_pending(now_s, &mut actions);
         self.advance(now_s, &mut actions);
-        if let Some(request) = self.recoordination_due(now_s) {
+        self.run_holds(now_s, &mut actions);
+        let request = match self.forced_recoordination_due(now_s, &mut actions) {
+            Some(request) => Some(request),
+            None => self.recoordination_due(now_s),
+        };
+        if let Some(request) = request {
             self.recoordinating = Some(request.clone());
             actions.push(Action::Recoordinate(request));
         }
@@ -665,6 +979,13 @@ impl Mission {
             && let Some(v) = self.vehicles.get_mut(vehicle)
         {
             v.last_heard_s = Some(now_s);
+            let heard_again = v.lost_at_s.is_some() && !v.exited && !v.landing_after_loss;
+            if heard_again {
+                // Lost and heard again: it is told to land, whatever its failsafe did.
+                v.landing_after_loss = true;
+                actions.push(Action::Say(format!("{} is heard again after its loss: landing it", v.name)));
+                self.issue(vehicle, CMD_LAND, [f32::NAN; 7], now_s, actions);
+            }
         }
         match *event {
             Event::Heard { .. } => {}
@@ -704,7 +1025,7 @@ impl Mission {
                 if let Some(v) = self.vehicles.get_mut(vehicle) {
                     v.exited = true;
                     let why = format!("{} exited ({status})", v.name);
-                    self.fail(vehicle, why, now_s, actions);
+                    self.lose(vehicle, why, now_s, actions);
                 }
             }
             Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
@@ -750,7 +1071,7 @@ impl Mission {
                 None => "never a HEARTBEAT".to_owned(),
             };
             let why = format!("{} sent nothing for {timeout:.0} s ({heartbeat})", v.name);
-            self.fail(vehicle, why, now_s, actions);
+            self.lose(vehicle, why, now_s, actions);
         }
     }
 
@@ -908,6 +1229,39 @@ impl Mission {
                 _ => SetpointEnu::hold(v.hold_m, v.hold_yaw_rad),
             };
             actions.push(Action::Setpoint { vehicle, setpoint });
+        }
+    }
+
+    /// A vehicle lost (ended, or silent): with [`OnVehicleLoss::Continue`] in flight the
+    /// others fly on without it (and re-coordinate without it, if re-coordination is on),
+    /// as long as one is left; otherwise it fails the mission.
+    fn lose(&mut self, vehicle: usize, why: String, now_s: f64, actions: &mut Vec<Action>) {
+        let others =
+            (0..self.vehicles.len()).filter(|&i| i != vehicle && self.vehicles[i].is_flying()).count();
+        let Phase::Flying { start_s } = self.phase else { return self.fail(vehicle, why, now_s, actions) };
+        if self.config.on_vehicle_loss != OnVehicleLoss::Continue
+            || others == 0
+            || self.vehicles[vehicle].failure.is_some()
+        {
+            return self.fail(vehicle, why, now_s, actions);
+        }
+        let t_s = now_s - start_s;
+        let v = &mut self.vehicles[vehicle];
+        v.failure = Some(why.clone());
+        v.lost_at_s = Some(t_s);
+        v.pending = None;
+        v.held = None;
+        let name = v.name.clone();
+        actions.push(Action::Say(format!("{name} lost at t = {t_s:.2} s ({why}): the others fly on")));
+        self.losses.push(LossRecord { vehicle, at_s: t_s, reason: why });
+        if self.config.recoordination.is_some() && self.coordination.is_some() {
+            // Its own re-coordinations (at the end of its hold) are void.
+            self.forced.retain(|f| f.restart.is_none_or(|(restarted, _)| restarted != vehicle));
+            self.forced.push(ForcedRecoordination {
+                switch_from_s: f64::NEG_INFINITY,
+                reason: format!("{name} lost at t = {t_s:.2} s"),
+                restart: None,
+            });
         }
     }
 
@@ -1395,6 +1749,253 @@ mod tests {
                 .fold(0.0, f64::max);
             assert!(largest_m <= motion_m + 1e-6, "{largest_m} > {motion_m}");
         }
+    }
+
+    /// Each vehicle's report before the flight, every θ_i at `theta_s`, for re-coordinating.
+    fn reports(n: u8, theta_s: f64) -> Vec<CoordinationReport> {
+        (1..=n)
+            .map(|id| CoordinationReport {
+                vehicle_id: id,
+                theta_s,
+                feasible: crate::planning::coordination::FeasibleSet { min_s: 1.0, max_s: f64::INFINITY },
+                arrival_offset_s: 0.0,
+                snap_cost_at_theta: 1.0,
+            })
+            .collect()
+    }
+
+    /// A team of `n` exact followers on `plan_s` climbs, flying, re-coordination on with
+    /// `threshold_s`, or off.
+    fn flying_team(n: usize, plan_s: f64, recoordination: Option<f64>) -> Team {
+        let mut team = Team::new(n);
+        team.plan_s = plan_s;
+        team.follow_s = vec![Some(0.0); n];
+        team.mission.config.recoordination = recoordination.map(|threshold_s| InFlightCoordination {
+            function: CoordinationFunction::Max,
+            policy: RecoordinationPolicy { threshold_s, min_interval_s: 0.5 },
+        });
+        team
+    }
+
+    fn until_flying(team: &mut Team, theta_s: f64) {
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        team.mission.set_coordination(theta_s, reports(team.armed.len() as u8, theta_s));
+    }
+
+    /// Setpoints of a vehicle with their mission time.
+    fn flown(team: &Team, vehicle: usize) -> Vec<(f64, SetpointEnu)> {
+        let start_s = team.mission.flight_start_s().unwrap();
+        team.setpoints[vehicle]
+            .iter()
+            .filter(|(t, _)| *t >= start_s)
+            .map(|(t, s)| (t - start_s, *s))
+            .collect()
+    }
+
+    #[test]
+    fn a_held_vehicle_stands_at_its_plan_point_then_flies_the_rest_later() {
+        let mut team = flying_team(2, 6.0, None);
+        team.mission.set_holds(1, vec![Hold { at_s: 2.0, hold_s: 1.5 }]);
+        until_flying(&mut team, 6.0);
+        team.run_until_done(60.0);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        // The fake team's plan for vehicle 2: z from 0 to 1 m in 6 s, from (1, 0, 0).
+        let plan = line([1.0, 0.0, 0.0], [1.0, 0.0, 1.0], 6.0);
+        let held_m = plan.eval(2.0).position_m;
+        let mut during = 0;
+        for (t, setpoint) in flown(&team, 1) {
+            let want = if t < 2.0 {
+                plan.eval(t)
+            } else if t < 3.5 {
+                during += 1;
+                assert_eq!(setpoint.velocity_mps, Vector3::zeros(), "at {t}");
+                assert_eq!(setpoint.acceleration_mps2, Vector3::zeros(), "at {t}");
+                FlatState { position_m: held_m, ..plan.eval(2.0) }
+            } else {
+                plan.eval(t - 1.5)
+            };
+            assert!((setpoint.position_m - want.position_m).norm() < 1e-9, "at {t}: {setpoint:?}");
+            assert_eq!(setpoint.yaw_rad, want.yaw_rad);
+        }
+        // 1.5 s of 50 Hz setpoints, give or take one at each end.
+        assert!((74..=76).contains(&during), "{during} held setpoints");
+        // Vehicle 1 flew its plan as planned; vehicle 2's ends 1.5 s later.
+        let other = line([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 6.0);
+        for (t, setpoint) in flown(&team, 0) {
+            assert!((setpoint.position_m - other.eval(t).position_m).norm() < 1e-9, "at {t}");
+        }
+        assert!((team.mission.plan(1).unwrap().total_time_s() - 7.5).abs() < 1e-12);
+        assert_eq!(team.mission.holds().len(), 1);
+        let record = &team.mission.holds()[0];
+        assert_eq!((record.vehicle, record.at_s, record.end_s), (1, 2.0, 3.5));
+        let said = format!("vehicle 2 held at (1.00, 0.00, {:.2}) from t = 2.00 s to 3.50 s", held_m.z);
+        assert!(team.said.contains(&said), "{:?}", team.said);
+        assert!(
+            team.said.iter().any(|s| s == "vehicle 2 goes on after its hold (t = 3.50 s)"),
+            "{:?}",
+            team.said
+        );
+        // Re-coordination off: nobody else waits.
+        assert!(team.mission.recoordinations().is_empty());
+    }
+
+    #[test]
+    fn the_eta_floor_of_a_held_vehicle_is_its_hold_end_plus_the_rest_of_its_plan() {
+        use crate::planning::recoordination::held_eta_floor_s;
+        assert_eq!(held_eta_floor_s(5.0, 9.3, 3.0), 11.3);
+        // Held at (or past) its plan's end, it needs nothing more.
+        assert_eq!(held_eta_floor_s(5.0, 3.0, 3.0), 5.0);
+        assert_eq!(held_eta_floor_s(5.0, 2.0, 3.0), 5.0);
+    }
+
+    #[test]
+    fn a_hold_makes_the_team_recoordinate_at_its_start_and_its_end() {
+        let mut team = flying_team(2, 8.0, Some(0.05));
+        team.mission.set_holds(1, vec![Hold { at_s: 2.0, hold_s: 2.0 }]);
+        until_flying(&mut team, 8.0);
+        let start_s = team.mission.flight_start_s().unwrap();
+        let mut floor_seen = false;
+        while team.mission.phase() != &Phase::Done && team.now_s < 60.0 {
+            team.step(Vec::new());
+            let t = team.now_s - start_s;
+            if (2.2..3.9).contains(&t) {
+                // Held: its CM's ETA is at least the hold's end plus the 6 s its plan needs
+                // from the held point on.
+                let eta_s = team.mission.eta_s(1).unwrap();
+                assert!(eta_s >= 4.0 + 6.0 - 1e-9, "at {t}: ETA {eta_s}");
+                floor_seen = true;
+            }
+        }
+        assert!(floor_seen);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        let records = team.mission.recoordinations();
+        assert!(records.len() >= 2, "{records:?}");
+        // At the hold's start: θ* moves by the hold, the held vehicle keeps its plan, the
+        // other is replanned to arrive 2 s later.
+        let start = &records[0];
+        assert!(start.reason.contains("hold of vehicle 2"), "{start:?}");
+        assert!((start.at_s - 2.0).abs() <= 0.03, "{start:?}");
+        assert_eq!(start.theta_star_before_s, 8.0);
+        assert!((start.theta_star_after_s - 10.0).abs() <= 0.03, "{start:?}");
+        let entry = |record: &RecoordinationRecord, id: u8| {
+            record.vehicles.iter().find(|v| v.vehicle_id == id).unwrap().clone()
+        };
+        assert!(entry(start, 1).replanned && !entry(start, 2).replanned, "{start:?}");
+        // At its end: the held vehicle replans from its measured state, to the same θ*.
+        let end = &records[1];
+        assert!(end.reason.contains("end of the hold of vehicle 2"), "{end:?}");
+        assert!((end.switch_s - 4.0).abs() <= 0.03, "{end:?}");
+        let held = entry(end, 2);
+        assert!(held.replanned && held.from_measured_state, "{end:?}");
+        assert!((end.theta_star_after_s - start.theta_star_after_s).abs() <= 0.03, "{end:?}");
+        // Both plans end at θ* (the exact followers have no lag), within a setpoint period.
+        let theta_star_s = team.mission.theta_star_s().unwrap();
+        for vehicle in 0..2 {
+            let end_s = team.mission.plan(vehicle).unwrap().total_time_s();
+            assert!(
+                (end_s - theta_star_s).abs() <= 0.02 + 1e-9,
+                "vehicle {vehicle}: {end_s} vs {theta_star_s}"
+            );
+        }
+        // Held at the plan point through the hold, and no setpoint jump at either end: no
+        // step larger than the plans' peak speed times a period, plus 1 µm.
+        let plan = line([1.0, 0.0, 0.0], [1.0, 0.0, 1.0], 8.0);
+        let setpoints = flown(&team, 1);
+        for (t, setpoint) in setpoints.iter().filter(|(t, _)| (2.0..4.0).contains(t)) {
+            assert!((setpoint.position_m - plan.eval(2.0).position_m).norm() < 1e-9, "at {t}");
+            assert_eq!(setpoint.velocity_mps, Vector3::zeros());
+        }
+        for (vehicle, setpoints) in [(0, flown(&team, 0)), (1, setpoints)] {
+            let period_s = 1.0 / MissionConfig::default().setpoint_rate_hz;
+            let motion_m = team.mission.plan(vehicle).unwrap().peaks().max_speed_mps * period_s;
+            let largest_m = setpoints
+                .windows(2)
+                .filter(|pair| pair[1].0 - pair[0].0 < period_s + 1e-3)
+                .map(|pair| (pair[1].1.position_m - pair[0].1.position_m).norm())
+                .fold(0.0, f64::max);
+            assert!(largest_m <= motion_m + 1e-6, "vehicle {vehicle}: {largest_m} > {motion_m}");
+        }
+        assert!(team.said.iter().any(|s| s.contains("re-coordinated") && s.contains("hold of vehicle 2")));
+    }
+
+    #[test]
+    fn a_lost_vehicle_with_continue_is_left_out_and_the_others_fly_on() {
+        // No spread re-coordination (threshold 1 s): vehicle 3, 0.5 s behind, does not
+        // raise θ* in flight, but would bound it.
+        let mut team = flying_team(3, 6.0, Some(1.0));
+        team.follow_s[2] = Some(0.5);
+        team.mission.config.on_vehicle_loss = OnVehicleLoss::Continue;
+        until_flying(&mut team, 6.0);
+        let start_s = team.mission.flight_start_s().unwrap();
+        while team.now_s - start_s < 2.0 {
+            team.step(Vec::new());
+        }
+        let eta_3 = team.mission.eta_s(2).unwrap();
+        assert!((eta_3 - 6.5).abs() < 0.05, "{eta_3}");
+        team.silent[2] = true;
+        team.step(vec![Event::Exited { vehicle: 2, status: "signal 9".into() }]);
+        let lost_s = team.now_s - start_s;
+        assert!(matches!(team.mission.phase(), Phase::Flying { .. }), "{:?}", team.mission.phase());
+        team.run_until_done(60.0);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        assert_eq!(team.mission.lost_at_s(2), Some(lost_s));
+        assert_eq!(team.mission.losses().len(), 1);
+        assert!(team.mission.failure(2).unwrap().contains("vehicle 3 exited (signal 9)"));
+        // θ* from the other two only: their ETAs, 6 s, not vehicle 3's 6.5 s.
+        let records = team.mission.recoordinations();
+        assert_eq!(records.len(), 1, "{records:?}");
+        assert!(records[0].reason.contains("vehicle 3 lost"), "{:?}", records[0]);
+        let ids: Vec<u8> = records[0].vehicles.iter().map(|v| v.vehicle_id).collect();
+        assert_eq!(ids, vec![1, 2]);
+        assert!((records[0].theta_star_after_s - 6.0).abs() <= 0.03, "{:?}", records[0]);
+        // The others streamed to the end and landed; the lost one got nothing after its loss.
+        for vehicle in 0..2 {
+            let last = flown(&team, vehicle).last().unwrap().1;
+            assert!((last.position_m - Vector3::new(vehicle as f64, 0.0, 1.0)).norm() < 1e-9);
+            assert!(team.commands.iter().any(|c| c.1 == vehicle && c.2 == CMD_LAND));
+        }
+        assert!(flown(&team, 2).iter().all(|(t, _)| *t <= lost_s + 1e-9));
+        assert!(!team.commands.iter().any(|c| c.1 == 2 && c.2 == CMD_LAND));
+    }
+
+    #[test]
+    fn a_silent_vehicle_with_continue_is_lost_and_landed_if_heard_again() {
+        let mut team = flying_team(2, 8.0, None);
+        team.mission.config.on_vehicle_loss = OnVehicleLoss::Continue;
+        until_flying(&mut team, 8.0);
+        team.silent[1] = true;
+        while team.mission.lost_at_s(1).is_none() {
+            team.step(Vec::new());
+            assert!(team.now_s < 30.0);
+        }
+        assert!(
+            team.said.iter().any(|s| s.contains("vehicle 2 lost at t = ") && s.contains("the others fly on"))
+        );
+        // Its link comes back: it is told to land.
+        team.silent[1] = false;
+        team.step(Vec::new());
+        assert!(team.commands.iter().any(|c| c.1 == 1 && c.2 == CMD_LAND));
+        team.run_until_done(60.0);
+        assert_eq!(team.mission.ending(), Some(Ending::Completed));
+        // Re-coordination off: no re-coordination, vehicle 1 flew its plan to the end.
+        assert!(team.mission.recoordinations().is_empty());
+        assert!((flown(&team, 0).last().unwrap().1.position_m - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn a_vehicle_that_exits_in_flight_aborts_the_mission_by_default() {
+        let mut team = flying_team(2, 6.0, Some(0.05));
+        until_flying(&mut team, 6.0);
+        team.silent[1] = true;
+        team.step(vec![Event::Exited { vehicle: 1, status: "signal 9".into() }]);
+        assert!(matches!(team.mission.phase(), Phase::Aborting { .. }));
+        team.run_until_done(60.0);
+        assert!(matches!(team.mission.ending(), Some(Ending::Aborted { failed, .. }) if failed == vec![1]));
+        assert_eq!(team.mission.lost_at_s(1), None);
+        assert!(team.mission.recoordinations().is_empty());
+        assert!(team.commands.iter().any(|c| c.1 == 0 && c.2 == CMD_LAND));
     }
 
     #[test]

@@ -36,6 +36,8 @@ pub enum VehicleOutcome {
     Aborted { reason: String },
     /// This vehicle failed: refused a command, fell silent, died.
     Failed { reason: String },
+    /// Fell silent or died in flight, and the others flew on without it.
+    Lost { reason: String },
 }
 
 impl VehicleOutcome {
@@ -47,6 +49,7 @@ impl VehicleOutcome {
             VehicleOutcome::Missed { .. } => "missed",
             VehicleOutcome::Aborted { .. } => "aborted",
             VehicleOutcome::Failed { .. } => "failed",
+            VehicleOutcome::Lost { .. } => "lost",
         }
     }
 }
@@ -178,24 +181,26 @@ impl VehicleLog {
 }
 
 impl FlightLog {
+    /// The vehicles that were not lost in flight: those whose arrivals the spread compares.
+    fn not_lost(&self) -> impl Iterator<Item = &VehicleLog> {
+        self.vehicles.iter().filter(|v| !matches!(v.outcome, VehicleOutcome::Lost { .. }))
+    }
+
     /// The spread the plans themselves give: latest minus earliest planned arrival, offsets
-    /// subtracted. [s]
+    /// subtracted, of the vehicles not lost. [s]
     pub fn planned_arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
         let arrivals: Vec<f64> =
-            self.vehicles.iter().map(|v| v.planned_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
+            self.not_lost().map(|v| v.planned_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
         let latest = arrivals.iter().copied().reduce(f64::max)?;
         let earliest = arrivals.iter().copied().reduce(f64::min)?;
         Some(latest - earliest)
     }
 
     /// Latest minus earliest arrival, each less its arrival offset; `None` unless every
-    /// vehicle arrived. [s]
+    /// vehicle arrived (a vehicle lost in flight, the others flying on, is left out). [s]
     pub fn arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
-        let arrivals: Option<Vec<f64>> = self
-            .vehicles
-            .iter()
-            .map(|v| v.arrival_time_s(radius_m).map(|t| t - v.arrival_offset_s))
-            .collect();
+        let arrivals: Option<Vec<f64>> =
+            self.not_lost().map(|v| v.arrival_time_s(radius_m).map(|t| t - v.arrival_offset_s)).collect();
         let arrivals = arrivals?;
         if arrivals.is_empty() {
             return None;

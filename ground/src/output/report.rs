@@ -290,7 +290,31 @@ pub struct FlightReport {
     pub ground_socket_drops: Option<u64>,
     /// Every re-coordination in flight: when, why, θ* before and after, each vehicle's ETA.
     pub recoordinations: Vec<RecoordinationRecord>,
+    /// Every hold in flight (scenario `events`): which vehicle, from when to when, where.
+    pub holds: Vec<HoldSummary>,
+    /// The vehicles lost in flight while the others flew on: which, when, why.
+    pub lost: Vec<LossSummary>,
     pub vehicles: Vec<VehicleFlightSummary>,
+}
+
+/// One hold in flight.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HoldSummary {
+    pub vehicle_id: u8,
+    /// Mission time it started and ended. [s]
+    pub at_s: f64,
+    pub end_s: f64,
+    /// Where the vehicle was held. [m]
+    pub position_m: [f64; 3],
+}
+
+/// A vehicle lost in flight, the others flying on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LossSummary {
+    pub vehicle_id: u8,
+    /// Mission time it was found lost. [s]
+    pub at_s: f64,
+    pub reason: String,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -308,8 +332,10 @@ pub struct VehicleFlightSummary {
     pub tracking_max_m: Option<f64>,
     /// Distance from the target at the last sample. [m]
     pub final_error_m: Option<f64>,
-    /// `completed`, `missed`, `aborted`, `failed`.
+    /// `completed`, `missed`, `aborted`, `failed`, `lost`.
     pub status: String,
+    /// Mission time it was lost at, when the others flew on without it. [s]
+    pub lost_at_s: Option<f64>,
     /// Why it did not complete.
     pub reason: Option<String>,
     /// Telemetry samples recorded.
@@ -347,15 +373,29 @@ impl FlightReport {
                 _ => None,
             })
             .collect();
+        let lost: Vec<String> = log
+            .vehicles
+            .iter()
+            .filter_map(|v| match &v.outcome {
+                VehicleOutcome::Lost { reason } => Some(format!("vehicle {} lost: {reason}", v.vehicle_id)),
+                _ => None,
+            })
+            .collect();
         let (ending_label, reason) = match ending {
-            crate::mission::flight::Ending::Completed if missed.is_empty() => ("completed", None),
-            crate::mission::flight::Ending::Completed => ("missed", Some(missed.join("; "))),
+            crate::mission::flight::Ending::Completed if missed.is_empty() && lost.is_empty() => {
+                ("completed", None)
+            }
+            crate::mission::flight::Ending::Completed if lost.is_empty() => {
+                ("missed", Some(missed.join("; ")))
+            }
+            crate::mission::flight::Ending::Completed => ("lost", Some([lost, missed].concat().join("; "))),
             crate::mission::flight::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
         };
         let arrival_spread_s = log.arrival_spread_s(arrival_radius_m);
         let not_arrived: Vec<String> = log
             .vehicles
             .iter()
+            .filter(|v| !matches!(v.outcome, VehicleOutcome::Lost { .. }))
             .filter(|v| v.arrival_time_s(arrival_radius_m).is_none())
             .map(|v| v.vehicle_id.to_string())
             .collect();
@@ -378,6 +418,8 @@ impl FlightReport {
             ground_cpu: None,
             ground_socket_drops: None,
             recoordinations: Vec::new(),
+            holds: Vec::new(),
+            lost: Vec::new(),
             vehicles: log
                 .vehicles
                 .iter()
@@ -392,10 +434,12 @@ impl FlightReport {
                         tracking_max_m: tracking.map(|(_, max)| max),
                         final_error_m: vehicle.final_error_m(),
                         status: vehicle.outcome.label().to_owned(),
+                        lost_at_s: None,
                         reason: match &vehicle.outcome {
                             VehicleOutcome::Aborted { reason }
                             | VehicleOutcome::Failed { reason }
-                            | VehicleOutcome::Missed { reason } => Some(reason.clone()),
+                            | VehicleOutcome::Missed { reason }
+                            | VehicleOutcome::Lost { reason } => Some(reason.clone()),
                             VehicleOutcome::InProgress | VehicleOutcome::Completed => None,
                         },
                         samples: vehicle.samples.len(),
@@ -442,6 +486,16 @@ impl FlightReport {
     /// Adds the re-coordinations made in flight.
     pub fn with_recoordinations(mut self, recoordinations: Vec<RecoordinationRecord>) -> Self {
         self.recoordinations = recoordinations;
+        self
+    }
+
+    /// Adds the holds made in flight and the vehicles lost (each lost vehicle's `lost_at_s`).
+    pub fn with_holds_and_losses(mut self, holds: Vec<HoldSummary>, lost: Vec<LossSummary>) -> Self {
+        for vehicle in &mut self.vehicles {
+            vehicle.lost_at_s = lost.iter().find(|loss| loss.vehicle_id == vehicle.id).map(|loss| loss.at_s);
+        }
+        self.holds = holds;
+        self.lost = lost;
         self
     }
 
@@ -494,6 +548,16 @@ impl FlightReport {
                 "  re-coordinated at t = {:.2} s ({}): θ* {:.3} → {:.3} s",
                 r.at_s, r.reason, r.theta_star_before_s, r.theta_star_after_s
             );
+        }
+        for h in &self.holds {
+            let _ = writeln!(
+                out,
+                "  vehicle {} held at ({:.2}, {:.2}, {:.2}) from t = {:.2} s to {:.2} s",
+                h.vehicle_id, h.position_m[0], h.position_m[1], h.position_m[2], h.at_s, h.end_s
+            );
+        }
+        for l in &self.lost {
+            let _ = writeln!(out, "  vehicle {} lost at t = {:.2} s: {}", l.vehicle_id, l.at_s, l.reason);
         }
         if let Some(missing) = &self.arrival_spread_missing {
             let _ = writeln!(out, "  no arrival spread: {missing}");

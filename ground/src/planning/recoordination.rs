@@ -101,6 +101,33 @@ pub fn replan_rest(
     end_s: f64,
     measured: Option<&MeasuredStart>,
 ) -> Result<Replanned, RecoordinationError> {
+    replan_rest_timed(request, current, switch_s, end_s, measured, RestTiming::Uniform)
+}
+
+/// How the rest's segment times fill T' − t_s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RestTiming {
+    /// Every remaining segment scaled alike ([`replan_rest`]).
+    #[default]
+    Uniform,
+    /// A later arrival is taken up by the segments before the last, which keeps its
+    /// duration: the vehicle makes its final approach at the pace it was planned to, and
+    /// enters the arrival radius as long before its arrival as it would have. For a delay of
+    /// seconds (a hold of another vehicle), where stretching the approach too would move
+    /// the radius entry by a large part of the delay. An earlier arrival, or only the last
+    /// segment left, is scaled uniformly.
+    KeepApproach,
+}
+
+/// [`replan_rest`] with the rest's segment times filled as `timing` says.
+pub fn replan_rest_timed(
+    request: &PlanRequest,
+    current: &Trajectory,
+    switch_s: f64,
+    end_s: f64,
+    measured: Option<&MeasuredStart>,
+    timing: RestTiming,
+) -> Result<Replanned, RecoordinationError> {
     for (what, value) in [("switch_s", switch_s), ("end_s", end_s)] {
         if !(value.is_finite() && value >= 0.0) {
             return Err(RecoordinationError::BadTime { what, value });
@@ -114,7 +141,7 @@ pub fn replan_rest(
     if end_s - switch_s < MIN_REST_S {
         return Err(RecoordinationError::EndTooSoon { switch_s, end_s, left_s: end_s - switch_s });
     }
-    let rest_request = rest_request(request, current, switch_s, end_s, measured)?;
+    let rest_request = rest_request(request, current, switch_s, end_s, measured, timing)?;
     let solver = if rest_request.has_inequalities() { Solver::Clarabel } else { Solver::FastPath };
     let state = current.eval(switch_s);
     let yaw_start = YawStart { rate_radps: state.yaw_rate_radps, accel_radps2: state.yaw_accel_radps2 };
@@ -148,6 +175,7 @@ fn rest_request(
     switch_s: f64,
     end_s: f64,
     measured: Option<&MeasuredStart>,
+    timing: RestTiming,
 ) -> Result<PlanRequest, RecoordinationError> {
     let state = current.eval(switch_s);
     let (start_m, start) = match measured {
@@ -180,7 +208,17 @@ fn rest_request(
     };
     let (waypoint_indices, times_s) = remaining(current, from_s, start_m, measured.is_some());
     let waypoint_times_s = current.waypoint_times_s();
-    let alpha = (end_s - switch_s) / times_s.iter().sum::<f64>();
+    let total_s: f64 = times_s.iter().sum();
+    let last = times_s.len() - 1;
+    let before_last_s: f64 = times_s[..last].iter().sum();
+    let extra_s = (end_s - switch_s) - total_s;
+    // Per segment: the last one's scale, and the others'.
+    let (alpha, alpha_last) = match timing {
+        RestTiming::KeepApproach if extra_s > 0.0 && before_last_s > 0.0 => {
+            ((before_last_s + extra_s) / before_last_s, 1.0)
+        }
+        _ => ((end_s - switch_s) / total_s, (end_s - switch_s) / total_s),
+    };
     Ok(PlanRequest {
         waypoints_m: std::iter::once(start_m)
             .chain(waypoint_indices.iter().map(|&i| current.waypoints_m()[i]))
@@ -194,7 +232,11 @@ fn rest_request(
         initial_yaw_rad: state.yaw_rad,
         start,
         end: request.end,
-        segment_times_s: times_s.iter().map(|time_s| time_s * alpha).collect(),
+        segment_times_s: times_s
+            .iter()
+            .enumerate()
+            .map(|(i, time_s)| time_s * if i == last { alpha_last } else { alpha })
+            .collect(),
         settings: request.settings,
         corridor: request.corridor,
         limits: request.limits,
@@ -230,6 +272,14 @@ fn remaining(
 /// plan's point then ([`FAR_OFF_PLAN_M`]) that it should replan from its measured state.
 pub fn is_far_off_plan(plan: &Trajectory, time_s: f64, position_m: &Vector3<f64>) -> bool {
     (plan.eval(time_s).position_m - position_m).norm() > FAR_OFF_PLAN_M
+}
+
+/// The earliest a held vehicle can arrive: at the hold's end (`hold_end_s`, mission time)
+/// it goes on from the point its plan (ending at `plan_end_s`) had at `held_at_s`, and needs
+/// the rest of that plan from there. Its CM reports no ETA earlier than this while it is held,
+/// whatever its estimate says. [s]
+pub fn held_eta_floor_s(hold_end_s: f64, plan_end_s: f64, held_at_s: f64) -> f64 {
+    hold_end_s + (plan_end_s - held_at_s).max(0.0)
 }
 
 /// What the CU hears in flight from one vehicle still on its way.
@@ -465,6 +515,40 @@ mod tests {
                 checked += 1;
             }
             assert!(checked >= 2, "vehicle {index}: {checked} waypoints after 3 s");
+        }
+    }
+
+    #[test]
+    fn keeping_the_approach_takes_a_delay_up_before_the_last_segment() {
+        let paper = paper();
+        let switch_s = 3.0;
+        for index in 0..2 {
+            let current = paper.current(index);
+            let old_end_s = current.total_time_s();
+            let last_s = *current.segment_times_s().last().unwrap();
+            let end_s = old_end_s + 2.0;
+            let timed = |end_s: f64, timing: RestTiming| {
+                replan_rest_timed(&paper.request(index), current, switch_s, end_s, None, timing).unwrap().plan
+            };
+            let plan = timed(end_s, RestTiming::KeepApproach);
+            assert!((plan.total_time_s() - end_s).abs() < 1e-9);
+            // The final approach keeps its duration; the segments before it, from the switch
+            // on, fill the rest: (old last waypoint time − t_s) + 2 s.
+            assert!((plan.segment_times_s().last().unwrap() - last_s).abs() < 1e-9, "vehicle {index}");
+            let old_times = current.waypoint_times_s();
+            let new_times = plan.waypoint_times_s();
+            let before_last = |times: &[f64]| times[times.len() - 2];
+            assert!((before_last(&new_times) - (before_last(&old_times) + 2.0)).abs() < 1e-9);
+            let end = plan.eval(end_s);
+            assert!(
+                end.velocity_mps.norm() < 1e-9
+                    && (end.position_m - Vector3::new(0.0, 2.0, 3.0)).norm() < 1e-9
+            );
+            // An earlier arrival is scaled uniformly, as replan_rest does.
+            assert_eq!(
+                timed(old_end_s - 0.3, RestTiming::KeepApproach),
+                timed(old_end_s - 0.3, RestTiming::Uniform)
+            );
         }
     }
 

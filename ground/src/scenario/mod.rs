@@ -45,7 +45,31 @@ pub struct Scenario {
     /// sets a new θ* and every TP replans the rest of its path.
     #[serde(default)]
     pub recoordination: RecoordinationConfig,
+    /// What the team does when a vehicle is lost in flight.
+    #[serde(default)]
+    pub on_vehicle_loss: VehicleLossPolicy,
     pub vehicles: Vec<VehicleSpec>,
+}
+
+/// A vehicle lost in flight (its process ended, or its link fell silent).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VehicleLossPolicy {
+    /// The others hold where they are, then land: the mission is over.
+    #[default]
+    Abort,
+    /// The lost vehicle is left to its own failsafe; the others fly on and arrive together.
+    Continue,
+}
+
+/// Something done to one vehicle at a mission time.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleEvent {
+    /// Mission time it starts at. [s]
+    pub at_s: f64,
+    /// The ground holds the vehicle where its plan has it at `at_s`, this long. [s]
+    pub hold_s: f64,
 }
 
 /// When the team re-coordinates in flight.
@@ -208,6 +232,9 @@ pub struct VehicleSpec {
     /// the vehicle checks each name and value against its table.
     #[serde(default)]
     pub params: BTreeMap<String, f64>,
+    /// Holds in flight, in time order and apart: `{"at_s", "hold_s"}`.
+    #[serde(default)]
+    pub events: Vec<VehicleEvent>,
 }
 
 /// Longest PX4 parameter name: MAVLink's `param_id` holds 16 characters.
@@ -521,6 +548,26 @@ impl VehicleSpec {
             }
             require_finite(&at, *value)?;
         }
+        for (index, event) in self.events.iter().enumerate() {
+            let at = format!("{path}.events[{index}]");
+            require_non_negative(&format!("{at}.at_s"), event.at_s)?;
+            require_within(&format!("{at}.at_s"), event.at_s, MAX_DURATION_S, "s")?;
+            require_positive(&format!("{at}.hold_s"), event.hold_s)?;
+            require_within(&format!("{at}.hold_s"), event.hold_s, MAX_DURATION_S, "s")?;
+            if let Some(previous) = index.checked_sub(1).map(|i| self.events[i]) {
+                let previous_end_s = previous.at_s + previous.hold_s;
+                if event.at_s < previous_end_s {
+                    return Err((
+                        format!("{at}.at_s"),
+                        format!(
+                            "{} s is before events[{}] ends at {previous_end_s} s: events must be in time order and not overlap",
+                            event.at_s,
+                            index - 1
+                        ),
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 
@@ -678,6 +725,52 @@ mod tests {
         assert_eq!(at, "vehicles[1].params.A_NAME_LONGER_THAN_16");
         let (at, _) = bad(r#""params": {"MPC_XY_VEL_MAX": "fast"}"#);
         assert_eq!(at, "vehicles[1].params.MPC_XY_VEL_MAX");
+    }
+
+    #[test]
+    fn holds_are_read_and_checked() {
+        let scenario = parse(&with_vehicle(
+            r#"{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]], "events": [{"at_s": 3, "hold_s": 2}, {"at_s": 5, "hold_s": 0.5}]}"#,
+        ))
+        .unwrap();
+        assert_eq!(
+            scenario.vehicle(2).unwrap().events,
+            vec![VehicleEvent { at_s: 3.0, hold_s: 2.0 }, VehicleEvent { at_s: 5.0, hold_s: 0.5 }]
+        );
+        assert!(scenario.vehicle(1).unwrap().events.is_empty());
+        assert_eq!(scenario.on_vehicle_loss, VehicleLossPolicy::Abort);
+
+        let bad = |events: &str| {
+            invalid_at(&with_vehicle(&format!(
+                r#"{{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]], "events": {events}}}"#
+            )))
+        };
+        let (at, message) = bad(r#"[{"at_s": -1, "hold_s": 2}]"#);
+        assert_eq!(at, "vehicles[1].events[0].at_s");
+        assert!(message.starts_with("test.json") && message.contains("must not be negative"), "{message}");
+        let (at, message) = bad(r#"[{"at_s": 1, "hold_s": 0}]"#);
+        assert_eq!(at, "vehicles[1].events[0].hold_s");
+        assert!(message.contains("must be positive"), "{message}");
+        let (at, message) = bad(r#"[{"at_s": 3, "hold_s": 2}, {"at_s": 4, "hold_s": 1}]"#);
+        assert_eq!(at, "vehicles[1].events[1].at_s");
+        assert!(message.contains("before events[0] ends at 5 s"), "{message}");
+        let (at, _) = bad(r#"[{"at_s": 5, "hold_s": 1}, {"at_s": 1, "hold_s": 1}]"#);
+        assert_eq!(at, "vehicles[1].events[1].at_s");
+        let (at, _) = bad(r#"[{"at_s": 1, "hold_s": 1e9}]"#);
+        assert_eq!(at, "vehicles[1].events[0].hold_s");
+        let (at, _) = bad(r#"[{"at_s": 1, "hold_s": 1, "land": true}]"#);
+        assert_eq!(at, "vehicles[1].events[0].land");
+
+        let policy = |value: &str| {
+            parse(&format!(
+                r#"{{"name": "t", "time_allocation": {{"method": "uniform", "v_pre_mps": 1}}, "on_vehicle_loss": {value},
+                    "vehicles": [{{"id": 1, "waypoints_m": [[0,0,0],[1,0,0]]}}]}}"#
+            ))
+        };
+        assert_eq!(policy(r#""continue""#).unwrap().on_vehicle_loss, VehicleLossPolicy::Continue);
+        assert_eq!(policy(r#""abort""#).unwrap().on_vehicle_loss, VehicleLossPolicy::Abort);
+        let err = policy(r#""land""#).unwrap_err();
+        assert_eq!(err.location().unwrap().json_path, "on_vehicle_loss");
     }
 
     #[test]

@@ -12,11 +12,11 @@ use super::vehicles::{
 use crate::link::{self, VehicleMessage};
 use crate::mission::clock_sync::{ClockSync, RoundTrip};
 use crate::mission::flight::{
-    Action, Ending, Event, Mission, MissionConfig, Phase, RecoordinationRecord, recoordinate_team,
+    Action, Ending, Event, Hold, Mission, MissionConfig, Phase, RecoordinationRecord, recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
 use crate::output::recording::{LiveViewer, Recorder};
-use crate::output::report::PlanSummary;
+use crate::output::report::{HoldSummary, LossSummary, PlanSummary};
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::Trajectory;
 use crate::planning::progress::ProgressEstimate;
@@ -94,6 +94,10 @@ pub struct FlyOutcome {
     pub ground_socket_drops: Option<u64>,
     /// Every re-coordination in flight, in order.
     pub recoordinations: Vec<RecoordinationRecord>,
+    /// Every hold in flight, in order.
+    pub holds: Vec<HoldSummary>,
+    /// The vehicles lost in flight while the others flew on.
+    pub losses: Vec<LossSummary>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -205,6 +209,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, links[p.link].local_addr())).collect();
     let mut mission = Mission::new(options.mission, names, 0.0);
+    for (index, vehicle) in scenario.vehicles.iter().enumerate() {
+        let holds = vehicle.events.iter().map(|event| Hold { at_s: event.at_s, hold_s: event.hold_s });
+        mission.set_holds(index, holds.collect());
+    }
     let mut team: Option<TeamPlan> = None;
     let mut planning: Option<tokio::task::JoinHandle<Planned>> = None;
     // Each vehicle's problem as the team planned it, for re-coordinating in flight.
@@ -394,6 +402,25 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         ground_cpu,
         ground_socket_drops,
         recoordinations: mission.recoordinations().to_vec(),
+        holds: mission
+            .holds()
+            .iter()
+            .map(|hold| HoldSummary {
+                vehicle_id: peers[hold.vehicle].id,
+                at_s: hold.at_s,
+                end_s: hold.end_s,
+                position_m: hold.position_m.into(),
+            })
+            .collect(),
+        losses: mission
+            .losses()
+            .iter()
+            .map(|loss| LossSummary {
+                vehicle_id: peers[loss.vehicle].id,
+                at_s: loss.at_s,
+                reason: loss.reason.clone(),
+            })
+            .collect(),
     })
 }
 
@@ -723,6 +750,9 @@ fn flight_log(
             vehicle.plan = plan.clone();
         }
         vehicle.outcome = match (mission.failure(index), ending) {
+            (Some(reason), _) if mission.lost_at_s(index).is_some() => {
+                VehicleOutcome::Lost { reason: reason.to_owned() }
+            }
             (Some(reason), _) => VehicleOutcome::Failed { reason: reason.to_owned() },
             (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
             (None, Ending::Aborted { reason, .. }) => VehicleOutcome::Aborted { reason: reason.clone() },

@@ -236,3 +236,39 @@ fn the_remainders_snap_cost_is_the_integral_over_the_rest() {
     let cost = rest.snap_cost().total();
     assert!((cost - integral).abs() < 1e-9 * integral, "{cost} vs {integral}");
 }
+
+#[test]
+fn a_held_plan_stands_still_then_flies_the_rest_later() {
+    let plan = paper_vehicle_1();
+    let scale = scales(&plan);
+    // Inside the second segment, and exactly on the third waypoint.
+    for at_s in [3.1, plan.waypoint_times_s()[2]] {
+        let hold_s = 2.0;
+        let held = plan.held(at_s, hold_s).unwrap();
+        assert!((held.total_time_s() - (plan.total_time_s() + hold_s)).abs() < 1e-12);
+        assert_eq!(held.segments().len() + 1, held.waypoints_m().len());
+        let point = plan.eval(at_s);
+        for k in 0..=100 {
+            // At at_s itself the standstill has begun.
+            let t = at_s * k.min(99) as f64 / 100.0;
+            assert_states_close(&held.eval(t), &plan.eval(t), &scale, 1e-9, "before the hold");
+            let during = held.eval(at_s + hold_s * k as f64 / 100.0);
+            assert!((during.position_m - point.position_m).norm() < 1e-12, "{during:?}");
+            assert!((during.yaw_rad - point.yaw_rad).abs() < 1e-12);
+            if k > 0 && k < 100 {
+                assert_eq!(during.velocity_mps, Vector3::zeros());
+                assert_eq!(during.acceleration_mps2, Vector3::zeros());
+            }
+            let after = at_s + (plan.total_time_s() - at_s) * k as f64 / 100.0;
+            assert_states_close(
+                &held.eval(after + hold_s + 1e-9),
+                &plan.eval(after + 1e-9),
+                &scale,
+                1e-7,
+                "after",
+            );
+        }
+    }
+    assert!(matches!(plan.held(plan.total_time_s(), 1.0), Err(PlanError::OutsidePlan { .. })));
+    assert!(matches!(plan.held(1.0, 0.0), Err(PlanError::NotPositive { .. })));
+}

@@ -431,6 +431,40 @@ impl Trajectory {
         Ok(Trajectory { order: self.order, segments, waypoints, total_s: self.total_s - from_s })
     }
 
+    /// This plan with a standstill written into it: as planned up to `at_s` [s], then at
+    /// rest at the plan's point and yaw there for `hold_s` [s], then the rest of the plan
+    /// from `at_s` on, `hold_s` later. Position and yaw are continuous at both ends of the
+    /// standstill; velocity and its derivatives drop to zero at its start and come back at
+    /// its end (where the plan had them). Waypoints: those before `at_s`, the held point
+    /// (where the standstill starts and where it ends), then the plan's after `at_s`.
+    /// `at_s` must lie before the plan's end, `hold_s` be positive.
+    pub fn held(&self, at_s: f64, hold_s: f64) -> Result<Trajectory, super::PlanError> {
+        if !(hold_s.is_finite() && hold_s > 0.0) {
+            return Err(super::PlanError::NotPositive { what: "hold_s".into(), value: hold_s });
+        }
+        let rest = self.remainder(at_s)?;
+        let (mut segments, mut waypoints) = self.before(at_s)?;
+        let state = self.eval(at_s);
+        let value = |axis: usize| if axis < 3 { state.position_m[axis] } else { state.yaw_rad };
+        let mut standstill = Segment {
+            duration_s: hold_s,
+            start_s: at_s,
+            coefficients: self.order + 1,
+            bernstein: [[0.0; MAX_COEFFICIENTS]; 4],
+            monomial: [[0.0; MAX_COEFFICIENTS]; 4],
+        };
+        for axis in 0..4 {
+            // A constant: every Bernstein coefficient the value, the monomial's constant term.
+            standstill.bernstein[axis][..self.order + 1].fill(value(axis));
+            standstill.monomial[axis][0] = value(axis);
+        }
+        segments.push(standstill);
+        waypoints.push(state.position_m);
+        segments.extend(rest.segments.iter().map(|seg| seg.moved_to(at_s + hold_s + seg.start_s)));
+        waypoints.extend_from_slice(&rest.waypoints);
+        Ok(Trajectory { order: self.order, segments, waypoints, total_s: self.total_s + hold_s })
+    }
+
     /// The segments flown before `switch_s` [s] (the one containing it cut there) and the
     /// waypoints at their starts.
     fn before(&self, switch_s: f64) -> Result<(Vec<Segment>, Vec<Vector3<f64>>), super::PlanError> {
