@@ -753,13 +753,15 @@ impl Mission {
         self.vehicles.iter().enumerate()
     }
 
-    /// Its CM's ETA now: the estimate, and for a held vehicle at least the hold's end plus
-    /// what its plan needs from the held point on.
+    /// Its CM's ETA now: the estimate; for a held vehicle the hold's end plus what its plan
+    /// needs from the held point on. How it tracks the standstill (the overshoot of a
+    /// sudden stop) says nothing of its arrival: it goes on from where it is held, and with
+    /// re-coordination on replans from there at the hold's end.
     fn eta_s(&self, vehicle: usize) -> Option<f64> {
         let v = self.vehicles.get(vehicle)?;
         let eta_s = v.progress.as_ref()?.last()?.eta_s;
         Some(match v.held {
-            Some(held) => eta_s.max(held_eta_floor_s(held.hold.end_s(), held.plan_end_s, held.hold.at_s)),
+            Some(held) => held_eta_floor_s(held.hold.end_s(), held.plan_end_s, held.hold.at_s),
             None => eta_s,
         })
     }
@@ -1861,17 +1863,17 @@ mod tests {
             team.step(Vec::new());
             let t = team.now_s - start_s;
             if (2.2..3.9).contains(&t) {
-                // Held: its CM's ETA is at least the hold's end plus the 6 s its plan needs
-                // from the held point on.
+                // Held: its CM's ETA is the hold's end plus the 6 s its plan needs from the
+                // held point on.
                 let eta_s = team.mission.eta_s(1).unwrap();
-                assert!(eta_s >= 4.0 + 6.0 - 1e-9, "at {t}: ETA {eta_s}");
+                assert!((eta_s - (4.0 + 6.0)).abs() < 1e-9, "at {t}: ETA {eta_s}");
                 floor_seen = true;
             }
         }
         assert!(floor_seen);
         assert_eq!(team.mission.ending(), Some(Ending::Completed));
         let records = team.mission.recoordinations();
-        assert!(records.len() >= 2, "{records:?}");
+        assert_eq!(records.len(), 2, "{records:?}");
         // At the hold's start: θ* moves by the hold, the held vehicle keeps its plan, the
         // other is replanned to arrive 2 s later.
         let start = &records[0];

@@ -276,8 +276,8 @@ pub fn is_far_off_plan(plan: &Trajectory, time_s: f64, position_m: &Vector3<f64>
 
 /// The earliest a held vehicle can arrive: at the hold's end (`hold_end_s`, mission time)
 /// it goes on from the point its plan (ending at `plan_end_s`) had at `held_at_s`, and needs
-/// the rest of that plan from there. Its CM reports no ETA earlier than this while it is held,
-/// whatever its estimate says. [s]
+/// the rest of that plan from there. Its CM reports this as its ETA while it is held: how it
+/// tracks the standstill says nothing of when it arrives. [s]
 pub fn held_eta_floor_s(hold_end_s: f64, plan_end_s: f64, held_at_s: f64) -> f64 {
     hold_end_s + (plan_end_s - held_at_s).max(0.0)
 }

@@ -7,6 +7,8 @@
 //!   clock and memory and answers commands.
 //! - [`ground_fly`]: `ground fly` with the vehicles it starts, or attached to running ones;
 //!   bad scenarios, a vehicle killed mid-flight, Ctrl-C.
+//! - [`holds_and_losses`]: a vehicle held in flight, with re-coordination off and on; a
+//!   vehicle killed mid-flight with `on_vehicle_loss` `continue` and `abort`.
 //! - [`hosts`]: vehicles on their own loopback addresses with the same ports, flown by
 //!   address.
 //! - [`interop_mavproxy`]: MAVProxy driven through its stdin, one vehicle and three.
@@ -31,6 +33,7 @@
 mod faults;
 mod flood;
 mod ground_fly;
+mod holds_and_losses;
 mod hosts;
 mod interop_mavproxy;
 mod interop_mavsdk;
