@@ -13,8 +13,8 @@ use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
 use crate::planning::progress::{ProgressEstimate, ProgressEstimator, ProgressSettings};
 use crate::planning::recoordination::{
-    InFlightReport, MIN_TIME_LEFT_S, MeasuredStart, RecoordinationPolicy, RestTiming, held_eta_floor_s,
-    is_far_off_plan, recoordinate, replan_rest_timed, should_recoordinate,
+    InFlightReport, MIN_PIECE_S, MIN_TIME_LEFT_S, MeasuredStart, RecoordinationPolicy, RestTiming,
+    held_eta_floor_s, is_far_off_plan, recoordinate, replan_rest_timed, should_recoordinate,
 };
 use mavlink::dialects::common::{MavCmd, MavResult};
 use nalgebra::Vector3;
@@ -337,6 +337,10 @@ pub struct RecoordinatedVehicle {
     pub from_measured_state: bool,
     /// Whether it got a new plan (a held vehicle keeps its own).
     pub replanned: bool,
+    /// How far its setpoint position jumps where the new plan takes over: nothing for a
+    /// rest continuous with the plan, the distance to where the vehicle is for one from its
+    /// measured state. [m]
+    pub setpoint_step_m: f64,
 }
 
 /// Where the team is.
@@ -632,12 +636,21 @@ impl Mission {
             if let Some(progress) = v.progress.as_mut() {
                 progress.replanned(plan.total_time_s(), request.switch_s, entry.measured.is_some());
             }
+            // Where the rest begins: the switch, or a little after it (off a sliver).
+            let splice_s = plan
+                .waypoint_times_s()
+                .into_iter()
+                .find(|&t| t >= request.switch_s - 1e-9)
+                .unwrap_or(request.switch_s);
+            let setpoint_step_m =
+                (plan.eval(splice_s).position_m - entry.plan.eval(splice_s).position_m).norm();
             v.plan = Some(plan);
             vehicles.push(RecoordinatedVehicle {
                 vehicle_id: entry.report.vehicle_id,
                 eta_s: entry.report.eta_s,
                 from_measured_state: entry.measured.is_some(),
                 replanned: true,
+                setpoint_step_m,
             });
         }
         for entry in request.vehicles.iter().filter(|v| v.keep_plan) {
@@ -646,6 +659,7 @@ impl Mission {
                 eta_s: entry.report.eta_s,
                 from_measured_state: false,
                 replanned: false,
+                setpoint_step_m: 0.0,
             });
         }
         self.plans_end_s = self
@@ -788,7 +802,8 @@ impl Mission {
             let position_m = v.position_m.unwrap_or_default();
             let velocity_mps = v.velocity_mps;
             let ahead_m = position_m + velocity_mps * (switch_s - t_s);
-            let keep_plan = v.held.is_some_and(|held| held.hold.end_s() > switch_s);
+            let restarting = restart.is_some_and(|(restarted, _)| restarted == vehicle);
+            let keep_plan = !restarting && v.held.is_some_and(|held| held.hold.end_s() > switch_s);
             let measured = match restart {
                 Some((restarted, from_s)) if restarted == vehicle => Some(MeasuredStart {
                     position_m: ahead_m,
@@ -886,8 +901,10 @@ impl Mission {
                     reason: format!("hold of {name} from t = {:.2} s to {:.2} s", hold.at_s, hold.end_s()),
                     restart: None,
                 });
+                // Asked for a little before the hold's end, the switch moves onto it (off
+                // the sliver before it): the rest starts where the standstill ends.
                 self.forced.push(ForcedRecoordination {
-                    switch_from_s: hold.end_s(),
+                    switch_from_s: hold.end_s() - MIN_PIECE_S / 2.0,
                     reason: format!("end of the hold of {name} at t = {:.2} s", hold.end_s()),
                     restart: Some((vehicle, hold.end_s())),
                 });
@@ -1889,8 +1906,11 @@ mod tests {
         let end = &records[1];
         assert!(end.reason.contains("end of the hold of vehicle 2"), "{end:?}");
         assert!((end.switch_s - 4.0).abs() <= 0.03, "{end:?}");
+        assert!(end.switch_s < 4.0, "asked for before the hold's end, so that the rest starts there");
         let held = entry(end, 2);
         assert!(held.replanned && held.from_measured_state, "{end:?}");
+        // The exact followers are where their plans are: no setpoint jumps at either switch.
+        assert!(entry(start, 1).setpoint_step_m < 1e-9 && held.setpoint_step_m < 1e-9, "{records:?}");
         assert!((end.theta_star_after_s - start.theta_star_after_s).abs() <= 0.03, "{end:?}");
         // Both plans end at θ* (the exact followers have no lag), within a setpoint period.
         let theta_star_s = team.mission.theta_star_s().unwrap();

@@ -131,6 +131,17 @@ fn the_team_recoordinates_around_a_hold_and_arrives_together() {
         assert!(number(&v["tracking_rms_m"]) <= 0.02, "{v}");
         assert!(number(&v["final_error_m"]) <= 0.05, "{v}");
     }
+    // Where vehicle 2 goes on, its setpoint moves from the held point to where it is, after
+    // 2 s of standstill: measured under 0.1 mm; 1 cm, a fifth of the arrival radius.
+    let step_m = number(&restarted["setpoint_step_m"]);
+    assert!(step_m <= 0.01, "{end}");
+    let largest_step_m = recoordinations
+        .iter()
+        .flat_map(|r| r["vehicles"].as_array().unwrap().iter().map(|v| number(&v["setpoint_step_m"])))
+        .fold(0.0, f64::max);
+    eprintln!(
+        "hold, re-coordination on: setpoint step at the hold's end {step_m:.4} m, largest {largest_step_m:.4} m"
+    );
     eprintln!(
         "hold, re-coordination on: spread {spread_s:.4} s, θ* {theta_star_s:.3} s, {} re-coordinations, RMS {:.4} / {:.4} m",
         recoordinations.len(),
@@ -227,6 +238,13 @@ fn with_continue_the_others_fly_on_without_a_killed_vehicle_and_arrive_together(
         .map(|v| v["vehicle_id"].as_u64().unwrap())
         .collect();
     assert_eq!(ids, vec![1, 2, 4, 5], "{recoordination}");
+    let largest_step_m = recoordination["vehicles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| number(&v["setpoint_step_m"]))
+        .fold(0.0, f64::max);
+    eprintln!("loss, continue: largest setpoint step {largest_step_m:.4} m");
     eprintln!(
         "loss, continue: lost at {lost_at_s:.3} s, spread {spread_s:.4} s, θ* {:.3} → {:.3} s",
         number(&recoordination["theta_star_before_s"]),
