@@ -622,6 +622,12 @@ impl Recorder {
         self.log_at(t_s, "plots/coordination/theta_star", &rerun::Scalars::single(theta_star_s))
     }
 
+    /// What the ground said in flight (a hold starting or ending, a vehicle lost, a
+    /// re-coordination), as a text log at mission time `t_s`.
+    pub fn log_event(&mut self, t_s: f64, text: &str) -> Result<(), VizError> {
+        self.log_at(t_s, "events", &rerun::TextLog::new(text))
+    }
+
     /// One progress estimate of a vehicle's CM: its ETA as a series, at the estimate's
     /// mission time.
     pub fn log_progress(&mut self, vehicle_id: u8, estimate: &ProgressEstimate) -> Result<(), VizError> {

@@ -361,7 +361,15 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                         recoordinate_team(function, &request, &requests)
                     }));
                 }
-                Action::Say(text) => tracing::info!("{text}"),
+                Action::Say(text) => {
+                    tracing::info!("{text}");
+                    let flying_s = mission.mission_time_s(clock_s(Instant::now())).filter(|t| *t >= 0.0);
+                    if let (Some(recorder), Some(t_s)) = (recorder.as_mut(), flying_s)
+                        && let Err(err) = recorder.log_event(t_s, &text)
+                    {
+                        tracing::warn!("Rerun recording: {err}");
+                    }
+                }
             }
         }
     }
