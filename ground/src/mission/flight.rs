@@ -6,7 +6,15 @@
 //! every vehicle), plan (the shell plans from where the vehicles really are), arm, stream a
 //! hold setpoint at each start, switch to OFFBOARD, count down to a common start, fly the
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
-//! falls silent or dies fails the mission: the others hold where they are, then land.
+//! falls silent or dies fails the mission: the others hold where they are, then land. With
+//! [`OnVehicleLoss::Continue`] a vehicle that falls silent or dies in flight is left behind
+//! instead, and the others fly on (re-coordinated without it).
+//!
+//! A [`Hold`] stops one vehicle in flight where its plan has it, for a while: it is written
+//! into the vehicle's plan ([`Trajectory::held`]), and with re-coordination on the team
+//! re-coordinates at its start (the held vehicle's ETA is its hold's end plus the rest of
+//! its plan, and it keeps its plan while held) and at its end (the held vehicle replans from
+//! its measured state).
 
 use crate::planning::coordination::{CoordinationFunction, CoordinationReport};
 use crate::planning::plan::PlanRequest;
