@@ -77,6 +77,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     };
     let mission = MissionConfig {
         setpoint_rate_hz: scenario.setpoint_rate_hz,
+        arrival_radius_m: scenario.arrival_radius_m,
         hold_after_s: args.hold_s,
         land: !args.no_land,
         // Processes start and bind in wall time, so the wait for them is wall time too, a

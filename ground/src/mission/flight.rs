@@ -63,6 +63,8 @@ pub struct MissionConfig {
     pub land_timeout_s: f64,
     /// When and how to re-coordinate in flight; `None` never.
     pub recoordination: Option<InFlightCoordination>,
+    /// A vehicle has arrived once within this distance of its target (the CMs' ETAs). [m]
+    pub arrival_radius_m: f64,
 }
 
 /// Coordination kept closed in flight: the CU's function and when it acts.
@@ -90,6 +92,7 @@ impl Default for MissionConfig {
             land: true,
             land_timeout_s: 30.0,
             recoordination: None,
+            arrival_radius_m: 0.05,
         }
     }
 }
@@ -488,7 +491,7 @@ impl Mission {
             let Some(entry) = request.vehicles.iter().find(|v| v.vehicle == vehicle) else { continue };
             let Some(v) = self.vehicles.get_mut(vehicle) else { continue };
             if let Some(progress) = v.progress.as_mut() {
-                progress.replanned(plan.total_time_s(), request.switch_s, entry.measured.is_some());
+                progress.replanned(&plan, request.switch_s, entry.measured.is_some());
             }
             v.plan = Some(plan);
             vehicles.push(RecoordinatedVehicle {
@@ -622,8 +625,11 @@ impl Mission {
                     let start = plan.eval(0.0);
                     vehicle.hold_m = start.position_m;
                     vehicle.hold_yaw_rad = start.yaw_rad;
-                    vehicle.progress =
-                        Some(ProgressEstimator::new(ProgressSettings::default(), plan.total_time_s()));
+                    vehicle.progress = Some(ProgressEstimator::new(
+                        ProgressSettings::default(),
+                        &plan,
+                        self.config.arrival_radius_m,
+                    ));
                     vehicle.plan = Some(plan);
                 }
                 self.enter(Phase::Arming);

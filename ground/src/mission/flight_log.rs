@@ -61,8 +61,11 @@ pub struct VehicleLog {
     pub arrival_offset_s: f64,
     /// ENU, as planned (the first one where the vehicle really was). [m]
     pub waypoints_m: Vec<Vector3<f64>>,
-    /// The coordinated plan it flew, on the mission clock (t = 0 at mission start).
+    /// The plan it flew, on the mission clock (t = 0 at mission start): the coordinated one,
+    /// re-coordinated in flight if it was.
     pub plan: Trajectory,
+    /// The plan as coordinated before the flight.
+    pub coordinated_plan: Trajectory,
     /// In increasing mission time.
     pub samples: Vec<TrackSample>,
     /// Mission time at which the vehicles were told to land: later samples are kept (the
@@ -82,6 +85,7 @@ impl VehicleLog {
             arrival_offset_s: plan.report.arrival_offset_s,
             waypoints_m: plan.coordinated.waypoints_m().to_vec(),
             plan: plan.coordinated.clone(),
+            coordinated_plan: plan.coordinated.clone(),
             samples: Vec::new(),
             measured_until_s: f64::INFINITY,
             outcome: VehicleOutcome::InProgress,
@@ -141,11 +145,12 @@ impl VehicleLog {
     /// When the plan itself enters the arrival radius for good, sampled every millisecond:
     /// what perfect tracking would measure. [s]
     pub fn planned_arrival_time_s(&self, radius_m: f64) -> f64 {
-        const STEP_S: f64 = 1e-3;
-        let target = self.target_m();
-        let steps = (self.plan.total_time_s() / STEP_S).ceil() as usize;
-        let outside = |k: usize| (self.plan.eval(k as f64 * STEP_S).position_m - target).norm() > radius_m;
-        (0..=steps).rev().find(|&k| outside(k)).map_or(0.0, |k| (k + 1) as f64 * STEP_S)
+        entry_time_s(&self.plan, &self.target_m(), radius_m)
+    }
+
+    /// [`VehicleLog::planned_arrival_time_s`] of the plan as coordinated before the flight. [s]
+    pub fn coordinated_arrival_time_s(&self, radius_m: f64) -> f64 {
+        entry_time_s(&self.coordinated_plan, &self.target_m(), radius_m)
     }
 
     /// Distance from the target at the last measured sample. [m]
@@ -177,12 +182,22 @@ impl VehicleLog {
     }
 }
 
+/// When `plan` enters `radius_m` of `target_m` for good, sampled every millisecond. [s]
+fn entry_time_s(plan: &Trajectory, target_m: &Vector3<f64>, radius_m: f64) -> f64 {
+    const STEP_S: f64 = 1e-3;
+    let steps = (plan.total_time_s() / STEP_S).ceil() as usize;
+    let outside = |k: usize| (plan.eval(k as f64 * STEP_S).position_m - target_m).norm() > radius_m;
+    (0..=steps).rev().find(|&k| outside(k)).map_or(0.0, |k| (k + 1) as f64 * STEP_S)
+}
+
 impl FlightLog {
-    /// The spread the plans themselves give: latest minus earliest planned arrival, offsets
-    /// subtracted. [s]
+    /// The spread the plans themselves give, as coordinated before the flight: latest minus
+    /// earliest arrival of perfect tracking, offsets subtracted. (Plans re-coordinated in
+    /// flight end earlier or later by their vehicles' lateness, on purpose: their own spread
+    /// is not the coordination's.) [s]
     pub fn planned_arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
         let arrivals: Vec<f64> =
-            self.vehicles.iter().map(|v| v.planned_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
+            self.vehicles.iter().map(|v| v.coordinated_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
         let latest = arrivals.iter().copied().reduce(f64::max)?;
         let earliest = arrivals.iter().copied().reduce(f64::min)?;
         Some(latest - earliest)
@@ -218,6 +233,7 @@ pub(crate) fn straight_line_log(samples: &[(f64, f64)]) -> VehicleLog {
         arrival_offset_s: 0.0,
         waypoints_m: vec![Vector3::zeros(), Vector3::x()],
         plan: plan(&request).unwrap(),
+        coordinated_plan: plan(&request).unwrap(),
         samples: samples
             .iter()
             .map(|&(t, x)| TrackSample {

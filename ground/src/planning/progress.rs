@@ -27,6 +27,15 @@
 //! reported progress is mission time minus that lag, kept monotone. Once the vehicle is
 //! matched to the plan's end it is there: progress stays at the end, and the lag (and the
 //! ETA) at what they were when it got there.
+//!
+//! A vehicle pushed by a steady wind flies its plan's pace but beside it: its tracking
+//! offset (position minus plan point at its progress) stays. Arrival is entering a radius
+//! around the target, and on the final approach the plan barely moves, so a centimetre of
+//! offset along it is tens of milliseconds of arrival. The ETA therefore also carries the
+//! *offset delay*: when the plan shifted by the (smoothed) offset enters the radius, less
+//! when the plan itself does ([`FinalApproach`]). An offset that would keep the vehicle
+//! outside the radius altogether is left out of the ETA (its delay is 0): the CM predicts a
+//! miss there, which no timing can mend.
 
 use crate::planning::plan::Trajectory;
 use nalgebra::Vector3;
@@ -45,6 +54,9 @@ pub struct ProgressSettings {
     pub search_step_s: f64,
     /// Time constant of the lag's exponential smoothing (mission time). [s]
     pub smoothing_s: f64,
+    /// Time constant of the tracking offset's exponential smoothing: long enough to average
+    /// gusts out, short against a flight. [s]
+    pub offset_smoothing_s: f64,
 }
 
 impl Default for ProgressSettings {
@@ -55,6 +67,7 @@ impl Default for ProgressSettings {
             max_rate: 2.0,
             search_step_s: 0.005,
             smoothing_s: 0.25,
+            offset_smoothing_s: 1.0,
         }
     }
 }
@@ -68,7 +81,10 @@ pub struct ProgressEstimate {
     pub progress_s: f64,
     /// Mission time minus τ: how far behind its plan the vehicle is. [s]
     pub lag_s: f64,
-    /// The plan's arrival time plus the lag. [s]
+    /// How much later than its plan the vehicle enters the arrival radius if it keeps its
+    /// present tracking offset ([`FinalApproach::delay_s`]). [s]
+    pub offset_delay_s: f64,
+    /// The plan's end plus the lag (when behind) plus the offset delay. [s]
     pub eta_s: f64,
 }
 
@@ -76,42 +92,53 @@ pub struct ProgressEstimate {
 #[derive(Debug, Clone)]
 pub struct ProgressEstimator {
     settings: ProgressSettings,
-    /// The plan's own arrival at its target (its end, or where it enters the arrival radius
-    /// for good). [s]
+    /// The plan's end, where perfect tracking has the vehicle at its target. [s]
     planned_arrival_s: f64,
+    /// The plan's last stretch, for the offset delay.
+    approach: FinalApproach,
     /// The best match of the last sample, before smoothing. [s]
     matched_s: f64,
+    /// The smoothed tracking offset: position minus the plan's point at the match. [m]
+    offset_m: Vector3<f64>,
     last: Option<ProgressEstimate>,
 }
 
 impl ProgressEstimator {
-    /// `planned_arrival_s` is when the plan itself arrives (perfect tracking's arrival).
-    pub fn new(settings: ProgressSettings, planned_arrival_s: f64) -> Self {
-        ProgressEstimator { settings, planned_arrival_s, matched_s: 0.0, last: None }
+    /// For a vehicle flying `plan`, arriving once within `arrival_radius_m` of its end.
+    pub fn new(settings: ProgressSettings, plan: &Trajectory, arrival_radius_m: f64) -> Self {
+        ProgressEstimator {
+            settings,
+            planned_arrival_s: plan.total_time_s(),
+            approach: FinalApproach::of(plan, arrival_radius_m),
+            matched_s: 0.0,
+            offset_m: Vector3::zeros(),
+            last: None,
+        }
     }
 
-    /// The plan was replanned at `switch_s`: it arrives at `planned_arrival_s` now. Before
-    /// the switch the new plan is the old one, so the estimate carries on; a plan that
-    /// restarts from the vehicle's own state at the switch (`restarted`) has it there at
-    /// the switch, so its progress jumps to the switch and its lag starts afresh.
-    pub fn replanned(&mut self, planned_arrival_s: f64, switch_s: f64, restarted: bool) {
+    /// The plan was replanned at `switch_s`: `plan` is the whole new one. Before the switch
+    /// it is the old one, so the estimate carries on; a plan that restarts from the
+    /// vehicle's own state at the switch (`restarted`) has it there at the switch, so its
+    /// progress jumps to the switch, and its lag and offset start afresh.
+    pub fn replanned(&mut self, plan: &Trajectory, switch_s: f64, restarted: bool) {
+        let planned_arrival_s = plan.total_time_s();
         self.planned_arrival_s = planned_arrival_s;
+        self.approach = FinalApproach::of(plan, self.approach.radius_m);
         if restarted {
             self.matched_s = switch_s;
-            self.last = self.last.map(|last| {
-                let lag_s = last.mission_time_s.max(0.0) - switch_s;
-                ProgressEstimate {
-                    progress_s: switch_s,
-                    lag_s,
-                    eta_s: planned_arrival_s + lag_s.max(0.0),
-                    ..last
-                }
-            });
-        } else {
-            self.last = self
-                .last
-                .map(|last| ProgressEstimate { eta_s: planned_arrival_s + last.lag_s.max(0.0), ..last });
+            self.offset_m = Vector3::zeros();
         }
+        let offset_delay_s = self.approach.delay_s(&self.offset_m);
+        self.last = self.last.map(|last| {
+            let lag_s = if restarted { last.mission_time_s.max(0.0) - switch_s } else { last.lag_s };
+            ProgressEstimate {
+                progress_s: if restarted { switch_s } else { last.progress_s },
+                lag_s,
+                offset_delay_s,
+                eta_s: planned_arrival_s + lag_s.max(0.0) + offset_delay_s,
+                ..last
+            }
+        });
     }
 
     /// The latest estimate, if a sample has been taken.
@@ -144,15 +171,20 @@ impl ProgressEstimator {
         let predicted_s = (from_s + dt_s).min(end_s);
         let to_s = (from_s + self.settings.max_rate * dt_s).min(end_s);
         let s = self.settings;
+        // Matched with the world offset taken out, so that a steady offset shows as offset,
+        // not as lag that comes and goes with the path's direction.
+        let offset_m = self.offset_m;
         let cost = |tau: f64| {
             let planned = plan.eval(tau);
-            let position_error_m = (position_m - planned.position_m).norm_squared();
+            let position_error_m = (position_m - offset_m - planned.position_m).norm_squared();
             let velocity_error_m =
                 (s.velocity_weight_s * (velocity_mps - planned.velocity_mps).norm()).powi(2);
             let pace_m = (s.pace_prior_mps * (tau - predicted_s)).powi(2);
             position_error_m + velocity_error_m + pace_m
         };
         self.matched_s = if to_s <= from_s { from_s } else { minimise(cost, from_s, to_s, s.search_step_s) };
+        let offset_m = position_m - plan.eval(self.matched_s).position_m;
+        self.offset_m += (offset_m - self.offset_m) * (dt_s / (s.offset_smoothing_s + dt_s));
         let now_s = mission_time_s.max(0.0);
         if let Some(last) = self.last.filter(|last| last.progress_s >= end_s) {
             self.last = Some(ProgressEstimate { mission_time_s, ..last });
@@ -168,14 +200,91 @@ impl ProgressEstimator {
         let progress_s =
             if self.matched_s >= end_s { end_s } else { (now_s - lag_s).clamp(floor_s, end_s.max(floor_s)) };
         let lag_s = if self.matched_s >= end_s { lag_s } else { now_s - progress_s };
+        let offset_delay_s = self.approach.delay_s(&self.offset_m);
         let estimate = ProgressEstimate {
             mission_time_s,
             progress_s,
             lag_s,
-            eta_s: self.planned_arrival_s + lag_s.max(0.0),
+            offset_delay_s,
+            eta_s: self.planned_arrival_s + lag_s.max(0.0) + offset_delay_s,
         };
         self.last = Some(estimate);
         self.last
+    }
+}
+
+/// A plan's last stretch, sampled, for when a vehicle that keeps a tracking offset enters the
+/// arrival radius: the plan's points within reach of the radius, from its end back.
+#[derive(Debug, Clone)]
+pub struct FinalApproach {
+    /// [m]
+    radius_m: f64,
+    /// The plan's end. [s]
+    end_s: f64,
+    /// Plan point minus target, every [`FinalApproach::STEP_S`] back from the end (the end
+    /// first), as far as the plan stays within the radius plus [`FinalApproach::REACH_M`].
+    /// [m]
+    from_target_m: Vec<Vector3<f64>>,
+    /// When the plan itself enters the radius for good. [s]
+    own_entry_s: f64,
+}
+
+impl FinalApproach {
+    /// Sampling step of the stretch. [s]
+    pub const STEP_S: f64 = 0.005;
+    /// Offsets up to this long are accounted for; a vehicle farther off its plan replans
+    /// from where it is. [m]
+    pub const REACH_M: f64 = crate::planning::recoordination::FAR_OFF_PLAN_M;
+
+    pub fn of(plan: &Trajectory, radius_m: f64) -> FinalApproach {
+        let end_s = plan.total_time_s();
+        let target_m = plan.eval(end_s).position_m;
+        let mut from_target_m = Vec::new();
+        let mut k = 0usize;
+        loop {
+            let t_s = end_s - k as f64 * Self::STEP_S;
+            if t_s < 0.0 {
+                break;
+            }
+            let d = plan.eval(t_s).position_m - target_m;
+            from_target_m.push(d);
+            if d.norm() > radius_m + Self::REACH_M {
+                break;
+            }
+            k += 1;
+        }
+        let mut approach = FinalApproach { radius_m, end_s, from_target_m, own_entry_s: end_s };
+        approach.own_entry_s = approach.entry_s(&Vector3::zeros()).unwrap_or(end_s);
+        approach
+    }
+
+    /// When the plan shifted by `offset_m` enters the radius for good: between the last
+    /// sample outside and the one after it, interpolated linearly in distance; the stretch's
+    /// start if no sample is outside; `None` if its end is outside. [s]
+    fn entry_s(&self, offset_m: &Vector3<f64>) -> Option<f64> {
+        let r = self.radius_m;
+        let distance = |k: usize| (self.from_target_m[k] + offset_m).norm();
+        if self.from_target_m.is_empty() || !(distance(0) <= r) {
+            return None;
+        }
+        let at = |k: f64| self.end_s - k * Self::STEP_S;
+        match (1..self.from_target_m.len()).find(|&k| distance(k) > r) {
+            None => Some(at((self.from_target_m.len() - 1) as f64)),
+            Some(k) => {
+                let (d_out, d_in) = (distance(k), distance(k - 1));
+                Some(at(k as f64 - (d_out - r) / (d_out - d_in)))
+            }
+        }
+    }
+
+    /// How much later than the plan itself a vehicle `offset_m` off it enters the radius
+    /// (negative: earlier); 0 when the offset would keep it outside, or is beyond
+    /// [`FinalApproach::REACH_M`]. [s]
+    pub fn delay_s(&self, offset_m: &Vector3<f64>) -> f64 {
+        if !(offset_m.norm() <= Self::REACH_M) {
+            return 0.0;
+        }
+        self.entry_s(offset_m).map_or(0.0, |entry_s| entry_s - self.own_entry_s)
     }
 }
 
@@ -222,6 +331,9 @@ mod tests {
         plan(&PlanRequest::new(waypoints, vec![5.0, 5.0])).unwrap()
     }
 
+    /// The scenarios' default arrival radius. [m]
+    const RADIUS_M: f64 = 0.05;
+
     /// Normal noise with standard deviation `sigma` per axis (Box–Muller).
     fn noise(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
         Vector3::from_fn(|_, _| {
@@ -237,7 +349,7 @@ mod tests {
         state: impl Fn(f64) -> (Vector3<f64>, Vector3<f64>),
         mut keep: impl FnMut(usize) -> bool,
     ) -> Vec<ProgressEstimate> {
-        let mut estimator = ProgressEstimator::new(ProgressSettings::default(), plan.total_time_s());
+        let mut estimator = ProgressEstimator::new(ProgressSettings::default(), plan, RADIUS_M);
         let mut estimates = Vec::new();
         for k in 0..=600 {
             let t = k as f64 * 0.02;
@@ -267,7 +379,12 @@ mod tests {
         assert!(worst_lag_s < 1e-3, "{worst_lag_s}");
         let last = estimates.last().unwrap();
         assert!(last.mission_time_s == 12.0 && last.progress_s == 10.0, "{last:?}");
-        assert!(estimates.iter().all(|e| (e.eta_s - 10.0 - e.lag_s.max(0.0)).abs() < 1e-12));
+        assert!(
+            estimates.iter().all(|e| (e.eta_s - 10.0 - e.lag_s.max(0.0) - e.offset_delay_s).abs() < 1e-12)
+        );
+        // Within the golden section's tolerance of the plan there is no offset to speak of.
+        let worst_delay_s = estimates.iter().map(|e| e.offset_delay_s.abs()).fold(0.0, f64::max);
+        assert!(worst_delay_s < 1e-3, "{worst_delay_s}");
     }
 
     #[test]
@@ -312,11 +429,15 @@ mod tests {
                 estimates.iter().filter(|e| (1.0..=9.0).contains(&e.mission_time_s)).collect();
             let worst_s = moving.iter().map(|e| e.lag_s.abs()).fold(0.0, f64::max);
             let mean_s = moving.iter().map(|e| e.lag_s).sum::<f64>() / moving.len() as f64;
+            let worst_delay_s = moving.iter().map(|e| e.offset_delay_s.abs()).fold(0.0, f64::max);
             // The plan moves at 0.2 to 0.6 m/s here, so 1 cm is 15 to 50 ms of plan time;
-            // the smoothed lag measured 11 to 31 ms at worst over these five seeds, its mean
-            // 0.5 to 2.7 ms, 0 to 19 ms just after the gap: bounds about 25 % above.
+            // the smoothed lag measured 17 to 33 ms at worst over these five seeds, its mean
+            // 0 to 4.4 ms, 2.5 to 22 ms just after the gap: bounds about 25 % above. The
+            // smoothed offset keeps a millimetre or two of the noise, which on the slow final
+            // approach is up to 27 ms of offset delay: bound 30 % above.
             assert!(worst_s < 0.04, "seed {seed}: worst lag {worst_s}");
-            assert!(mean_s.abs() < 0.0035, "seed {seed}: mean lag {mean_s}");
+            assert!(mean_s.abs() < 0.0055, "seed {seed}: mean lag {mean_s}");
+            assert!(worst_delay_s < 0.035, "seed {seed}: worst offset delay {worst_delay_s}");
             // The first sample after the 0.6 s gap is back on the plan.
             let after_gap = estimates.iter().find(|e| e.mission_time_s >= 4.6).unwrap();
             assert!(after_gap.lag_s.abs() < 0.025, "seed {seed}: {after_gap:?}");
@@ -357,7 +478,7 @@ mod tests {
     #[test]
     fn old_or_broken_samples_change_nothing() {
         let plan = plan_10s();
-        let mut estimator = ProgressEstimator::new(ProgressSettings::default(), 10.0);
+        let mut estimator = ProgressEstimator::new(ProgressSettings::default(), &plan, RADIUS_M);
         let s = plan.eval(2.0);
         let first = estimator.update(&plan, 2.0, &s.position_m, &s.velocity_mps).unwrap();
         let z = Vector3::zeros();
@@ -365,5 +486,70 @@ mod tests {
         assert_eq!(estimator.update(&plan, f64::NAN, &z, &z), Some(first));
         assert_eq!(estimator.update(&plan, 3.0, &Vector3::repeat(f64::INFINITY), &z), Some(first));
         assert!((first.progress_s - 2.0).abs() < 1e-3, "{first:?}");
+    }
+
+    /// When `plan` shifted by `offset_m` enters `radius_m` of its end for good, sampled
+    /// every 0.1 ms: the definition, by brute force. [s]
+    fn dense_entry_s(plan: &Trajectory, offset_m: &Vector3<f64>, radius_m: f64) -> f64 {
+        let end_s = plan.total_time_s();
+        let target = plan.eval(end_s).position_m;
+        let steps = (end_s / 1e-4).round() as usize;
+        let outside = |k: usize| (plan.eval(k as f64 * 1e-4).position_m + offset_m - target).norm() > radius_m;
+        (0..=steps).rev().find(|&k| outside(k)).map_or(0.0, |k| (k + 1) as f64 * 1e-4)
+    }
+
+    #[test]
+    fn the_offset_delay_is_when_the_shifted_plan_enters_the_radius() {
+        let plan = plan_10s();
+        let approach = FinalApproach::of(&plan, RADIUS_M);
+        let own_s = dense_entry_s(&plan, &Vector3::zeros(), RADIUS_M);
+        // Along the final approach (behind, then ahead), across it, and too far to arrive.
+        let end = plan.eval(10.0);
+        let along = (plan.eval(9.0).position_m - end.position_m).normalize();
+        let across = along.cross(&Vector3::z()).normalize();
+        for offset_m in [along * 0.02, -along * 0.02, across * 0.03, along * 0.01 + across * 0.02] {
+            let expected_s = dense_entry_s(&plan, &offset_m, RADIUS_M) - own_s;
+            let delay_s = approach.delay_s(&offset_m);
+            // Both sample the same crossing, 5 ms against 0.1 ms apart; the 5 ms samples are
+            // interpolated linearly in distance, which the slow final approach makes close to
+            // exact: within 0.5 ms (measured: under 0.1 ms).
+            assert!((delay_s - expected_s).abs() < 5e-4, "{offset_m:?}: {delay_s} against {expected_s}");
+        }
+        // Behind along the approach is later, ahead earlier.
+        assert!(approach.delay_s(&(along * 0.02)) > 0.05);
+        assert!(approach.delay_s(&(-along * 0.02)) < -0.05);
+        // Outside the radius for good: no timing helps, so no delay is counted.
+        assert_eq!(approach.delay_s(&(across * 0.06)), 0.0);
+        assert_eq!(approach.delay_s(&Vector3::repeat(f64::NAN)), 0.0);
+    }
+
+    #[test]
+    fn a_track_beside_its_plan_arrives_late_by_the_offset_delay() {
+        let plan = plan_10s();
+        let end = plan.eval(10.0);
+        let along = (plan.eval(9.0).position_m - end.position_m).normalize();
+        // A steady wind's offset: 2 cm behind along the final approach and 2 cm across it,
+        // on the plan's pace.
+        let offset_m = along * 0.02 + along.cross(&Vector3::z()).normalize() * 0.02;
+        let state = |t: f64| {
+            let s = plan.eval(t.min(10.0));
+            (s.position_m + offset_m, s.velocity_mps)
+        };
+        let estimates = run(&plan, state, |_| true);
+        assert_monotone(&estimates);
+        // The track's own arrival, by the definition.
+        let arrival_s = dense_entry_s(&plan, &offset_m, RADIUS_M);
+        let own_s = dense_entry_s(&plan, &Vector3::zeros(), RADIUS_M);
+        assert!(arrival_s - own_s > 0.1, "{arrival_s} {own_s}");
+        // The offset is learnt where it lies across the path (along it, it cannot be told
+        // from lag), so it is learnt as the path turns: from 5 s on the ETA is the plan's end
+        // plus that lateness, within 12 ms (measured: 10 ms at worst, at 7 s), and it stays
+        // there once the track is at its end.
+        let expected_s = 10.0 + (arrival_s - own_s);
+        for e in estimates.iter().filter(|e| e.mission_time_s >= 5.0) {
+            assert!((e.eta_s - expected_s).abs() < 0.012, "{e:?}: expected {expected_s}");
+        }
+        let last = estimates.last().unwrap();
+        assert!(last.progress_s == 10.0 && last.lag_s.abs() < 0.015, "{last:?}");
     }
 }
