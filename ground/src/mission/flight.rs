@@ -11,7 +11,7 @@
 use crate::planning::coordination::{CoordinationFunction, CoordinationReport};
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
-use crate::planning::progress::{ProgressEstimate, ProgressEstimator, ProgressSettings};
+use crate::planning::progress::{FinalApproach, ProgressEstimate, ProgressEstimator, ProgressSettings};
 use crate::planning::recoordination::{
     InFlightReport, MeasuredStart, RecoordinationPolicy, is_far_off_plan, recoordinate, replan_rest,
     should_recoordinate,
@@ -31,6 +31,14 @@ const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
 /// the setpoints' lead: time for the CU and the TPs to run off the event loop, so that no
 /// setpoint already sent came from the plan being replaced. [s]
 pub const RECOORDINATION_AHEAD_S: f64 = 0.1;
+
+/// A re-coordinated rest's entry into the arrival radius is corrected until it is this close
+/// to the one asked for. [s]
+pub const ENTRY_TOLERANCE_S: f64 = 0.001;
+
+/// The most replans of one vehicle's rest in one re-coordination (the entry moves almost one
+/// for one with the end, so two or three do).
+pub const ENTRY_ITERATIONS: usize = 4;
 
 /// Timings of the executor, in mission-clock seconds (sim seconds).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -205,6 +213,8 @@ pub struct RecoordinationRequest {
     pub vehicles: Vec<RecoordinatingVehicle>,
     /// Why: the spread of the ETAs. [s]
     pub spread_s: f64,
+    /// Arrival is entering this distance of the target. [m]
+    pub arrival_radius_m: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -216,18 +226,27 @@ pub struct RecoordinatingVehicle {
     /// Where it will be at the switch, when it is too far off its plan to start from the
     /// plan's state there.
     pub measured: Option<MeasuredStart>,
+    /// How much later than its plan it enters the arrival radius (its CM's lag when behind,
+    /// plus its offset delay). [s]
+    pub lateness_s: f64,
+    /// How long before its end its plan as coordinated entered the arrival radius. [s]
+    pub coordinated_gap_s: f64,
 }
 
 /// The CU and every TP on a [`RecoordinationRequest`]: the new θ* from the ETAs, then each
 /// vehicle's rest replanned so that the vehicle arrives then (`plan_requests[vehicle]`, its
 /// problem as the team planned it). Pure; what [`Mission::apply_recoordination`] takes.
 ///
-/// A vehicle's ETA is its plan's end plus its lag, so its plan must end its lag before θ*
-/// (plus its offset) for the vehicle to arrive at θ*: a vehicle that keeps a steady lag
-/// (slowed by wind, a slow controller) then keeps its plan, and the others wait for it,
-/// once. Planning every plan to end at θ* would give the late one its lag again, and the
-/// next re-coordination would add it once more, and so on. A vehicle replanned from its
-/// measured state has no lag on its new plan.
+/// A vehicle's ETA is its plan's entry into the arrival radius plus its lateness (lag and
+/// offset delay), plus its coordinated gap (how long before its end the plan as coordinated
+/// entered the radius). Its new plan must enter the radius its lateness and that gap before
+/// θ* (plus its arrival offset): a vehicle that keeps a steady lateness (slowed or pushed by
+/// wind, a slow controller) then keeps its plan, and the others wait for it, once. Planning
+/// every plan to end at θ* would give the late one its lateness again, and the next
+/// re-coordination would add it once more, and so on. A new rest may approach the target
+/// differently from the old plan, so the rest's end is corrected until its entry is within
+/// [`ENTRY_TOLERANCE_S`] of the one asked for, at most [`ENTRY_ITERATIONS`] replans. A vehicle
+/// replanned from its measured state has no lateness on its new plan.
 pub fn recoordinate_team(
     function: CoordinationFunction,
     request: &RecoordinationRequest,
@@ -240,12 +259,29 @@ pub fn recoordinate_team(
     let mut plans = Vec::with_capacity(request.vehicles.len());
     for (v, (_, arrival_s)) in request.vehicles.iter().zip(&decision.arrivals_s) {
         let plan_request = plan_requests.get(v.vehicle).ok_or("no plan request for a vehicle")?;
-        let lag_s =
-            if v.measured.is_some() { 0.0 } else { (v.report.eta_s - v.plan.total_time_s()).max(0.0) };
-        let end_s = arrival_s - lag_s;
-        let replanned = replan_rest(plan_request, &v.plan, request.switch_s, end_s, v.measured.as_ref())
-            .map_err(|err| format!("vehicle {}: {err}", v.report.vehicle_id))?;
-        plans.push((v.vehicle, replanned.plan));
+        let lateness_s = if v.measured.is_some() { 0.0 } else { v.lateness_s };
+        let entry_s = arrival_s - v.coordinated_gap_s - lateness_s;
+        let mut end_s = arrival_s - lateness_s;
+        // The best of the tries: late in a flight the entry may hardly follow the end.
+        let mut best: Option<(f64, Trajectory)> = None;
+        for attempt in 0..ENTRY_ITERATIONS {
+            let plan = match replan_rest(plan_request, &v.plan, request.switch_s, end_s, v.measured.as_ref())
+            {
+                Ok(replanned) => replanned.plan,
+                Err(err) if attempt == 0 => return Err(format!("vehicle {}: {err}", v.report.vehicle_id)),
+                Err(_) => break,
+            };
+            let error_s = entry_s - FinalApproach::of(&plan, request.arrival_radius_m).own_entry_s();
+            let better = best.as_ref().is_none_or(|(best_s, _)| error_s.abs() < best_s.abs());
+            if better {
+                best = Some((error_s, plan));
+            }
+            if !better || error_s.abs() <= ENTRY_TOLERANCE_S {
+                break;
+            }
+            end_s += error_s;
+        }
+        plans.push((v.vehicle, best.expect("the first try succeeded").1));
     }
     Ok((decision.theta_star_s, plans))
 }
@@ -582,15 +618,25 @@ impl Mission {
                     velocity_mps,
                     progress_s: estimate.progress_s,
                 });
+                let coordinated_gap_s = v.progress.as_ref().map_or(0.0, ProgressEstimator::coordinated_gap_s);
                 RecoordinatingVehicle {
                     vehicle,
                     report: InFlightReport::new(report, estimate.eta_s, remaining.unwrap_or(0.0)),
                     plan,
                     measured,
+                    lateness_s: estimate.lateness_s,
+                    coordinated_gap_s,
                 }
             })
             .collect();
-        Some(RecoordinationRequest { now_s: t_s, switch_s, theta_star_s: *theta_star_s, vehicles, spread_s })
+        Some(RecoordinationRequest {
+            now_s: t_s,
+            switch_s,
+            theta_star_s: *theta_star_s,
+            vehicles,
+            spread_s,
+            arrival_radius_m: self.config.arrival_radius_m,
+        })
     }
 
     /// Why each vehicle failed, if it did.
@@ -1378,17 +1424,26 @@ mod tests {
         // moves in a step or two, and then the ETAs agree: no further re-coordination.
         assert!((1..=3).contains(&records.len()), "{records:?}");
         assert!(records.iter().all(|r| r.vehicles.iter().all(|v| !v.from_measured_state)), "{records:?}");
-        // Each plan now ends its vehicle's delay before θ*: vehicle 2's plan 0.25 s before
-        // vehicle 1's, so both arrive together (within what is left after the last
-        // re-coordination, the threshold, and a setpoint period: the setpoint a vehicle
-        // follows is up to one period older than its delay). Measured: θ* 6.222 s, plans
-        // ending at 6.208 s and 6.000 s.
+        // Each plan now enters the arrival radius its vehicle's delay before θ* less its
+        // coordinated gap: vehicle 2's plan 0.25 s before vehicle 1's, so both arrive
+        // together (within what is left after the last re-coordination, the threshold, and
+        // a setpoint period: the setpoint a vehicle follows is up to one period older than
+        // its delay).
         let period_s = 1.0 / MissionConfig::default().setpoint_rate_hz;
-        let end_s = |vehicle: usize| team.mission.plan(vehicle).unwrap().total_time_s();
-        let arrivals_apart_s = (end_s(1) + 0.25) - end_s(0);
+        let radius_m = team.mission.config.arrival_radius_m;
+        let entry_s =
+            |vehicle: usize| FinalApproach::of(team.mission.plan(vehicle).unwrap(), radius_m).own_entry_s();
+        let coordinated_gap_s =
+            |vehicle: usize| team.mission.vehicles[vehicle].progress.as_ref().unwrap().coordinated_gap_s();
+        let arrivals_apart_s =
+            (entry_s(1) + 0.25 + coordinated_gap_s(1)) - (entry_s(0) + coordinated_gap_s(0));
         assert!(arrivals_apart_s.abs() <= policy.threshold_s + period_s, "{arrivals_apart_s}");
         let theta_star_s = records.last().unwrap().theta_star_after_s;
-        assert!((end_s(0) - theta_star_s).abs() <= period_s, "{} {theta_star_s}", end_s(0));
+        assert!(
+            (entry_s(0) + coordinated_gap_s(0) - theta_star_s).abs() <= period_s,
+            "{} {theta_star_s}",
+            entry_s(0)
+        );
         // No setpoint jumps: consecutive setpoints differ by no more than the plans' own
         // motion in one period, their peak speed times 20 ms, plus 1 µm.
         for (vehicle, setpoints) in team.setpoints.iter().enumerate() {

@@ -196,8 +196,11 @@ impl FlightLog {
     /// flight end earlier or later by their vehicles' lateness, on purpose: their own spread
     /// is not the coordination's.) [s]
     pub fn planned_arrival_spread_s(&self, radius_m: f64) -> Option<f64> {
-        let arrivals: Vec<f64> =
-            self.vehicles.iter().map(|v| v.coordinated_arrival_time_s(radius_m) - v.arrival_offset_s).collect();
+        let arrivals: Vec<f64> = self
+            .vehicles
+            .iter()
+            .map(|v| v.coordinated_arrival_time_s(radius_m) - v.arrival_offset_s)
+            .collect();
         let latest = arrivals.iter().copied().reduce(f64::max)?;
         let earliest = arrivals.iter().copied().reduce(f64::min)?;
         Some(latest - earliest)

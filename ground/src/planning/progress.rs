@@ -4,7 +4,8 @@
 //! The *progress time* τ is the plan time whose point and velocity best match the vehicle's
 //! state; the *lag* is mission time minus τ; the *ETA* is when the vehicle would reach its
 //! target if it flew the rest of its plan at the plan's pace from where it is: the plan's
-//! own arrival time plus the lag.
+//! own arrival time plus the lag (on the coordination's scale, where a plan as coordinated
+//! arrives at its end: see [`ProgressEstimate::eta_s`]).
 //!
 //! Each sample moves τ to the minimum of
 //!
@@ -84,7 +85,14 @@ pub struct ProgressEstimate {
     /// How much later than its plan the vehicle enters the arrival radius if it keeps its
     /// present tracking offset ([`FinalApproach::delay_s`]). [s]
     pub offset_delay_s: f64,
-    /// The plan's end plus the lag (when behind) plus the offset delay. [s]
+    /// The lag (when behind) plus the offset delay: how much later than its plan the vehicle
+    /// enters the arrival radius. [s]
+    pub lateness_s: f64,
+    /// When it arrives, on the coordination's scale: the plan's own entry into the arrival
+    /// radius plus the lateness, plus how long before its end the plan as coordinated
+    /// entered the radius. In flight as coordinated this is the plan's end plus the
+    /// lateness; a re-coordinated plan may approach its end differently, and this keeps the
+    /// arrivals as the coordination spaced them. [s]
     pub eta_s: f64,
 }
 
@@ -92,10 +100,10 @@ pub struct ProgressEstimate {
 #[derive(Debug, Clone)]
 pub struct ProgressEstimator {
     settings: ProgressSettings,
-    /// The plan's end, where perfect tracking has the vehicle at its target. [s]
-    planned_arrival_s: f64,
-    /// The plan's last stretch, for the offset delay.
+    /// The plan's last stretch, for the offset delay and its own entry into the radius.
     approach: FinalApproach,
+    /// How long before its end the plan as coordinated entered the radius. [s]
+    coordinated_gap_s: f64,
     /// The best match of the last sample, before smoothing. [s]
     matched_s: f64,
     /// The smoothed tracking offset: position minus the plan's point at the match. [m]
@@ -106,10 +114,11 @@ pub struct ProgressEstimator {
 impl ProgressEstimator {
     /// For a vehicle flying `plan`, arriving once within `arrival_radius_m` of its end.
     pub fn new(settings: ProgressSettings, plan: &Trajectory, arrival_radius_m: f64) -> Self {
+        let approach = FinalApproach::of(plan, arrival_radius_m);
         ProgressEstimator {
             settings,
-            planned_arrival_s: plan.total_time_s(),
-            approach: FinalApproach::of(plan, arrival_radius_m),
+            coordinated_gap_s: approach.gap_s(),
+            approach,
             matched_s: 0.0,
             offset_m: Vector3::zeros(),
             last: None,
@@ -121,8 +130,6 @@ impl ProgressEstimator {
     /// vehicle's own state at the switch (`restarted`) has it there at the switch, so its
     /// progress jumps to the switch, and its lag and offset start afresh.
     pub fn replanned(&mut self, plan: &Trajectory, switch_s: f64, restarted: bool) {
-        let planned_arrival_s = plan.total_time_s();
-        self.planned_arrival_s = planned_arrival_s;
         self.approach = FinalApproach::of(plan, self.approach.radius_m);
         if restarted {
             self.matched_s = switch_s;
@@ -131,14 +138,27 @@ impl ProgressEstimator {
         let offset_delay_s = self.approach.delay_s(&self.offset_m);
         self.last = self.last.map(|last| {
             let lag_s = if restarted { last.mission_time_s.max(0.0) - switch_s } else { last.lag_s };
+            let lateness_s = lag_s.max(0.0) + offset_delay_s;
             ProgressEstimate {
                 progress_s: if restarted { switch_s } else { last.progress_s },
                 lag_s,
                 offset_delay_s,
-                eta_s: planned_arrival_s + lag_s.max(0.0) + offset_delay_s,
+                lateness_s,
+                eta_s: self.arrival_s(lateness_s),
                 ..last
             }
         });
+    }
+
+    /// How long before its end the plan as coordinated entered the arrival radius: what a
+    /// re-coordinated plan must keep for the arrivals to stay as coordinated. [s]
+    pub fn coordinated_gap_s(&self) -> f64 {
+        self.coordinated_gap_s
+    }
+
+    /// The ETA of a vehicle this late on the current plan. [s]
+    fn arrival_s(&self, lateness_s: f64) -> f64 {
+        self.approach.own_entry_s() + self.coordinated_gap_s + lateness_s
     }
 
     /// The latest estimate, if a sample has been taken.
@@ -201,12 +221,14 @@ impl ProgressEstimator {
             if self.matched_s >= end_s { end_s } else { (now_s - lag_s).clamp(floor_s, end_s.max(floor_s)) };
         let lag_s = if self.matched_s >= end_s { lag_s } else { now_s - progress_s };
         let offset_delay_s = self.approach.delay_s(&self.offset_m);
+        let lateness_s = lag_s.max(0.0) + offset_delay_s;
         let estimate = ProgressEstimate {
             mission_time_s,
             progress_s,
             lag_s,
             offset_delay_s,
-            eta_s: self.planned_arrival_s + lag_s.max(0.0) + offset_delay_s,
+            lateness_s,
+            eta_s: self.arrival_s(lateness_s),
         };
         self.last = Some(estimate);
         self.last
@@ -275,6 +297,16 @@ impl FinalApproach {
                 Some(at(k as f64 - (d_out - r) / (d_out - d_in)))
             }
         }
+    }
+
+    /// When the plan itself enters the radius for good. [s]
+    pub fn own_entry_s(&self) -> f64 {
+        self.own_entry_s
+    }
+
+    /// How long before its end the plan enters the radius for good. [s]
+    pub fn gap_s(&self) -> f64 {
+        self.end_s - self.own_entry_s
     }
 
     /// How much later than the plan itself a vehicle `offset_m` off it enters the radius
@@ -494,7 +526,8 @@ mod tests {
         let end_s = plan.total_time_s();
         let target = plan.eval(end_s).position_m;
         let steps = (end_s / 1e-4).round() as usize;
-        let outside = |k: usize| (plan.eval(k as f64 * 1e-4).position_m + offset_m - target).norm() > radius_m;
+        let outside =
+            |k: usize| (plan.eval(k as f64 * 1e-4).position_m + offset_m - target).norm() > radius_m;
         (0..=steps).rev().find(|&k| outside(k)).map_or(0.0, |k| (k + 1) as f64 * 1e-4)
     }
 

@@ -89,7 +89,8 @@ pub enum RecoordinationError {
 /// waypoint), settings, end state, corridor and limits carry over. The rest passes through the
 /// waypoints `current` reaches after the switch (after `measured.progress_s` when starting from
 /// a measured state), with `current`'s remaining segment times (the first cut at the switch)
-/// scaled to fill T' − t_s, and starts from `current`'s velocity, acceleration and jerk at the
+/// retimed to fill T' − t_s (the first piece kept when the later segments can take the
+/// change, see [`retimed`]), and starts from `current`'s velocity, acceleration and jerk at the
 /// switch (the yaw from its yaw, yaw rate and yaw acceleration), so that the result is
 /// continuous to the jerk there; from a measured state it starts at the measured position and
 /// velocity with zero acceleration and free jerk, so the setpoints jump to where the vehicle
@@ -180,7 +181,7 @@ fn rest_request(
     };
     let (waypoint_indices, times_s) = remaining(current, from_s, start_m, measured.is_some());
     let waypoint_times_s = current.waypoint_times_s();
-    let alpha = (end_s - switch_s) / times_s.iter().sum::<f64>();
+    let segment_times_s = retimed(&times_s, end_s - switch_s, measured.is_none());
     Ok(PlanRequest {
         waypoints_m: std::iter::once(start_m)
             .chain(waypoint_indices.iter().map(|&i| current.waypoints_m()[i]))
@@ -194,12 +195,35 @@ fn rest_request(
         initial_yaw_rad: state.yaw_rad,
         start,
         end: request.end,
-        segment_times_s: times_s.iter().map(|time_s| time_s * alpha).collect(),
+        segment_times_s,
         settings: request.settings,
         corridor: request.corridor,
         limits: request.limits,
     })
 }
+
+/// The rest's segment times, `times_s` (the old plan's, the first cut at the switch) made to
+/// last `total_s`. Starting from the old plan's state (`from_plan`) the first piece keeps its
+/// time when later segments can take the whole change: the start's velocity, acceleration
+/// and jerk are the old plan's, made for that time, and a first piece squeezed or stretched
+/// against them must bend hard to meet them (a short one by metres). Otherwise, or from a
+/// measured state, every time scales alike.
+fn retimed(times_s: &[f64], total_s: f64, from_plan: bool) -> Vec<f64> {
+    let first_s = times_s[0];
+    let later_s: f64 = times_s[1..].iter().sum();
+    let later_alpha = (total_s - first_s) / later_s;
+    if from_plan && times_s.len() > 1 && later_alpha >= MIN_LATER_SCALE {
+        std::iter::once(first_s).chain(times_s[1..].iter().map(|t| t * later_alpha)).collect()
+    } else {
+        let alpha = total_s / (first_s + later_s);
+        times_s.iter().map(|t| t * alpha).collect()
+    }
+}
+
+/// The least factor the segments after the first piece may be scaled by while the first
+/// keeps its time: faster than this, the change is shared by all. Three times the pace on
+/// what is left is already beyond what the vehicles' limits leave room for.
+const MIN_LATER_SCALE: f64 = 1.0 / 3.0;
 
 /// The waypoints of `plan` still ahead at plan time `from_s` (their indices) and the plan's
 /// times between them, the first from `from_s`. From a measured start, a first waypoint
@@ -450,21 +474,56 @@ mod tests {
             assert!(end.velocity_mps.norm() < 1e-9 && end.acceleration_mps2.norm() < 1e-9, "{end:?}");
             let target = Vector3::new(0.0, 2.0, 3.0);
             assert!((end.position_m - target).norm() < 1e-9);
-            // Every waypoint the old plan reaches after the switch, on the old clock stretched
-            // about the switch by (T' − t_s)/(T − t_s).
-            let alpha = (end_s - switch_s) / (old_end_s - switch_s);
+            // Every waypoint the old plan reaches after the switch: the first on time (the
+            // start's velocity to jerk are made for it), the later ones on the old clock
+            // stretched about the first by (T' − t_1)/(T − t_1).
             let old_times = current.waypoint_times_s();
+            let first_s = *old_times.iter().find(|&&t| t > switch_s).unwrap();
+            let alpha = (end_s - first_s) / (old_end_s - first_s);
             let mut checked = 0;
             for (waypoint, &old_s) in
                 current.waypoints_m().iter().zip(&old_times).filter(|(_, t)| **t > switch_s)
             {
-                let new_s = switch_s + alpha * (old_s - switch_s);
+                let new_s = first_s + alpha * (old_s - first_s);
                 let at = plan.eval(new_s).position_m;
                 assert!((at - waypoint).norm() < 1e-9, "vehicle {index}: {at} at {new_s} s, not {waypoint}");
                 assert!(plan.waypoint_times_s().iter().any(|&t| (t - new_s).abs() < 1e-9));
                 checked += 1;
             }
             assert!(checked >= 2, "vehicle {index}: {checked} waypoints after 3 s");
+        }
+    }
+
+    #[test]
+    fn a_rest_retimed_from_just_before_a_waypoint_stays_near_the_old_path() {
+        // Each switch from 4 s to 8 s, every 50 ms (so some fall just before a waypoint), each
+        // arrival moved from 0.2 s earlier to 0.7 s later: the rest stays within 0.25 m of the
+        // old rest run on a clock stretched to the new end (measured: 0.21 m at worst, with
+        // the 0.7 s stretch; squeezing or stretching the first piece against the start's
+        // velocity gave 5.5 m just before a waypoint).
+        let paper = paper();
+        for index in 0..2 {
+            let current = paper.current(index);
+            let old_end_s = current.total_time_s();
+            let mut worst_m: f64 = 0.0;
+            for k in 0..=80 {
+                let switch_s = 4.0 + 0.05 * k as f64;
+                for shift_s in [-0.2, 0.0, 0.3, 0.7] {
+                    let end_s = old_end_s + shift_s;
+                    let Ok(replanned) = replan_rest(&paper.request(index), current, switch_s, end_s, None)
+                    else {
+                        continue;
+                    };
+                    let switch_s = replanned.switch_s;
+                    for j in 0..=200 {
+                        let fraction = j as f64 / 200.0;
+                        let new = replanned.plan.eval(switch_s + fraction * (end_s - switch_s));
+                        let old = current.eval(switch_s + fraction * (old_end_s - switch_s));
+                        worst_m = worst_m.max((new.position_m - old.position_m).norm());
+                    }
+                }
+            }
+            assert!(worst_m < 0.25, "vehicle {index}: {worst_m} m from the old path");
         }
     }
 

@@ -52,8 +52,8 @@ pub struct Scenario {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecoordinationConfig {
-    /// Off unless asked for: the CMs estimate and report their vehicles' ETAs either way.
-    #[serde(default)]
+    /// On unless turned off; the CMs estimate and report their vehicles' ETAs either way.
+    #[serde(default = "default_recoordination_enabled")]
     pub enabled: bool,
     /// Re-coordinate once the ETAs (less their arrival offsets) spread by more than this. [s]
     #[serde(default = "default_recoordination_threshold_s")]
@@ -66,11 +66,15 @@ pub struct RecoordinationConfig {
 impl Default for RecoordinationConfig {
     fn default() -> Self {
         RecoordinationConfig {
-            enabled: false,
+            enabled: default_recoordination_enabled(),
             threshold_s: default_recoordination_threshold_s(),
             min_interval_s: default_recoordination_min_interval_s(),
         }
     }
+}
+
+fn default_recoordination_enabled() -> bool {
+    true
 }
 
 fn default_recoordination_threshold_s() -> f64 {
@@ -625,11 +629,11 @@ mod tests {
     }
 
     #[test]
-    fn recoordination_is_off_by_default_and_checked() {
+    fn recoordination_is_on_by_default_and_checked() {
         let scenario = parse(&with_vehicle(r#"{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]]}"#)).unwrap();
         assert_eq!(
             scenario.recoordination,
-            RecoordinationConfig { enabled: false, threshold_s: 0.05, min_interval_s: 0.5 }
+            RecoordinationConfig { enabled: true, threshold_s: 0.05, min_interval_s: 0.5 }
         );
         let text = |recoordination: &str| {
             format!(
@@ -637,8 +641,8 @@ mod tests {
                     "vehicles": [{{"id": 1, "waypoints_m": [[0,0,0],[1,0,0]]}}]}}"#
             )
         };
-        let on = parse(&text(r#"{"enabled": true}"#)).unwrap();
-        assert!(on.recoordination.enabled && on.recoordination.threshold_s == 0.05);
+        let off = parse(&text(r#"{"enabled": false}"#)).unwrap();
+        assert!(!off.recoordination.enabled && off.recoordination.threshold_s == 0.05);
         let (at, message) = invalid_at(&text(r#"{"threshold_s": 0}"#));
         assert_eq!(at, "recoordination.threshold_s");
         assert!(message.contains("must be positive"), "{message}");

@@ -7,11 +7,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn repo_file(relative: &str) -> PathBuf {
+pub(crate) fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)
 }
 
-fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
+pub(crate) fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
     let mut command = Command::new(binary("ground"));
     command.arg("fly");
     if let Some(scenario) = scenario {
@@ -33,7 +33,7 @@ fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) -> Command {
     command
 }
 
-fn assert_ran(output: &Output) {
+pub(crate) fn assert_ran(output: &Output) {
     assert!(
         output.status.success(),
         "ground fly failed ({}):\n{}\n{}",
@@ -53,6 +53,8 @@ fn the_papers_vehicles_arrive_together_at_real_time() {
     assert_eq!(report["ending"], "completed");
     let spread = number(&report["arrival_spread_s"]);
     assert!(spread <= 0.1, "arrival spread {spread} s");
+    // Calm: the CMs' ETAs stay together, so the team never re-coordinates.
+    assert_eq!(report["recoordinations"].as_array().unwrap().len(), 0, "{report}");
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed");
         assert!(number(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");

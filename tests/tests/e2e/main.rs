@@ -1,6 +1,7 @@
 //! The end-to-end tests, one test binary (`e2e`) so that the ground and Rerun are linked
 //! once; a module per area:
 //!
+//! - [`coordination_in_flight`]: disturbed scenarios flown with re-coordination off and on.
 //! - [`faults`]: the paper's flight with both vehicles behind fault proxies (loss, delay,
 //!   a blackholed vehicle), and duplicated, reordered setpoints.
 //! - [`flood`]: one vehicle under a flood of 50 000 datagrams a second keeps its rates,
@@ -28,6 +29,7 @@
 //! The tests of all areas run side by side, two at a time on two cores; the ones that
 //! measure rates and timing run alone (`rendezvous_tests::load`).
 
+mod coordination_in_flight;
 mod faults;
 mod flood;
 mod ground_fly;
