@@ -71,6 +71,8 @@ pub struct MissionConfig {
     pub land_timeout_s: f64,
     /// When and how to re-coordinate in flight; `None` never.
     pub recoordination: Option<InFlightCoordination>,
+    /// A vehicle has arrived once within this distance of its target (the CMs' ETAs). [m]
+    pub arrival_radius_m: f64,
     /// What the others do when a vehicle is lost in flight.
     pub on_vehicle_loss: OnVehicleLoss,
 }
@@ -150,6 +152,7 @@ impl Default for MissionConfig {
             land_timeout_s: 30.0,
             recoordination: None,
             on_vehicle_loss: OnVehicleLoss::Abort,
+            arrival_radius_m: 0.05,
         }
     }
 }
@@ -280,18 +283,23 @@ pub struct RecoordinatingVehicle {
     pub measured: Option<MeasuredStart>,
     /// Held through the switch: its ETA bounds θ*, but its plan stays as it is.
     pub keep_plan: bool,
+    /// How much later than its plan it enters the arrival radius (its CM's lag when behind,
+    /// plus its offset delay). [s]
+    pub lateness_s: f64,
 }
 
 /// The CU and every TP on a [`RecoordinationRequest`]: the new θ* from the ETAs, then each
 /// vehicle's rest replanned so that the vehicle arrives then (`plan_requests[vehicle]`, its
 /// problem as the team planned it). Pure; what [`Mission::apply_recoordination`] takes.
 ///
-/// A vehicle's ETA is its plan's end plus its lag, so its plan must end its lag before θ*
-/// (plus its offset) for the vehicle to arrive at θ*: a vehicle that keeps a steady lag
-/// (slowed by wind, a slow controller) then keeps its plan, and the others wait for it,
-/// once. Planning every plan to end at θ* would give the late one its lag again, and the
-/// next re-coordination would add it once more, and so on. A vehicle replanned from its
-/// measured state has no lag on its new plan.
+/// A vehicle's ETA is its plan's end plus its lateness (its lag when behind, and its offset
+/// delay: how much later a vehicle pushed off its plan enters the arrival radius), so its plan
+/// must end its lateness before θ* (plus its arrival offset) for the vehicle to arrive at θ*: a
+/// vehicle that keeps a steady lateness (slowed or pushed by wind, a slow controller) then
+/// keeps its plan, and the others wait for it, once. Planning every plan to end at θ* would
+/// give the late one its lateness again, and the next re-coordination would add it once
+/// more, and so on. A vehicle replanned from its measured state has no lateness on its new
+/// plan.
 pub fn recoordinate_team(
     function: CoordinationFunction,
     request: &RecoordinationRequest,
@@ -307,9 +315,8 @@ pub fn recoordinate_team(
             continue;
         }
         let plan_request = plan_requests.get(v.vehicle).ok_or("no plan request for a vehicle")?;
-        let lag_s =
-            if v.measured.is_some() { 0.0 } else { (v.report.eta_s - v.plan.total_time_s()).max(0.0) };
-        let end_s = arrival_s - lag_s;
+        let lateness_s = if v.measured.is_some() { 0.0 } else { v.lateness_s };
+        let end_s = arrival_s - lateness_s;
         let replanned = replan_rest_timed(
             plan_request,
             &v.plan,
@@ -642,7 +649,7 @@ impl Mission {
                 continue;
             }
             if let Some(progress) = v.progress.as_mut() {
-                progress.replanned(plan.total_time_s(), request.switch_s, entry.measured.is_some());
+                progress.replanned(&plan, request.switch_s, entry.measured.is_some());
             }
             // Where the rest begins: the switch, or a little after it (off a sliver).
             let splice_s = plan
@@ -831,6 +838,7 @@ impl Mission {
                 plan,
                 measured,
                 keep_plan,
+                lateness_s: estimate.lateness_s,
             });
         }
         let thetas = vehicles.iter().map(|v| v.report.theta_s());
@@ -889,7 +897,7 @@ impl Mission {
             };
             let position_m = held.eval(hold.at_s).position_m;
             if let Some(progress) = v.progress.as_mut() {
-                progress.replanned(held.total_time_s(), hold.at_s, false);
+                progress.replanned(&held, hold.at_s, false);
             }
             v.plan = Some(held);
             v.held = Some(ActiveHold { hold, plan_end_s });
@@ -958,8 +966,11 @@ impl Mission {
                     let start = plan.eval(0.0);
                     vehicle.hold_m = start.position_m;
                     vehicle.hold_yaw_rad = start.yaw_rad;
-                    vehicle.progress =
-                        Some(ProgressEstimator::new(ProgressSettings::default(), plan.total_time_s()));
+                    vehicle.progress = Some(ProgressEstimator::new(
+                        ProgressSettings::default(),
+                        &plan,
+                        self.config.arrival_radius_m,
+                    ));
                     vehicle.plan = Some(plan);
                 }
                 self.enter(Phase::Arming);
@@ -1756,8 +1767,7 @@ mod tests {
         // Each plan now ends its vehicle's delay before θ*: vehicle 2's plan 0.25 s before
         // vehicle 1's, so both arrive together (within what is left after the last
         // re-coordination, the threshold, and a setpoint period: the setpoint a vehicle
-        // follows is up to one period older than its delay). Measured: θ* 6.222 s, plans
-        // ending at 6.208 s and 6.000 s.
+        // follows is up to one period older than its delay).
         let period_s = 1.0 / MissionConfig::default().setpoint_rate_hz;
         let end_s = |vehicle: usize| team.mission.plan(vehicle).unwrap().total_time_s();
         let arrivals_apart_s = (end_s(1) + 0.25) - end_s(0);

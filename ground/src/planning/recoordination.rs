@@ -89,7 +89,8 @@ pub enum RecoordinationError {
 /// waypoint), settings, end state, corridor and limits carry over. The rest passes through the
 /// waypoints `current` reaches after the switch (after `measured.progress_s` when starting from
 /// a measured state), with `current`'s remaining segment times (the first cut at the switch)
-/// scaled to fill T' − t_s, and starts from `current`'s velocity, acceleration and jerk at the
+/// retimed to fill T' − t_s (the first piece kept when the later segments can take the
+/// change, see [`retimed`]), and starts from `current`'s velocity, acceleration and jerk at the
 /// switch (the yaw from its yaw, yaw rate and yaw acceleration), so that the result is
 /// continuous to the jerk there; from a measured state it starts at the measured position and
 /// velocity with zero acceleration and free jerk, so the setpoints jump to where the vehicle
@@ -208,17 +209,7 @@ fn rest_request(
     };
     let (waypoint_indices, times_s) = remaining(current, from_s, start_m, measured.is_some());
     let waypoint_times_s = current.waypoint_times_s();
-    let total_s: f64 = times_s.iter().sum();
-    let last = times_s.len() - 1;
-    let before_last_s: f64 = times_s[..last].iter().sum();
-    let extra_s = (end_s - switch_s) - total_s;
-    // Per segment: the last one's scale, and the others'.
-    let (alpha, alpha_last) = match timing {
-        RestTiming::KeepApproach if extra_s > 0.0 && before_last_s > 0.0 => {
-            ((before_last_s + extra_s) / before_last_s, 1.0)
-        }
-        _ => ((end_s - switch_s) / total_s, (end_s - switch_s) / total_s),
-    };
+    let segment_times_s = retimed(&times_s, end_s - switch_s, measured.is_none(), timing);
     Ok(PlanRequest {
         waypoints_m: std::iter::once(start_m)
             .chain(waypoint_indices.iter().map(|&i| current.waypoints_m()[i]))
@@ -232,16 +223,56 @@ fn rest_request(
         initial_yaw_rad: state.yaw_rad,
         start,
         end: request.end,
-        segment_times_s: times_s
-            .iter()
-            .enumerate()
-            .map(|(i, time_s)| time_s * if i == last { alpha_last } else { alpha })
-            .collect(),
+        segment_times_s,
         settings: request.settings,
         corridor: request.corridor,
         limits: request.limits,
     })
 }
+
+/// The rest's segment times, `times_s` (the old plan's, the first cut at the switch) made to
+/// last `total_s`. Starting from the old plan's state (`from_plan`) a first piece shorter
+/// than [`KEEP_FIRST_PIECE_BELOW_S`] keeps its time when later segments can take the whole
+/// change: the start's velocity, acceleration and jerk are the old plan's, made for that
+/// time, and a short first piece squeezed or stretched against them must bend hard to meet
+/// them (by metres, just before a waypoint). With
+/// [`RestTiming::KeepApproach`] a later arrival leaves the last segment its time too, when
+/// some segment between takes the change. What is not kept scales alike; if nothing is left
+/// to take the change (or it would be squeezed below [`MIN_LATER_SCALE`]), less is kept, down
+/// to every time scaled alike.
+fn retimed(times_s: &[f64], total_s: f64, from_plan: bool, timing: RestTiming) -> Vec<f64> {
+    let n = times_s.len();
+    let later = total_s > times_s.iter().sum::<f64>();
+    let keep_first = from_plan && times_s[0] < KEEP_FIRST_PIECE_BELOW_S;
+    let keep_last = timing == RestTiming::KeepApproach && later;
+    let attempts = [(keep_first, keep_last), (keep_first, false), (false, false)];
+    for (keep_first, keep_last) in attempts {
+        let kept = |i: usize| (keep_first && i == 0) || (keep_last && i == n - 1);
+        let kept_s: f64 = (0..n).filter(|&i| kept(i)).map(|i| times_s[i]).sum();
+        let scaled_s: f64 = (0..n).filter(|&i| !kept(i)).map(|i| times_s[i]).sum();
+        if scaled_s <= 0.0 {
+            continue;
+        }
+        let alpha = (total_s - kept_s) / scaled_s;
+        let needs_room = keep_first || keep_last;
+        if needs_room && !(alpha >= MIN_LATER_SCALE) {
+            continue;
+        }
+        return (0..n).map(|i| if kept(i) { times_s[i] } else { times_s[i] * alpha }).collect();
+    }
+    // A single piece of no time: nothing to scale.
+    times_s.iter().map(|_| total_s / n as f64).collect()
+}
+
+/// A first piece shorter than this keeps its time (see [`retimed`]); a longer one bends
+/// little when retimed (measured on the paper's plans: a tenth of the deviation a piece of
+/// 0.1 s gave). [s]
+const KEEP_FIRST_PIECE_BELOW_S: f64 = 1.0;
+
+/// The least factor the segments that are not kept may be scaled by: faster than this, the
+/// change is shared by all. Three times the pace on what is left is already beyond what the
+/// vehicles' limits leave room for.
+const MIN_LATER_SCALE: f64 = 1.0 / 3.0;
 
 /// The waypoints of `plan` still ahead at plan time `from_s` (their indices) and the plan's
 /// times between them, the first from `from_s`. From a measured start, a first waypoint
@@ -501,14 +532,18 @@ mod tests {
             let target = Vector3::new(0.0, 2.0, 3.0);
             assert!((end.position_m - target).norm() < 1e-9);
             // Every waypoint the old plan reaches after the switch, on the old clock stretched
-            // about the switch by (T' − t_s)/(T − t_s).
-            let alpha = (end_s - switch_s) / (old_end_s - switch_s);
+            // by (T' − t_k)/(T − t_k) about t_k: the first waypoint ahead if the piece up to it
+            // is short (it keeps its time: the start's velocity to jerk are made for it), else
+            // the switch.
             let old_times = current.waypoint_times_s();
+            let first_s = *old_times.iter().find(|&&t| t > switch_s).unwrap();
+            let about_s = if first_s - switch_s < KEEP_FIRST_PIECE_BELOW_S { first_s } else { switch_s };
+            let alpha = (end_s - about_s) / (old_end_s - about_s);
             let mut checked = 0;
             for (waypoint, &old_s) in
                 current.waypoints_m().iter().zip(&old_times).filter(|(_, t)| **t > switch_s)
             {
-                let new_s = switch_s + alpha * (old_s - switch_s);
+                let new_s = about_s + alpha * (old_s - about_s);
                 let at = plan.eval(new_s).position_m;
                 assert!((at - waypoint).norm() < 1e-9, "vehicle {index}: {at} at {new_s} s, not {waypoint}");
                 assert!(plan.waypoint_times_s().iter().any(|&t| (t - new_s).abs() < 1e-9));
@@ -549,6 +584,39 @@ mod tests {
                 timed(old_end_s - 0.3, RestTiming::KeepApproach),
                 timed(old_end_s - 0.3, RestTiming::Uniform)
             );
+        }
+    }
+
+    #[test]
+    fn a_rest_retimed_from_just_before_a_waypoint_stays_near_the_old_path() {
+        // Each switch from 4 s to 8 s, every 50 ms (so some fall just before a waypoint), each
+        // arrival moved from 0.2 s earlier to 0.7 s later: the rest stays within 0.25 m of the
+        // old rest run on a clock stretched to the new end (measured: 0.20 m at worst, with
+        // the 0.7 s stretch; squeezing or stretching the first piece against the start's
+        // velocity gave 5.5 m just before a waypoint).
+        let paper = paper();
+        for index in 0..2 {
+            let current = paper.current(index);
+            let old_end_s = current.total_time_s();
+            let mut worst_m: f64 = 0.0;
+            for k in 0..=80 {
+                let switch_s = 4.0 + 0.05 * k as f64;
+                for shift_s in [-0.2, 0.0, 0.3, 0.7] {
+                    let end_s = old_end_s + shift_s;
+                    let Ok(replanned) = replan_rest(&paper.request(index), current, switch_s, end_s, None)
+                    else {
+                        continue;
+                    };
+                    let switch_s = replanned.switch_s;
+                    for j in 0..=200 {
+                        let fraction = j as f64 / 200.0;
+                        let new = replanned.plan.eval(switch_s + fraction * (end_s - switch_s));
+                        let old = current.eval(switch_s + fraction * (old_end_s - switch_s));
+                        worst_m = worst_m.max((new.position_m - old.position_m).norm());
+                    }
+                }
+            }
+            assert!(worst_m < 0.25, "vehicle {index}: {worst_m} m from the old path");
         }
     }
 
