@@ -31,8 +31,10 @@ const BUILTINS: [(&str, &str); 2] = [
 /// The model used when none is named.
 pub const DEFAULT_MODEL: &str = "crazyflie";
 
-/// Speed, tilt and thrust limits of the vehicle's position controller; the ground plans
-/// within the defaults' tilt and thrust.
+/// Speed, acceleration, tilt and thrust limits of the vehicle's position controller: the
+/// defaults are PX4's (`MPC_XY_VEL_MAX`, `MPC_Z_VEL_MAX_UP`, `MPC_Z_VEL_MAX_DN`,
+/// `MPC_ACC_HOR`, `MPC_ACC_UP_MAX`, `MPC_ACC_DOWN_MAX`, `MPC_TILTMAX_AIR`) where PX4 has the
+/// parameter, and the ground plans within what a vehicle reports of them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlLimits {
     /// [m/s] Horizontal speed the law may demand.
@@ -41,6 +43,13 @@ pub struct ControlLimits {
     pub max_speed_up_mps: f64,
     /// [m/s] Descent rate the law may demand.
     pub max_speed_down_mps: f64,
+    /// [m/s²] Norm of the horizontal acceleration the law may command (`MPC_ACC_HOR`).
+    pub max_accel_xy_mps2: f64,
+    /// [m/s²] Upward acceleration the law may command, gravity excluded (`MPC_ACC_UP_MAX`).
+    pub max_accel_up_mps2: f64,
+    /// [m/s²] Downward acceleration the law may command, gravity excluded
+    /// (`MPC_ACC_DOWN_MAX`).
+    pub max_accel_down_mps2: f64,
     /// [rad] Largest angle between body z and world z.
     pub max_tilt_rad: f64,
     /// [m/s²] Least collective thrust per unit mass: thrust is never negative, and a little
@@ -57,6 +66,9 @@ impl Default for ControlLimits {
             max_speed_xy_mps: 3.0,
             max_speed_up_mps: 2.0,
             max_speed_down_mps: 1.5,
+            max_accel_xy_mps2: 3.0,
+            max_accel_up_mps2: 4.0,
+            max_accel_down_mps2: 3.0,
             max_tilt_rad: 40f64.to_radians(),
             min_collective_accel_mps2: 1.0,
             max_thrust_fraction: 0.9,

@@ -300,6 +300,12 @@ param_table! {
         "MAVLink system id; a start-up override sets it, a change takes effect at the next start";
     MIS_TAKEOFF_ALT: "MIS_TAKEOFF_ALT", Real32, 2.5, [0.5, 500.0], "m", [],
         "Takeoff altitude above home (NAV_TAKEOFF, AUTO.TAKEOFF)";
+    MPC_ACC_DOWN_MAX: "MPC_ACC_DOWN_MAX", Real32, 3.0, [2.0, 15.0], "m/s^2", [],
+        "Downward acceleration (gravity excluded) the position controller may command";
+    MPC_ACC_HOR: "MPC_ACC_HOR", Real32, 3.0, [2.0, 15.0], "m/s^2", [],
+        "Horizontal acceleration the position controller may command";
+    MPC_ACC_UP_MAX: "MPC_ACC_UP_MAX", Real32, 4.0, [2.0, 15.0], "m/s^2", [],
+        "Upward acceleration (gravity excluded) the position controller may command";
     MPC_LAND_SPEED: "MPC_LAND_SPEED", Real32, 0.7, [0.1, 3.0], "m/s", [],
         "Descent speed in AUTO.LAND";
     MPC_TILTMAX_AIR: "MPC_TILTMAX_AIR", Real32, 40.0, [5.0, 89.0], "deg", [],
@@ -547,7 +553,7 @@ impl ParamTable {
 
     /// `base` with the tracking-law gains and limits the parameters set:
     /// kd = MPC_*_VEL_P_ACC, kp = MPC_*_P · kd (the PD law written as PX4's P → velocity,
-    /// velocity → acceleration cascade), speed limits and the tilt limit.
+    /// velocity → acceleration cascade), speed, acceleration and tilt limits.
     pub fn controller_config(&self, base: &ControllerConfig) -> ControllerConfig {
         let mut c = *base;
         let kd_xy = self.f64(Param::MPC_XY_VEL_P_ACC);
@@ -559,6 +565,9 @@ impl ParamTable {
         c.limits.max_speed_xy_mps = self.f64(Param::MPC_XY_VEL_MAX);
         c.limits.max_speed_up_mps = self.f64(Param::MPC_Z_VEL_MAX_UP);
         c.limits.max_speed_down_mps = self.f64(Param::MPC_Z_VEL_MAX_DN);
+        c.limits.max_accel_xy_mps2 = self.f64(Param::MPC_ACC_HOR);
+        c.limits.max_accel_up_mps2 = self.f64(Param::MPC_ACC_UP_MAX);
+        c.limits.max_accel_down_mps2 = self.f64(Param::MPC_ACC_DOWN_MAX);
         c.limits.max_tilt_rad = self.f64(Param::MPC_TILTMAX_AIR).to_radians();
         c
     }
@@ -711,6 +720,9 @@ mod tests {
         assert!(close(l.max_speed_xy_mps, m.max_speed_xy_mps));
         assert!(close(l.max_speed_up_mps, m.max_speed_up_mps));
         assert!(close(l.max_speed_down_mps, m.max_speed_down_mps));
+        assert!(close(l.max_accel_xy_mps2, m.max_accel_xy_mps2));
+        assert!(close(l.max_accel_up_mps2, m.max_accel_up_mps2));
+        assert!(close(l.max_accel_down_mps2, m.max_accel_down_mps2));
         assert!(close(l.max_tilt_rad, m.max_tilt_rad));
         assert!(mapped.validate().is_ok());
     }
@@ -726,6 +738,9 @@ mod tests {
             Param::MPC_XY_VEL_MAX,
             Param::MPC_Z_VEL_MAX_UP,
             Param::MPC_Z_VEL_MAX_DN,
+            Param::MPC_ACC_HOR,
+            Param::MPC_ACC_UP_MAX,
+            Param::MPC_ACC_DOWN_MAX,
             Param::MPC_TILTMAX_AIR,
         ] {
             for v in [p.spec().min, p.spec().max] {

@@ -512,6 +512,8 @@ fn older_setpoints_never_move_the_target_back() {
         h.send(msg(&hold_ned(t + 2000, [0.0, -5.0, -2.0])));
         h.run_for(0.02);
     }
+    // Time to settle: MPC_ACC_HOR (3 m/s²) makes a 2 m step take over 2 s.
+    h.run_for(2.0);
     let p = h.sim.position_enu_m();
     assert!((p - Vector3::new(2.0, 0.0, 2.0)).norm() < 0.05, "{p}");
 }
@@ -564,7 +566,8 @@ fn geofence_refuses_setpoints_outside_and_holds() {
     assert!((h.sim.position_enu_m().z - 2.0).abs() < 0.05);
     // Inside: accepted again.
     h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [3.0, 0.0, -3.0]));
-    h.run_for(3.0);
+    // MPC_ACC_HOR (3 m/s²) paces the 3 m step: about 3 s, then settling.
+    h.run_for(5.0);
     assert!((h.sim.position_enu_m() - Vector3::new(0.0, 3.0, 3.0)).norm() < 0.05);
 }
 
@@ -629,9 +632,10 @@ fn low_and_critical_battery() {
 
 #[test]
 fn gains_from_parameters_change_the_flight() {
-    // A softer MPC_XY_P makes a 1 m step slower: compare the distance covered in 0.5 s.
+    // A softer MPC_XY_P makes a 1 m step slower: compare the distance covered in 0.5 s,
+    // with MPC_ACC_HOR at its largest so that the gain, not the acceleration limit, paces it.
     let covered = |p: f64| {
-        let mut h = with_params(&[("MPC_XY_P", p)]);
+        let mut h = with_params(&[("MPC_XY_P", p), ("MPC_ACC_HOR", 15.0)]);
         h.hover_offboard(2.0);
         h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [1.0, 0.0, -2.0]));
         h.run_for(0.5);
@@ -652,6 +656,32 @@ fn gains_from_parameters_change_the_flight() {
     assert!((cruise - 1.0).abs() < 0.02, "cruise {cruise}");
     // The attitude loop's lag lets the speed overshoot its limit briefly, never by much.
     assert!(top < 1.1, "top speed {top}");
+}
+
+#[test]
+fn acceleration_limits_from_parameters_pace_a_step() {
+    // A long step, so that the speed limit does not act before the acceleration limit: the
+    // largest horizontal acceleration seen follows MPC_ACC_HOR (the attitude loop's lag
+    // lets it overshoot a little; 15 % margin).
+    let peak_accel = |limit: f64| {
+        let mut h = with_params(&[("MPC_ACC_HOR", limit)]);
+        h.hover_offboard(2.0);
+        h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [20.0, 0.0, -2.0]));
+        // Velocity differences over 20 ms windows: the mean acceleration in each.
+        let window_s = 0.02;
+        let (mut peak, mut last_v) = (0.0f64, h.sim.state().velocity_mps);
+        for _ in 0..50 {
+            h.run_for(window_s);
+            let v = h.sim.state().velocity_mps;
+            peak = peak.max(((v - last_v) / window_s).xy().norm());
+            last_v = v;
+        }
+        peak
+    };
+    for limit in [2.0, 5.0] {
+        let peak = peak_accel(limit);
+        assert!(peak <= limit * 1.15 && peak >= limit * 0.85, "MPC_ACC_HOR {limit}: peak {peak} m/s²");
+    }
 }
 
 #[test]

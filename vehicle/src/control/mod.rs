@@ -211,6 +211,9 @@ impl ControllerConfig {
         check("limits.max_speed_xy_mps", l.max_speed_xy_mps, l.max_speed_xy_mps > 0.0, "positive")?;
         check("limits.max_speed_up_mps", l.max_speed_up_mps, l.max_speed_up_mps > 0.0, "positive")?;
         check("limits.max_speed_down_mps", l.max_speed_down_mps, l.max_speed_down_mps > 0.0, "positive")?;
+        check("limits.max_accel_xy_mps2", l.max_accel_xy_mps2, l.max_accel_xy_mps2 > 0.0, "positive")?;
+        check("limits.max_accel_up_mps2", l.max_accel_up_mps2, l.max_accel_up_mps2 > 0.0, "positive")?;
+        check("limits.max_accel_down_mps2", l.max_accel_down_mps2, l.max_accel_down_mps2 > 0.0, "positive")?;
         check(
             "limits.max_tilt_rad",
             l.max_tilt_rad,

@@ -6,8 +6,10 @@
 //! the velocity the law is asking for, so a speed limit is a clamp on v_dem, which keeps a
 //! large position step from turning into a dangerous speed. An optional integral term
 //! (off by default, as in the paper) removes steady offsets such as those of a constant wind.
-//! Tilt and thrust limits then shape the acceleration: the vertical part has priority, and
-//! the horizontal part is cut to what the tilt limit and the remaining thrust allow.
+//! The commanded acceleration is then held to PX4's acceleration limits (horizontal norm
+//! `MPC_ACC_HOR`, up `MPC_ACC_UP_MAX`, down `MPC_ACC_DOWN_MAX`, gravity excluded), and tilt
+//! and thrust limits shape it last: the vertical part has priority, and the horizontal part
+//! is cut to what the tilt limit and the remaining thrust allow.
 
 use super::{AxisSetpoint, Setpoint};
 use crate::dynamics::State;
@@ -178,7 +180,21 @@ impl PositionController {
         if self.drag_per_kg != Vector3::zeros() && v_ff != Vector3::zeros() {
             a_cmd += self.drag_feedforward(&state.attitude, &v_ff);
         }
-        self.limit(a_cmd)
+        self.limit(self.limit_acceleration(a_cmd))
+    }
+
+    /// The acceleration limits: the horizontal part shortened to its norm limit (keeping its
+    /// direction), the vertical part clamped between the down and up limits.
+    fn limit_acceleration(&self, mut a_cmd: Vector3<f64>) -> Vector3<f64> {
+        let l = &self.limits;
+        let n_sq = a_cmd.x * a_cmd.x + a_cmd.y * a_cmd.y;
+        if n_sq > l.max_accel_xy_mps2 * l.max_accel_xy_mps2 {
+            let s = scale_to_norm(n_sq, l.max_accel_xy_mps2);
+            a_cmd.x *= s;
+            a_cmd.y *= s;
+        }
+        a_cmd.z = clamp(a_cmd.z, -l.max_accel_down_mps2, l.max_accel_up_mps2);
+        a_cmd
     }
 
     /// [m/s²] The drag acceleration the model predicts at `v_ff` [m/s] flying at `q`, ENU:
@@ -278,6 +294,8 @@ mod tests {
             let tilt = a.xy().norm().atan2(up);
             assert!(tilt <= l.max_tilt_rad + 1e-12, "tilt {tilt} for {target}");
             assert!(a.norm() <= c.max_collective_accel_mps2 + 1e-9);
+            assert!(a.xy().norm() <= l.max_accel_xy_mps2 + 1e-12, "{a}");
+            assert!(a.z <= l.max_accel_up_mps2 + 1e-12 && a.z >= -l.max_accel_down_mps2 - 1e-12, "{a}");
         }
         // The speed limit: a far target asks for no more than the speed limit's worth.
         let a = c.update(&state, &Setpoint::hold(Vector3::new(0.0, 1e3, 0.0), 0.0), 1e-3);
@@ -285,17 +303,51 @@ mod tests {
     }
 
     #[test]
+    fn the_acceleration_limits_bound_the_command_and_keep_its_direction() {
+        let limits = Limits {
+            max_accel_xy_mps2: 2.5,
+            max_accel_up_mps2: 3.5,
+            max_accel_down_mps2: 2.0,
+            // Loose, so that only the acceleration limits act.
+            max_speed_xy_mps: 100.0,
+            max_speed_up_mps: 100.0,
+            max_speed_down_mps: 100.0,
+            ..Limits::default()
+        };
+        let m = VehicleModel::builtin("crazyflie").unwrap();
+        let mut c = PositionController::new(&m, PositionGains::default(), limits, false);
+        let state = State::at_rest(Vector3::zeros());
+        // Feedforward only, at the target with no velocity error: the command is a_ff itself.
+        let demand = |a_ff: Vector3<f64>| Setpoint::trajectory(Vector3::zeros(), Vector3::zeros(), a_ff, 0.0);
+        // Horizontal 3-4-5 triangle of norm 10, upward 8: cut to 2.5 along (0.6, 0.8), up 3.5.
+        let a = c.update(&state, &demand(Vector3::new(6.0, 8.0, 8.0)), 1e-3);
+        assert!((a.x - 1.5).abs() < 1e-12 && (a.y - 2.0).abs() < 1e-12, "{a}");
+        assert!((a.z - 3.5).abs() < 1e-12, "{a}");
+        // Downward beyond the limit: −2.0.
+        let a = c.update(&state, &demand(Vector3::new(0.0, 0.0, -7.0)), 1e-3);
+        assert!((a.z + 2.0).abs() < 1e-12, "{a}");
+        // Within every limit: untouched.
+        let inside = Vector3::new(1.0, -1.2, -1.9);
+        let a = c.update(&state, &demand(inside), 1e-3);
+        assert!((a - inside).norm() < 1e-12, "{a}");
+        // Feedback counts too: a far position target asks for no more than the limits.
+        let a = c.update(&state, &Setpoint::hold(Vector3::new(1e3, -1e3, 1e3), 0.0), 1e-3);
+        assert!(a.xy().norm() <= 2.5 + 1e-12 && a.z <= 3.5 + 1e-12, "{a}");
+    }
+
+    #[test]
     fn a_velocity_only_axis_has_no_position_gain() {
         let mut c = controller();
         let state = State::at_rest(Vector3::new(10.0, -4.0, 2.0));
         let sp = Setpoint {
-            velocity_mps: [Some(0.5), None, None],
+            // Small enough that k_d·v stays within the acceleration limit.
+            velocity_mps: [Some(0.2), None, None],
             position_m: [None, None, Some(2.0)],
             ..Default::default()
         };
         let a = c.update(&state, &sp, 1e-3);
         let g = PositionGains::default();
-        assert!((a.x - g.kd_xy_per_s * 0.5).abs() < 1e-12);
+        assert!((a.x - g.kd_xy_per_s * 0.2).abs() < 1e-12);
         assert_eq!(a.y, 0.0);
         assert!(a.z.abs() < 1e-12);
     }
