@@ -5,6 +5,8 @@
 //!   between them happen.
 //! - [`model`]: vehicle models as validated JSON data (`crazyflie`, `quad500` built in),
 //!   standard gravity, and the position controller's default limits.
+//! - [`limits`]: the seven position-controller limits a vehicle reports to the ground, as
+//!   PX4 parameters (names, units, defaults equal to the model's).
 //! - [`proto`]: sans-IO MAVLink helpers: PX4 custom modes, setpoint type masks, datagram
 //!   decoding (MAVLink 1 and 2, raw COMMAND_LONG/INT), MAVLink 2 encoding, target filtering.
 //! - [`link`]: the async UDP endpoint: a bounded set of peers, each with its own sequence,
@@ -16,6 +18,7 @@
 //!   frames, all with time as an argument.
 
 pub mod frames;
+pub mod limits;
 pub mod link;
 pub mod model;
 pub mod process;

@@ -728,6 +728,21 @@ mod tests {
     }
 
     #[test]
+    fn the_limits_the_ground_reads_are_in_the_table_with_the_same_defaults_and_ranges() {
+        use rendezvous_common::limits::LimitParam;
+        let table = ParamTable::new();
+        let config = table.controller_config(&ControllerConfig::default());
+        for p in LimitParam::ALL {
+            let index = table.index_of(p.name()).unwrap_or_else(|| panic!("{p} missing"));
+            let spec = table.spec(index).unwrap();
+            assert_eq!((spec.min, spec.max), p.range(), "{p}");
+            assert!((spec.default - p.default_value()).abs() < 1e-9, "{p}");
+            // And the controller applies what the table holds.
+            assert!((p.value_in(&config.limits) - p.default_value()).abs() < 1e-6, "{p}");
+        }
+    }
+
+    #[test]
     fn any_accepted_value_gives_a_valid_controller() {
         let mut t = ParamTable::new();
         for p in [
