@@ -2,6 +2,7 @@
 
 use crate::mission::flight::RecoordinationRecord;
 use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu, VehicleOutcome};
+use crate::planning::limits::{LimitSource, PLANNING_FRACTION};
 use crate::planning::plan::{AxisCosts, Trajectory};
 use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::TeamPlan;
@@ -33,6 +34,26 @@ pub struct VehiclePlanSummary {
     pub arrival_offset_s: f64,
     pub initial: TrajectorySummary,
     pub coordinated: TrajectorySummary,
+    /// The vehicle's controller limits the plan keeps within (to the planning fraction of
+    /// each speed and acceleration limit), in PX4's units, with where each came from.
+    pub limits: Vec<LimitSummary>,
+    /// The fraction of the vehicle's speed and acceleration limits planned to.
+    pub planning_fraction: f64,
+    /// What set θ_min ("climb rate", "thrust"); null when nothing bounds it.
+    pub theta_min_set_by: Option<String>,
+    /// The PX4 parameter that set θ_min, if one of the vehicle's limits did.
+    pub theta_min_param: Option<&'static str>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LimitSummary {
+    /// PX4's name (`MPC_Z_VEL_MAX_UP`).
+    pub name: &'static str,
+    /// In `unit`.
+    pub value: f64,
+    pub unit: &'static str,
+    /// `vehicle`, `scenario_params` or `model_default`.
+    pub source: LimitSource,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -114,6 +135,20 @@ impl PlanSummary {
                     arrival_offset_s: plan.report.arrival_offset_s,
                     initial: TrajectorySummary::of(&plan.initial),
                     coordinated: TrajectorySummary::of(&plan.coordinated),
+                    limits: plan
+                        .limits
+                        .values()
+                        .iter()
+                        .map(|v| LimitSummary {
+                            name: v.param.name(),
+                            value: v.value,
+                            unit: v.param.unit(),
+                            source: v.source,
+                        })
+                        .collect(),
+                    planning_fraction: PLANNING_FRACTION,
+                    theta_min_set_by: plan.theta_min.set_by.map(|b| b.label().to_owned()),
+                    theta_min_param: plan.theta_min.set_by.and_then(|b| b.param()).map(|p| p.name()),
                 })
                 .collect(),
             min_separation: team.closest_approach.map(|closest| SeparationSummary {
@@ -145,6 +180,26 @@ impl PlanSummary {
                 } else {
                     String::new()
                 },
+            );
+            if let Some(by) = &vehicle.theta_min_set_by {
+                let source = vehicle
+                    .theta_min_param
+                    .and_then(|name| vehicle.limits.iter().find(|l| l.name == name))
+                    .map_or(String::new(), |l| {
+                        format!(" ({} {} {}, from the {})", l.name, l.value, l.unit, source_label(l.source))
+                    });
+                let _ = writeln!(out, "  θ_min set by its {by}{source}");
+            }
+            let limits: Vec<String> = vehicle
+                .limits
+                .iter()
+                .map(|l| format!("{} {} {} ({})", l.name, l.value, l.unit, source_label(l.source)))
+                .collect();
+            let _ = writeln!(
+                out,
+                "  limits, planned to {:.0} % of speeds and accelerations: {}",
+                vehicle.planning_fraction * 100.0,
+                limits.join(", ")
             );
             let _ = writeln!(
                 out,
@@ -187,6 +242,10 @@ impl PlanSummary {
         }
         out
     }
+}
+
+fn source_label(source: LimitSource) -> &'static str {
+    source.label()
 }
 
 /// Five significant digits, in plain notation where that stays short.

@@ -9,6 +9,7 @@
 //! Everything here is pure: reports in, a decision out.
 
 use crate::planning::plan::Trajectory;
+use rendezvous_common::limits::LimitParam;
 use rendezvous_common::model::GRAVITY_MPS2;
 
 /// Θ_i: the mission times a vehicle can fly. [s]
@@ -47,6 +48,59 @@ pub struct Capabilities {
     pub max_tilt_rad: Option<f64>,
     /// Longest flight. [s]
     pub endurance_s: Option<f64>,
+    /// Norm of the horizontal velocity. [m/s]
+    pub max_speed_xy_mps: Option<f64>,
+    /// Upward velocity. [m/s]
+    pub max_climb_mps: Option<f64>,
+    /// Downward velocity. [m/s]
+    pub max_descent_mps: Option<f64>,
+    /// Norm of the horizontal acceleration. [m/s²]
+    pub max_accel_xy_mps2: Option<f64>,
+    /// Upward acceleration, gravity excluded. [m/s²]
+    pub max_accel_up_mps2: Option<f64>,
+    /// Downward acceleration, gravity excluded. [m/s²]
+    pub max_accel_down_mps2: Option<f64>,
+}
+
+/// The limit that sets θ_min: the one a time-scaled plan meets first as it speeds up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ThetaMinBound {
+    /// The scenario's `limits.max_speed_mps`.
+    ScenarioSpeed,
+    /// The scenario's `limits.max_accel_mps2`.
+    ScenarioAccel,
+    /// The collective thrust the position loop may command.
+    Thrust,
+    /// One of the vehicle's controller limits (`MPC_TILTMAX_AIR` for the tilt).
+    Vehicle(LimitParam),
+}
+
+impl ThetaMinBound {
+    /// For people: "climb rate", "thrust".
+    pub fn label(self) -> &'static str {
+        match self {
+            ThetaMinBound::ScenarioSpeed => "speed (scenario limits)",
+            ThetaMinBound::ScenarioAccel => "acceleration (scenario limits)",
+            ThetaMinBound::Thrust => "thrust",
+            ThetaMinBound::Vehicle(param) => param.what(),
+        }
+    }
+
+    /// The PX4 parameter behind it, if it is one of the vehicle's limits.
+    pub fn param(self) -> Option<LimitParam> {
+        match self {
+            ThetaMinBound::Vehicle(param) => Some(param),
+            _ => None,
+        }
+    }
+}
+
+/// θ_min of a plan and the limit that sets it (none when nothing bounds it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThetaMin {
+    /// [s]
+    pub min_s: f64,
+    pub set_by: Option<ThetaMinBound>,
 }
 
 /// What a vehicle's CM sends to the CU.
@@ -87,14 +141,24 @@ impl CoordinationManager {
     /// With a uniform allocation θ_i = L(w_i)/v_pre, the straight path length over the preset
     /// speed: the sum of the segment times.
     pub fn report(&self, initial: &Trajectory) -> CoordinationReport {
+        self.report_and_theta_min(initial).0
+    }
+
+    /// [`Self::report`], and which limit set its θ_min.
+    pub fn report_and_theta_min(&self, initial: &Trajectory) -> (CoordinationReport, ThetaMin) {
         let theta_s = initial.total_time_s();
-        CoordinationReport {
+        let theta_min = theta_min(initial, &self.capabilities);
+        let report = CoordinationReport {
             vehicle_id: self.vehicle_id,
             theta_s,
-            feasible: feasible_set(initial, &self.capabilities),
+            feasible: FeasibleSet {
+                min_s: theta_min.min_s,
+                max_s: self.capabilities.endurance_s.unwrap_or(f64::INFINITY),
+            },
             arrival_offset_s: self.arrival_offset_s,
             snap_cost_at_theta: initial.snap_cost().total(),
-        }
+        };
+        (report, theta_min)
     }
 }
 
@@ -103,25 +167,61 @@ impl CoordinationManager {
 /// and tilt (which mix the scaled acceleration with gravity) at 4000 sample times, each
 /// sample's largest acceleration scale in closed form ([`largest_feasible_scale`]).
 pub fn feasible_set(plan: &Trajectory, capabilities: &Capabilities) -> FeasibleSet {
+    FeasibleSet {
+        min_s: theta_min(plan, capabilities).min_s,
+        max_s: capabilities.endurance_s.unwrap_or(f64::INFINITY),
+    }
+}
+
+/// Θ_i's lower bound and the limit that sets it. Each speed limit v gives α ≥ peak/v, each
+/// acceleration limit a gives α ≥ √(peak/a) (the per-axis ones on the horizontal norm and
+/// on the up and down parts of the vertical component, gravity excluded), and thrust and
+/// tilt the closed form of [`largest_feasible_scale`], each on its own so that the one that
+/// binds can be named. The first largest wins a tie, in the order listed here.
+pub fn theta_min(plan: &Trajectory, capabilities: &Capabilities) -> ThetaMin {
     let theta_s = plan.total_time_s();
     let peaks = plan.peaks();
-    let mut alpha_min: f64 = 0.0;
-    if let Some(max_speed) = capabilities.max_speed_mps {
-        alpha_min = alpha_min.max(peaks.max_speed_mps / max_speed);
-    }
-    if let Some(max_accel) = capabilities.max_accel_mps2 {
-        alpha_min = alpha_min.max((peaks.max_accel_mps2 / max_accel).sqrt());
-    }
-    if capabilities.max_specific_thrust_mps2.is_some() || capabilities.max_tilt_rad.is_some() {
+    let c = capabilities;
+    let speed = |peak: f64, max: Option<f64>| max.map(|max| peak / max);
+    let accel = |peak: f64, max: Option<f64>| max.map(|max| (peak / max).sqrt());
+    let mut bounds: Vec<(ThetaMinBound, Option<f64>)> = vec![
+        (ThetaMinBound::ScenarioSpeed, speed(peaks.max_speed_mps, c.max_speed_mps)),
+        (ThetaMinBound::ScenarioAccel, accel(peaks.max_accel_mps2, c.max_accel_mps2)),
+        (ThetaMinBound::Vehicle(LimitParam::XyVelMax), speed(peaks.max_speed_xy_mps, c.max_speed_xy_mps)),
+        (ThetaMinBound::Vehicle(LimitParam::ZVelMaxUp), speed(peaks.max_climb_mps, c.max_climb_mps)),
+        (ThetaMinBound::Vehicle(LimitParam::ZVelMaxDn), speed(peaks.max_descent_mps, c.max_descent_mps)),
+        (ThetaMinBound::Vehicle(LimitParam::AccHor), accel(peaks.max_accel_xy_mps2, c.max_accel_xy_mps2)),
+        (ThetaMinBound::Vehicle(LimitParam::AccUpMax), accel(peaks.max_accel_up_mps2, c.max_accel_up_mps2)),
+        (
+            ThetaMinBound::Vehicle(LimitParam::AccDownMax),
+            accel(peaks.max_accel_down_mps2, c.max_accel_down_mps2),
+        ),
+    ];
+    if c.max_specific_thrust_mps2.is_some() || c.max_tilt_rad.is_some() {
         let accelerations = plan.sample_accelerations(theta_s / 4000.0);
-        let scale = largest_feasible_scale(
-            &accelerations,
-            capabilities.max_specific_thrust_mps2,
-            capabilities.max_tilt_rad,
-        );
-        alpha_min = alpha_min.max(alpha_of_scale(scale));
+        // The joint scale is the smaller of the two alone: each sample's feasible scales
+        // are the intersection of its thrust and its tilt interval.
+        let thrust = c
+            .max_specific_thrust_mps2
+            .map(|max| alpha_of_scale(largest_feasible_scale(&accelerations, Some(max), None)));
+        let tilt =
+            c.max_tilt_rad.map(|max| alpha_of_scale(largest_feasible_scale(&accelerations, None, Some(max))));
+        bounds.push((ThetaMinBound::Thrust, thrust));
+        bounds.push((ThetaMinBound::Vehicle(LimitParam::TiltMaxAir), tilt));
     }
-    FeasibleSet { min_s: theta_s * alpha_min, max_s: capabilities.endurance_s.unwrap_or(f64::INFINITY) }
+    let mut best: Option<(ThetaMinBound, f64)> = None;
+    for (bound, alpha) in bounds {
+        // NaN (0/0: a zero peak against a zero limit) bounds nothing.
+        if let Some(alpha) = alpha.filter(|a| !a.is_nan() && *a > 0.0)
+            && best.is_none_or(|(_, b)| alpha > b)
+        {
+            best = Some((bound, alpha));
+        }
+    }
+    match best {
+        Some((bound, alpha)) => ThetaMin { min_s: theta_s * alpha, set_by: Some(bound) },
+        None => ThetaMin { min_s: 0.0, set_by: None },
+    }
 }
 
 /// Scales beyond this count as unbounded (a plan that hardly accelerates at all).

@@ -7,8 +7,9 @@
 
 use crate::planning::coordination::{
     Capabilities, CoordinationDecision, CoordinationError, CoordinationFunction, CoordinationManager,
-    CoordinationReport, CoordinationUnit,
+    CoordinationReport, CoordinationUnit, ThetaMin,
 };
+use crate::planning::limits::{PLANNING_FRACTION, VehicleLimits};
 use crate::planning::plan::{
     self, Corridor, EndState, LimitNorm, Limits, PlanError, PlanRequest, PlannerSettings, Solver, Trajectory,
     time_alloc,
@@ -18,6 +19,7 @@ use crate::scenario::{
     VehicleSpec,
 };
 use nalgebra::Vector3;
+use rendezvous_common::limits::LimitParam;
 use rendezvous_common::model::{ControlLimits, ModelError, VehicleModel};
 
 /// One vehicle's plans before and after coordination.
@@ -32,6 +34,10 @@ pub struct VehiclePlan {
     pub initial: Trajectory,
     /// The plan it flies (mission time θ* plus its arrival offset).
     pub coordinated: Trajectory,
+    /// The controller limits it was planned within, and where each came from.
+    pub limits: VehicleLimits,
+    /// θ_min (Θ_i's lower bound) and the limit that set it.
+    pub theta_min: ThetaMin,
 }
 
 /// The closest two vehicles' planned paths come to each other.
@@ -82,8 +88,20 @@ pub enum TeamPlanError {
     ExceedsLimit { vehicle_id: u8, what: String },
 }
 
-/// Plans, coordinates and checks a whole scenario.
+/// Plans, coordinates and checks a whole scenario, each vehicle within the limits its
+/// scenario `params` give ([`VehicleLimits::from_scenario`]): planning without vehicles.
 pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
+    let limits: Vec<VehicleLimits> = scenario.vehicles.iter().map(VehicleLimits::from_scenario).collect();
+    plan_team_with_limits(scenario, &limits)
+}
+
+/// Plans, coordinates and checks a whole scenario, vehicle i within `limits[i]` (the model's
+/// defaults where absent) and within its scenario `limits`.
+pub fn plan_team_with_limits(
+    scenario: &Scenario,
+    limits: &[VehicleLimits],
+) -> Result<TeamPlan, TeamPlanError> {
+    let mut theta_mins = Vec::with_capacity(scenario.vehicles.len());
     let mut requests = Vec::with_capacity(scenario.vehicles.len());
     let mut initials = Vec::with_capacity(scenario.vehicles.len());
     let mut reports = Vec::with_capacity(scenario.vehicles.len());
@@ -95,7 +113,8 @@ pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
             vehicle_id: vehicle.id,
             source,
         })?;
-        let capabilities = capabilities(vehicle, &model);
+        let vehicle_limits = limits.get(index).cloned().unwrap_or_default();
+        let capabilities = capabilities_within(vehicle, &model, &vehicle_limits);
         // TP: the vehicle's own plan.
         let request = plan_request(scenario, vehicle).map_err(at)?;
         let initial = solve(scenario, &request).map_err(at)?;
@@ -105,7 +124,9 @@ pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
             capabilities,
             arrival_offset_s: vehicle.arrival_offset_s,
         };
-        reports.push(manager.report(&initial));
+        let (report, theta_min) = manager.report_and_theta_min(&initial);
+        reports.push(report);
+        theta_mins.push(theta_min);
         all_capabilities.push(capabilities);
         requests.push(request);
         initials.push(initial);
@@ -128,6 +149,8 @@ pub fn plan_team(scenario: &Scenario) -> Result<TeamPlan, TeamPlanError> {
             report,
             initial,
             coordinated,
+            limits: limits.get(index).cloned().unwrap_or_default(),
+            theta_min: theta_mins[index],
         });
     }
     let trajectories: Vec<(u8, &Trajectory)> =
@@ -221,16 +244,33 @@ fn replan(
     solve(scenario, &scaled)
 }
 
-/// The scenario's limits, and what the vehicle's model and its controller's default limits
-/// allow: the thrust the position loop may command and the largest tilt.
+/// [`capabilities_within`] the limits the vehicle's scenario `params` give.
 pub fn capabilities(vehicle: &VehicleSpec, model: &VehicleModel) -> Capabilities {
+    capabilities_within(vehicle, model, &VehicleLimits::from_scenario(vehicle))
+}
+
+/// The scenario's limits (norms), and what the vehicle's model and controller limits allow:
+/// the thrust the position loop may command, the tilt limit, and [`PLANNING_FRACTION`] of
+/// each speed and acceleration limit. A plan within all of them is within both the
+/// scenario's and the vehicle's.
+pub fn capabilities_within(
+    vehicle: &VehicleSpec,
+    model: &VehicleModel,
+    limits: &VehicleLimits,
+) -> Capabilities {
     let control = ControlLimits::default();
     Capabilities {
         max_speed_mps: vehicle.limits.and_then(|limits| limits.max_speed_mps),
         max_accel_mps2: vehicle.limits.and_then(|limits| limits.max_accel_mps2),
         max_specific_thrust_mps2: Some(model.max_thrust_n() * control.max_thrust_fraction / model.mass_kg),
-        max_tilt_rad: Some(control.max_tilt_rad),
+        max_tilt_rad: Some(limits.planned(LimitParam::TiltMaxAir)),
         endurance_s: vehicle.endurance_s,
+        max_speed_xy_mps: Some(limits.planned(LimitParam::XyVelMax)),
+        max_climb_mps: Some(limits.planned(LimitParam::ZVelMaxUp)),
+        max_descent_mps: Some(limits.planned(LimitParam::ZVelMaxDn)),
+        max_accel_xy_mps2: Some(limits.planned(LimitParam::AccHor)),
+        max_accel_up_mps2: Some(limits.planned(LimitParam::AccUpMax)),
+        max_accel_down_mps2: Some(limits.planned(LimitParam::AccDownMax)),
     }
 }
 
@@ -275,6 +315,26 @@ fn check_limits(vehicle_id: u8, plan: &Trajectory, capabilities: &Capabilities) 
             peaks.max_tilt_rad.to_degrees(),
             max.to_degrees()
         ));
+    }
+    let c = capabilities;
+    for (param, peak, max) in [
+        (LimitParam::XyVelMax, peaks.max_speed_xy_mps, c.max_speed_xy_mps),
+        (LimitParam::ZVelMaxUp, peaks.max_climb_mps, c.max_climb_mps),
+        (LimitParam::ZVelMaxDn, peaks.max_descent_mps, c.max_descent_mps),
+        (LimitParam::AccHor, peaks.max_accel_xy_mps2, c.max_accel_xy_mps2),
+        (LimitParam::AccUpMax, peaks.max_accel_up_mps2, c.max_accel_up_mps2),
+        (LimitParam::AccDownMax, peaks.max_accel_down_mps2, c.max_accel_down_mps2),
+    ] {
+        if let Some(max) = max
+            && peak > max * (1.0 + LIMIT_SLACK)
+        {
+            let unit = param.unit();
+            return exceeds(format!(
+                "its {} limit: {peak:.3} {unit} > {max:.3} {unit} ({PLANNING_FRACTION} × {param} {:.3} {unit})",
+                param.what(),
+                max / PLANNING_FRACTION,
+            ));
+        }
     }
     Ok(())
 }
@@ -365,6 +425,7 @@ pub fn closest_approach(trajectories: &[(u8, &Trajectory)]) -> Option<ClosestApp
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::planning::coordination::ThetaMinBound;
     use rendezvous_common::model::GRAVITY_MPS2;
 
     #[test]
@@ -420,26 +481,125 @@ mod tests {
         }
     }
 
+    /// Each limit's ratio (peak over limit) of `plan`, sampled densely: an independent
+    /// check of the peaks and of θ_min's closed forms.
+    fn sampled_ratios(plan: &Trajectory, c: &Capabilities) -> Vec<(ThetaMinBound, f64)> {
+        let mut peak = [0.0f64; 8];
+        for (_, state) in plan.sample(plan.total_time_s() / 20_000.0) {
+            let (v, a) = (state.velocity_mps, state.acceleration_mps2);
+            let f = a + Vector3::z() * GRAVITY_MPS2;
+            let values =
+                [f.norm(), f.xy().norm().atan2(f.z), v.xy().norm(), v.z, -v.z, a.xy().norm(), a.z, -a.z];
+            for (p, value) in peak.iter_mut().zip(values) {
+                *p = p.max(value);
+            }
+        }
+        let limit = |m: Option<f64>| m.unwrap_or(f64::INFINITY);
+        vec![
+            (ThetaMinBound::Thrust, peak[0] / limit(c.max_specific_thrust_mps2)),
+            (ThetaMinBound::Vehicle(LimitParam::TiltMaxAir), peak[1] / limit(c.max_tilt_rad)),
+            (ThetaMinBound::Vehicle(LimitParam::XyVelMax), peak[2] / limit(c.max_speed_xy_mps)),
+            (ThetaMinBound::Vehicle(LimitParam::ZVelMaxUp), peak[3] / limit(c.max_climb_mps)),
+            (ThetaMinBound::Vehicle(LimitParam::ZVelMaxDn), peak[4] / limit(c.max_descent_mps)),
+            (ThetaMinBound::Vehicle(LimitParam::AccHor), peak[5] / limit(c.max_accel_xy_mps2)),
+            (ThetaMinBound::Vehicle(LimitParam::AccUpMax), peak[6] / limit(c.max_accel_up_mps2)),
+            (ThetaMinBound::Vehicle(LimitParam::AccDownMax), peak[7] / limit(c.max_accel_down_mps2)),
+        ]
+    }
+
     #[test]
     fn the_crazyflies_thrust_and_tilt_bound_how_fast_it_may_fly() {
+        // Thrust and tilt alone (the controller's other limits left out): at θ_min the plan's
+        // peak thrust or tilt sits at its limit.
         let scenario = Scenario::paper();
         let team = plan_team(&scenario).unwrap();
         let model = VehicleModel::builtin("crazyflie").unwrap();
-        let control = ControlLimits::default();
-        let max_thrust = model.max_thrust_n() * control.max_thrust_fraction / model.mass_kg;
+        let all = capabilities(&scenario.vehicles[0], &model);
+        let thrust_and_tilt = Capabilities {
+            max_specific_thrust_mps2: all.max_specific_thrust_mps2,
+            max_tilt_rad: all.max_tilt_rad,
+            ..Capabilities::default()
+        };
         for plan in &team.vehicles {
-            // At θ_min the plan's peak thrust or tilt sits at its limit; sampled here densely.
-            let fastest = plan.initial.time_scaled(plan.report.feasible.min_s / plan.report.theta_s);
-            let (mut thrust, mut tilt) = (0.0f64, 0.0f64);
-            for (_, state) in fastest.sample(fastest.total_time_s() / 20_000.0) {
-                let f = state.acceleration_mps2 + Vector3::z() * GRAVITY_MPS2;
-                thrust = thrust.max(f.norm());
-                tilt = tilt.max(f.xy().norm().atan2(f.z));
-            }
-            let at_limit = (thrust / max_thrust).max(tilt / control.max_tilt_rad);
+            let min_s = crate::planning::coordination::feasible_set(&plan.initial, &thrust_and_tilt).min_s;
+            let fastest = plan.initial.time_scaled(min_s / plan.report.theta_s);
+            let at_limit =
+                sampled_ratios(&fastest, &thrust_and_tilt).into_iter().map(|(_, r)| r).fold(0.0, f64::max);
             assert!((at_limit - 1.0).abs() < 1e-3, "vehicle {}: {at_limit}", plan.vehicle_id);
-            assert!(plan.report.feasible.min_s < plan.report.theta_s);
+            assert!(min_s < plan.report.theta_s);
         }
+    }
+
+    #[test]
+    fn at_theta_min_the_limit_named_sits_at_its_limit_and_no_other_is_exceeded() {
+        let scenario = Scenario::paper();
+        let team = plan_team(&scenario).unwrap();
+        let model = VehicleModel::builtin("crazyflie").unwrap();
+        for (vehicle, plan) in scenario.vehicles.iter().zip(&team.vehicles) {
+            let c = capabilities(vehicle, &model);
+            let fastest = plan.initial.time_scaled(plan.theta_min.min_s / plan.report.theta_s);
+            let ratios = sampled_ratios(&fastest, &c);
+            let (binding, ratio) = ratios
+                .iter()
+                .copied()
+                .fold((ThetaMinBound::Thrust, 0.0), |best, r| if r.1 > best.1 { r } else { best });
+            // Dense sampling finds the peaks to within 1e-3 of the refined ones.
+            assert!((ratio - 1.0).abs() < 1e-3, "vehicle {}: {ratios:?}", plan.vehicle_id);
+            assert_eq!(plan.theta_min.set_by, Some(binding), "vehicle {}: {ratios:?}", plan.vehicle_id);
+            assert_eq!(plan.theta_min.min_s, plan.report.feasible.min_s);
+        }
+    }
+
+    #[test]
+    fn a_slow_climb_limit_sets_theta_min_as_the_closed_form_says() {
+        // One straight 2 m climb in T = 4 s, at rest (velocity, acceleration and jerk zero) at
+        // both ends: the septic smoothstep z(τ) = h(35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷), whose climb
+        // rate h/T · 140 τ³(1 − τ)³ peaks at τ = ½ at 2.1875 h/T. With MPC_Z_VEL_MAX_UP
+        // 0.25 m/s, θ_min = T · peak / (0.9 · 0.25).
+        let (h_m, t_s, v_up_mps) = (2.0, 4.0, 0.25);
+        let mut request =
+            PlanRequest::new(vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 1.0 + h_m)], vec![t_s]);
+        request.start = EndState::rest_with_zero_jerk();
+        request.end = EndState::rest_with_zero_jerk();
+        let climb = plan::plan(&request).unwrap();
+        let peak_mps = 2.1875 * h_m / t_s;
+        let mut vehicle = Scenario::paper().vehicles[0].clone();
+        vehicle.params.insert("MPC_Z_VEL_MAX_UP".into(), v_up_mps);
+        let model = VehicleModel::builtin("crazyflie").unwrap();
+        let c = capabilities(&vehicle, &model);
+        let manager = CoordinationManager { vehicle_id: 1, capabilities: c, arrival_offset_s: 0.0 };
+        let (report, theta_min) = manager.report_and_theta_min(&climb);
+        let expected_s = t_s * peak_mps / (PLANNING_FRACTION * v_up_mps);
+        assert!(
+            (theta_min.min_s - expected_s).abs() <= 1e-9 * expected_s,
+            "{} vs {expected_s}",
+            theta_min.min_s
+        );
+        assert_eq!(report.feasible.min_s, theta_min.min_s);
+        assert_eq!(theta_min.set_by, Some(ThetaMinBound::Vehicle(LimitParam::ZVelMaxUp)));
+        assert_eq!(theta_min.set_by.unwrap().label(), "climb rate");
+        // Dense sampling of the polynomial agrees with the closed form peak.
+        let sampled = climb.sample(t_s / 100_000.0).iter().map(|(_, s)| s.velocity_mps.z).fold(0.0, f64::max);
+        assert!((sampled - peak_mps).abs() < 1e-6, "{sampled} vs {peak_mps}");
+    }
+
+    #[test]
+    fn a_plan_beyond_the_vehicles_limits_is_refused_before_flying() {
+        // Without coordination θ_i is flown as planned: the slow climber's own plan climbs
+        // faster than its MPC_Z_VEL_MAX_UP allows, and the team plan says so.
+        let text = include_str!("../../../scenarios/paper-two-uav-slow-climber.json");
+        let mut scenario = Scenario::from_json(text, "paper-two-uav-slow-climber.json").unwrap();
+        scenario.coordination = CoordinationConfig::None;
+        let err = plan_team(&scenario).unwrap_err().to_string();
+        assert!(err.starts_with("vehicle 1: its coordinated plan exceeds its climb rate limit"), "{err}");
+        assert!(err.contains("MPC_Z_VEL_MAX_UP 0.250 m/s"), "{err}");
+        // Coordinated, θ* rises to vehicle 1's θ_min, set by its climb rate: a plan it can fly.
+        scenario.coordination = CoordinationConfig::Max;
+        let team = plan_team(&scenario).unwrap();
+        let slow = &team.vehicles[0];
+        assert_eq!(slow.theta_min.set_by, Some(ThetaMinBound::Vehicle(LimitParam::ZVelMaxUp)));
+        assert!((team.theta_star_s.unwrap() - slow.theta_min.min_s).abs() < 1e-9);
+        assert!(slow.coordinated.peaks().max_climb_mps <= PLANNING_FRACTION * 0.25 * (1.0 + 1e-6));
     }
 
     #[test]

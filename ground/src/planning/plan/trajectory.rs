@@ -61,6 +61,18 @@ pub struct Peaks {
     pub max_thrust_mps2: f64,
     /// max angle between a + g ẑ and ẑ (the tilt a flat-output tracker needs) [rad]
     pub max_tilt_rad: f64,
+    /// max ‖v_xy‖ [m/s]
+    pub max_speed_xy_mps: f64,
+    /// max v_z, 0 if it never climbs [m/s]
+    pub max_climb_mps: f64,
+    /// max −v_z, 0 if it never descends [m/s]
+    pub max_descent_mps: f64,
+    /// max ‖a_xy‖ [m/s²]
+    pub max_accel_xy_mps2: f64,
+    /// max a_z (gravity excluded), 0 if never upward [m/s²]
+    pub max_accel_up_mps2: f64,
+    /// max −a_z (gravity excluded), 0 if never downward [m/s²]
+    pub max_accel_down_mps2: f64,
 }
 
 /// Room for the coefficients of the highest order the planner accepts.
@@ -498,6 +510,13 @@ impl Trajectory {
             max_axis_accel_mps2: Vector3::new(best[5], best[6], best[7]),
             max_thrust_mps2: best[8],
             max_tilt_rad: best[9],
+            // Signed quantities start from 0 in `best`, so a plan that never climbs has 0.
+            max_speed_xy_mps: best[10],
+            max_climb_mps: best[11],
+            max_descent_mps: best[12],
+            max_accel_xy_mps2: best[13],
+            max_accel_up_mps2: best[14],
+            max_accel_down_mps2: best[15],
         }
     }
 }
@@ -543,7 +562,7 @@ impl TrajectoryBuilder {
     }
 }
 
-const PEAK_QUANTITIES: usize = 10;
+const PEAK_QUANTITIES: usize = 16;
 
 /// Entry `q` of [`peak_quantities`] alone (the refinement needs one at a time, and the tilt's
 /// arctangent dominates the cost of all of them).
@@ -554,6 +573,12 @@ fn peak_quantity(q: usize, v: Vector3<f64>, a: Vector3<f64>) -> f64 {
         2..=4 => v[q - 2].abs(),
         5..=7 => a[q - 5].abs(),
         8 => (a + Vector3::new(0.0, 0.0, GRAVITY_MPS2)).norm(),
+        10 => v.xy().norm(),
+        11 => v.z,
+        12 => -v.z,
+        13 => a.xy().norm(),
+        14 => a.z,
+        15 => -a.z,
         _ => peak_quantities(v, a)[q],
     }
 }
@@ -572,6 +597,12 @@ fn peak_quantities(v: Vector3<f64>, a: Vector3<f64>) -> [f64; PEAK_QUANTITIES] {
         a.z.abs(),
         thrust.norm(),
         tilt,
+        v.xy().norm(),
+        v.z,
+        -v.z,
+        a.xy().norm(),
+        a.z,
+        -a.z,
     ]
 }
 
