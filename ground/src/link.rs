@@ -4,9 +4,10 @@
 //! share it.
 
 use mavlink::dialects::common::{
-    MavFrame, MavLandedState, MavMessage, MavModeFlag, PositionTargetTypemask,
-    SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
+    MavFrame, MavLandedState, MavMessage, MavModeFlag, MavParamType, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
 };
+use mavlink::types::CharArray;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rendezvous_common::frames;
 use rendezvous_common::proto::command::{CommandAck, CommandLong};
@@ -40,6 +41,16 @@ pub enum VehicleMessage {
     TimesyncReply { sent_s: f64, vehicle_s: f64 },
     /// EXTENDED_SYS_STATE: whether the land detector has it on the ground.
     LandedState { on_ground: bool },
+    /// PARAM_VALUE of a REAL32 or an INT32 parameter (PX4's encoding: INT32 bytewise), its
+    /// value as a number; `integer` tells which. Other types are not read.
+    ParamValue { name: CharArray<16>, value: f64, integer: bool },
+}
+
+impl VehicleMessage {
+    /// A [`VehicleMessage::ParamValue`]'s name, if it is valid UTF-8.
+    pub fn param_name(name: &CharArray<16>) -> Option<&str> {
+        name.to_str().ok().filter(|n| !n.is_empty())
+    }
 }
 
 /// Whether `frame` comes from the autopilot of vehicle `system_id`: a link may also hear
@@ -89,6 +100,14 @@ pub fn read(frame: &Frame) -> Option<VehicleMessage> {
         MavMessage::EXTENDED_SYS_STATE(s) => Some(VehicleMessage::LandedState {
             on_ground: s.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND,
         }),
+        MavMessage::PARAM_VALUE(p) => {
+            let (value, integer) = match p.param_type {
+                MavParamType::MAV_PARAM_TYPE_REAL32 => (f64::from(p.param_value), false),
+                MavParamType::MAV_PARAM_TYPE_INT32 => (f64::from(p.param_value.to_bits() as i32), true),
+                _ => return None,
+            };
+            value.is_finite().then_some(VehicleMessage::ParamValue { name: p.param_id, value, integer })
+        }
         _ => None,
     }
 }
@@ -101,6 +120,32 @@ pub fn timesync_request(target: u8, sent_ns: i64) -> MavMessage {
         ts1: sent_ns,
         target_system: target,
         target_component: AUTOPILOT_COMPONENT_ID,
+    })
+}
+
+/// PARAM_REQUEST_READ of one parameter by name (`param_index` −1).
+pub fn param_request_read(target: u8, name: &str) -> MavMessage {
+    MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: target,
+        target_component: AUTOPILOT_COMPONENT_ID,
+        param_id: name.into(),
+    })
+}
+
+/// PARAM_SET of one parameter: an INT32 bytewise (PX4's encoding), a REAL32 as a float32.
+pub fn param_set(target: u8, name: &str, value: f64, integer: bool) -> MavMessage {
+    let (param_value, param_type) = if integer {
+        (f32::from_bits(value as i32 as u32), MavParamType::MAV_PARAM_TYPE_INT32)
+    } else {
+        (value as f32, MavParamType::MAV_PARAM_TYPE_REAL32)
+    };
+    MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value,
+        target_system: target,
+        target_component: AUTOPILOT_COMPONENT_ID,
+        param_id: name.into(),
+        param_type,
     })
 }
 
@@ -219,6 +264,46 @@ mod tests {
         assert_eq!(read(&heard(&reply(1_500_000_000, 0, 0), 1)), Some(ours), "older PX4 answers all");
         assert_eq!(read(&heard(&reply(1_500_000_000, 254, 190), 1)), None, "another GCS's");
         assert_eq!(read(&heard(&reply(0, 255, 190), 1)), None, "a request, not a reply");
+    }
+
+    #[test]
+    fn param_values_are_read_by_type_and_requests_built_by_name() {
+        use mavlink::dialects::common::PARAM_VALUE_DATA;
+        let value = |name: &str, param_value: f32, param_type| {
+            MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                param_value,
+                param_count: 27,
+                param_index: 3,
+                param_id: name.into(),
+                param_type,
+            })
+        };
+        let Some(VehicleMessage::ParamValue { name, value: v, integer }) =
+            read(&heard(&value("MPC_Z_VEL_MAX_UP", 0.25, MavParamType::MAV_PARAM_TYPE_REAL32), 1))
+        else {
+            panic!("not read")
+        };
+        assert_eq!((VehicleMessage::param_name(&name), v, integer), (Some("MPC_Z_VEL_MAX_UP"), 0.25, false));
+        // INT32 bytewise: 4 is the bit pattern 0x00000004, not 4.0.
+        let int = value("COM_OBL_RC_ACT", f32::from_bits(4), MavParamType::MAV_PARAM_TYPE_INT32);
+        assert!(matches!(
+            read(&heard(&int, 1)),
+            Some(VehicleMessage::ParamValue { value: 4.0, integer: true, .. })
+        ));
+        let nan = value("MPC_ACC_HOR", f32::NAN, MavParamType::MAV_PARAM_TYPE_REAL32);
+        assert_eq!(read(&heard(&nan, 1)), None, "a non-finite value is dropped");
+        let other = value("X", 1.0, MavParamType::MAV_PARAM_TYPE_UINT8);
+        assert_eq!(read(&heard(&other, 1)), None);
+
+        let MavMessage::PARAM_REQUEST_READ(r) = param_request_read(2, "MPC_ACC_HOR") else { unreachable!() };
+        assert_eq!((r.param_index, r.target_system, r.target_component), (-1, 2, 1));
+        assert_eq!(r.param_id.to_str(), Ok("MPC_ACC_HOR"));
+        let MavMessage::PARAM_SET(set) = param_set(2, "COM_OBL_RC_ACT", 4.0, true) else { unreachable!() };
+        assert_eq!((set.param_value.to_bits(), set.param_type), (4, MavParamType::MAV_PARAM_TYPE_INT32));
+        let MavMessage::PARAM_SET(set) = param_set(2, "MPC_Z_VEL_MAX_UP", 0.25, false) else {
+            unreachable!()
+        };
+        assert_eq!((set.param_value, set.param_type), (0.25, MavParamType::MAV_PARAM_TYPE_REAL32));
     }
 
     #[test]

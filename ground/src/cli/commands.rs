@@ -101,6 +101,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         (None, false) => None,
     };
     let arrival_radius_m = scenario.arrival_radius_m;
+    let scenario_name = scenario.name.clone();
     let options = FlyOptions {
         scenario,
         source,
@@ -124,7 +125,8 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         started.elapsed().as_secs_f64(),
     )
     .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
-    .with_recoordinations(outcome.recoordinations);
+    .with_recoordinations(outcome.recoordinations)
+    .with_plan(outcome.team.as_ref().map(|team| PlanSummary::of(&scenario_name, team)));
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;
     println!("report: {}", report_path.display());

@@ -8,6 +8,7 @@
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
 //! falls silent or dies fails the mission: the others hold where they are, then land.
 
+use crate::mission::params::{ParamExchange, ParamRequest, ParamStep, ParamTimings};
 use crate::planning::coordination::{CoordinationFunction, CoordinationReport};
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
@@ -63,6 +64,8 @@ pub struct MissionConfig {
     pub land_timeout_s: f64,
     /// When and how to re-coordinate in flight; `None` never.
     pub recoordination: Option<InFlightCoordination>,
+    /// Reading each vehicle's limits (and setting parameters first) before planning.
+    pub params: ParamTimings,
 }
 
 /// Coordination kept closed in flight: the CU's function and when it acts.
@@ -90,6 +93,7 @@ impl Default for MissionConfig {
             land: true,
             land_timeout_s: 30.0,
             recoordination: None,
+            params: ParamTimings::default(),
         }
     }
 }
@@ -127,6 +131,13 @@ pub enum Event {
     },
     /// The user asked to stop (Ctrl-C).
     Interrupt,
+    /// PARAM_VALUE: a parameter's value, decoded by its type (`integer`: INT32).
+    Param {
+        vehicle: usize,
+        name: String,
+        value: f64,
+        integer: bool,
+    },
 }
 
 /// A setpoint to stream: position, velocity, acceleration and yaw in ENU.
@@ -187,6 +198,18 @@ pub enum Action {
     Recoordinate(RecoordinationRequest),
     /// A line for the user.
     Say(String),
+    /// PARAM_REQUEST_READ of one parameter by name.
+    ParamRead {
+        vehicle: usize,
+        name: String,
+    },
+    /// PARAM_SET, as an INT32 (bytewise) or a REAL32.
+    ParamSet {
+        vehicle: usize,
+        name: String,
+        value: f64,
+        integer: bool,
+    },
 }
 
 /// What the CU and the TPs need to re-coordinate in flight.
@@ -272,6 +295,10 @@ pub struct RecoordinatedVehicle {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Phase {
     Connecting,
+    /// Setting the scenario's parameters on attached vehicles, each read back.
+    SettingParams,
+    /// Reading every vehicle's limits.
+    ReadingLimits,
     AwaitingPlan,
     Arming,
     Prestreaming {
@@ -358,11 +385,14 @@ pub struct Mission {
     /// A re-coordination asked for and not yet applied.
     recoordinating: Option<RecoordinationRequest>,
     recoordinations: Vec<RecoordinationRecord>,
+    /// Each vehicle's limits as learned before planning.
+    params: ParamExchange,
 }
 
 impl Mission {
     /// `names` say which vehicle is which in messages ("vehicle 1 at 127.0.0.1:14541").
     pub fn new(config: MissionConfig, names: Vec<String>, now_s: f64) -> Mission {
+        let params = ParamExchange::new(config.params, names.clone());
         let vehicles = names
             .into_iter()
             .map(|name| VehicleState {
@@ -397,7 +427,20 @@ impl Mission {
             coordination: None,
             recoordinating: None,
             recoordinations: Vec::new(),
+            params,
         }
+    }
+
+    /// Parameters to set on `vehicle` (and read back) before its limits are read: for
+    /// vehicles the ground attached to, which did not boot with the scenario's `params`.
+    pub fn set_params_first(&mut self, vehicle: usize, params: Vec<(String, f64)>) {
+        self.params.set_first(vehicle, params);
+    }
+
+    /// What `vehicle` reported of its limits ([`rendezvous_common::limits::LimitParam::ALL`]
+    /// order), once [`Action::PlanFrom`] is out.
+    pub fn reported_limits(&self, vehicle: usize) -> [Option<f64>; 7] {
+        self.params.reported(vehicle)
     }
 
     pub fn phase(&self) -> &Phase {
@@ -708,6 +751,9 @@ impl Mission {
                 }
             }
             Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
+            Event::Param { vehicle, ref name, value, integer } => {
+                self.params.on_param(vehicle, name, value, integer);
+            }
         }
     }
 
@@ -786,12 +832,35 @@ impl Mission {
         match self.phase.clone() {
             Phase::Connecting => {
                 if self.vehicles.iter().all(|v| v.last_heartbeat_s.is_some() && v.position_m.is_some()) {
+                    if self.params.has_sets() {
+                        self.enter(Phase::SettingParams);
+                        actions.push(Action::Say("setting the scenario's params".into()));
+                    } else {
+                        self.enter(Phase::ReadingLimits);
+                    }
+                    self.advance(now_s, actions);
+                }
+            }
+            Phase::SettingParams => match self.params.setting_step(now_s) {
+                ParamStep::Waiting(requests) => actions.extend(requests.into_iter().map(param_action)),
+                ParamStep::Failed(vehicle, why) => self.fail(vehicle, why, now_s, actions),
+                ParamStep::Done => {
+                    self.enter(Phase::ReadingLimits);
+                    self.advance(now_s, actions);
+                }
+            },
+            Phase::ReadingLimits => match self.params.reading_step(now_s) {
+                ParamStep::Waiting(requests) => actions.extend(requests.into_iter().map(param_action)),
+                ParamStep::Failed(vehicle, why) => self.fail(vehicle, why, now_s, actions),
+                ParamStep::Done => {
+                    actions.extend(self.params.fallbacks().into_iter().map(Action::Say));
+                    // Planned from where they are now, after the exchange.
                     let positions_m =
                         self.vehicles.iter().map(|v| v.position_m.unwrap_or_default()).collect();
                     self.enter(Phase::AwaitingPlan);
                     actions.push(Action::PlanFrom { positions_m });
                 }
-            }
+            },
             Phase::AwaitingPlan | Phase::Done => {}
             Phase::Arming => {
                 if self.all_done_and_confirmed(|v| v.armed) {
@@ -928,7 +997,9 @@ impl Mission {
         actions.push(Action::Say(format!("aborting: {reason}")));
         self.abort_reason.get_or_insert(reason);
         match self.phase {
-            Phase::Connecting | Phase::AwaitingPlan => self.phase = Phase::Done,
+            Phase::Connecting | Phase::SettingParams | Phase::ReadingLimits | Phase::AwaitingPlan => {
+                self.phase = Phase::Done
+            }
             Phase::Landing { .. } => {}
             _ => {
                 for v in self.vehicles.iter_mut() {
@@ -970,6 +1041,15 @@ impl Mission {
     /// Every vehicle acknowledged the phase's command and its HEARTBEAT shows the effect.
     fn all_done_and_confirmed(&self, shows: impl Fn(&VehicleState) -> bool) -> bool {
         self.vehicles.iter().all(|v| v.done && shows(v))
+    }
+}
+
+fn param_action(request: ParamRequest) -> Action {
+    match request {
+        ParamRequest::Read { vehicle, name } => Action::ParamRead { vehicle, name },
+        ParamRequest::Set { vehicle, name, value, integer } => {
+            Action::ParamSet { vehicle, name, value, integer }
+        }
     }
 }
 
@@ -1126,6 +1206,18 @@ mod tests {
                         self.react(actions);
                     }
                     Action::Say(text) => self.said.push(text),
+                    // The fake vehicles report the model's limits and take every set.
+                    Action::ParamRead { vehicle, name } => {
+                        if let Some(param) = rendezvous_common::limits::LimitParam::from_name(&name)
+                            && !self.silent[vehicle]
+                        {
+                            let value = param.default_value();
+                            replies.push(Event::Param { vehicle, name, value, integer: false });
+                        }
+                    }
+                    Action::ParamSet { vehicle, name, value, integer } => {
+                        replies.push(Event::Param { vehicle, name, value, integer });
+                    }
                 }
             }
             if !replies.is_empty() {
@@ -1409,9 +1501,11 @@ mod tests {
                 measured_at_s: 0.0,
             },
         ];
-        let actions = mission.update(0.1, &events);
-        assert!(matches!(actions[0], Action::PlanFrom { .. }));
-        assert!(mission.start(Err("too close".into()), 0.1).is_empty());
+        mission.update(0.1, &events);
+        // Unanswered, the limits' read ends after its timeout.
+        let actions = mission.update(1.1, &[]);
+        assert!(actions.iter().any(|a| matches!(a, Action::PlanFrom { .. })), "{actions:?}");
+        assert!(mission.start(Err("too close".into()), 1.1).is_empty());
         assert_eq!(
             mission.ending(),
             Some(Ending::Aborted { reason: "planning failed: too close".into(), failed: vec![] })

@@ -350,6 +350,10 @@ pub struct FlightReport {
     /// Every re-coordination in flight: when, why, θ* before and after, each vehicle's ETA.
     pub recoordinations: Vec<RecoordinationRecord>,
     pub vehicles: Vec<VehicleFlightSummary>,
+    /// The plan as made before the flight (`ground plan --json`'s): per vehicle the limits
+    /// it was planned within, where each came from, and what set its θ_min. Null if the
+    /// flight ended before planning.
+    pub plan: Option<PlanSummary>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -437,6 +441,7 @@ impl FlightReport {
             ground_cpu: None,
             ground_socket_drops: None,
             recoordinations: Vec::new(),
+            plan: None,
             vehicles: log
                 .vehicles
                 .iter()
@@ -495,6 +500,12 @@ impl FlightReport {
             vehicle.setpoint_latency = link.latency();
             vehicle.cpu = link.process_cpu;
         }
+        self
+    }
+
+    /// Adds the plan made before the flight.
+    pub fn with_plan(mut self, plan: Option<PlanSummary>) -> Self {
+        self.plan = plan;
         self
     }
 

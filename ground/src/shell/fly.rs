@@ -17,10 +17,11 @@ use crate::mission::flight::{
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
 use crate::output::recording::{LiveViewer, Recorder};
 use crate::output::report::PlanSummary;
+use crate::planning::limits::VehicleLimits;
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::Trajectory;
 use crate::planning::progress::ProgressEstimate;
-use crate::planning::team::{TeamPlan, plan_request, plan_team};
+use crate::planning::team::{TeamPlan, plan_request, plan_team_with_limits};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -205,6 +206,16 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, links[p.link].local_addr())).collect();
     let mut mission = Mission::new(options.mission, names, 0.0);
+    // A running vehicle did not boot with the scenario's params: they are set, and read
+    // back, before its limits are read.
+    if let VehicleSource::Attach { .. } = options.source {
+        for (index, vehicle) in scenario.vehicles.iter().enumerate() {
+            if !vehicle.params.is_empty() {
+                mission
+                    .set_params_first(index, vehicle.params.iter().map(|(k, v)| (k.clone(), *v)).collect());
+            }
+        }
+    }
     let mut team: Option<TeamPlan> = None;
     let mut planning: Option<tokio::task::JoinHandle<Planned>> = None;
     // Each vehicle's problem as the team planned it, for re-coordinating in flight.
@@ -320,7 +331,20 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     // Planning a large team takes seconds: off the event loop, which keeps
                     // hearing the vehicles meanwhile.
                     let scenario = scenario.clone();
-                    planning = Some(tokio::task::spawn_blocking(move || plan_from(&scenario, &positions_m)));
+                    let limits: Vec<VehicleLimits> = (0..peers.len())
+                        .map(|i| VehicleLimits::from_reported(&mission.reported_limits(i)))
+                        .collect();
+                    planning = Some(tokio::task::spawn_blocking(move || {
+                        plan_from(&scenario, &positions_m, &limits)
+                    }));
+                }
+                Action::ParamRead { vehicle, name } => {
+                    let peer = &peers[vehicle];
+                    send(&links, peer, &link::param_request_read(peer.id, &name)).await;
+                }
+                Action::ParamSet { vehicle, name, value, integer } => {
+                    let peer = &peers[vehicle];
+                    send(&links, peer, &link::param_set(peer.id, &name, value, integer)).await;
                 }
                 Action::Command { vehicle, command, params, confirmation } => {
                     let peer = &peers[vehicle];
@@ -471,13 +495,12 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
                 return Err(FlyError::AttachAddresses { given: listen.len(), needed: vehicles.len() });
             }
             for vehicle in vehicles {
-                let disturbed =
-                    vehicle.wind_mps.is_some() || vehicle.gust_std_mps > 0.0 || !vehicle.params.is_empty();
+                let disturbed = vehicle.wind_mps.is_some() || vehicle.gust_std_mps > 0.0;
                 if disturbed {
                     tracing::warn!(
                         vehicle = vehicle.id,
-                        "wind_mps, gust_std_mps and params are given to the vehicles the ground starts; \
-                         this one runs already, as it was started"
+                        "wind_mps and gust_std_mps are given to the vehicles the ground starts; \
+                         this one runs already, as it was started (its params are set by PARAM_SET)"
                     );
                 }
             }
@@ -530,15 +553,15 @@ fn peer(id: u8, link: usize, address: Option<SocketAddr>, process: Option<Vehicl
     }
 }
 
-/// The scenario planned from where the vehicles really are: each first waypoint replaced
-/// by the vehicle's position.
-/// and each vehicle's problem as planned (what it replans from in flight).
-fn plan_from(scenario: &Scenario, positions_m: &[Vector3<f64>]) -> Planned {
+/// The scenario planned from where the vehicles really are (each first waypoint replaced
+/// by the vehicle's position) within the limits they reported, and each vehicle's problem
+/// as planned (what it replans from in flight).
+fn plan_from(scenario: &Scenario, positions_m: &[Vector3<f64>], limits: &[VehicleLimits]) -> Planned {
     let mut actual = scenario.clone();
     for (vehicle, position) in actual.vehicles.iter_mut().zip(positions_m) {
         vehicle.waypoints_m[0] = [position.x, position.y, position.z];
     }
-    let team = plan_team(&actual)?;
+    let team = plan_team_with_limits(&actual, limits)?;
     let requests = actual
         .vehicles
         .iter()
@@ -625,6 +648,11 @@ fn take_frames(
                 }
             }
             Some(VehicleMessage::Attitude(attitude)) => peer.attitude = Some(attitude),
+            Some(VehicleMessage::ParamValue { name, value, integer }) => {
+                if let Some(name) = VehicleMessage::param_name(&name) {
+                    events.push(Event::Param { vehicle: index, name: name.to_owned(), value, integer });
+                }
+            }
             Some(VehicleMessage::LandedState { .. }) | None => {}
         }
     }
