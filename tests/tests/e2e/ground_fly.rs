@@ -244,3 +244,125 @@ fn ctrl_c_mid_flight_lands_everyone_and_keeps_the_record() {
     assert!(std::fs::metadata(dir.join("flight.rrd")).unwrap().len() > 10_000);
     assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running");
 }
+
+/// `ground plan --json` of a scenario.
+fn plan_json(scenario: &Path) -> serde_json::Value {
+    let output = Command::new(binary("ground")).arg("plan").arg(scenario).arg("--json").output().unwrap();
+    assert!(output.status.success(), "ground plan failed: {}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_slice(&output.stdout).expect("ground plan --json prints JSON")
+}
+
+/// The limit named `name` in a plan summary's vehicle: (value, source).
+fn limit(vehicle: &serde_json::Value, name: &str) -> (f64, String) {
+    let entry = vehicle["limits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["name"] == name)
+        .unwrap_or_else(|| panic!("no {name} in {vehicle}"));
+    (number(&entry["value"]), entry["source"].as_str().unwrap().to_owned())
+}
+
+/// What both slow-climber flights check: both arrive, vehicle 1 was planned within the
+/// climb rate it reported, θ* is later than the calm flight's, and the arrivals spread no
+/// more than the plans' own spread (their arrival radii are entered at different times)
+/// plus 50 ms. Returns (θ*, calm θ*, spread, planned spread).
+fn assert_the_slow_climber_arrives(report: &serde_json::Value) -> (f64, f64, f64, f64) {
+    assert_eq!(report["ending"], "completed", "{report}");
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert_eq!(vehicle["status"], "completed", "{vehicle}");
+    }
+    let plan = &report["plan"];
+    let slow = &plan["vehicles"][0];
+    assert_eq!(slow["theta_min_set_by"], "climb rate", "{slow}");
+    assert_eq!(slow["theta_min_param"], "MPC_Z_VEL_MAX_UP", "{slow}");
+    let (climb, source) = limit(slow, "MPC_Z_VEL_MAX_UP");
+    assert_eq!((climb, source.as_str()), (0.25, "vehicle"));
+    // The other vehicle reported the model's limits.
+    assert_eq!(limit(&plan["vehicles"][1], "MPC_Z_VEL_MAX_UP"), (2.0, "vehicle".to_owned()));
+    // θ* is raised to the slow climber's θ_min, beyond the calm paper's θ*, planned here.
+    let theta_star = number(&report["theta_star_s"]);
+    let theta_min = number(&slow["feasible_theta_s"][0]);
+    assert!((theta_star - theta_min).abs() < 1e-6, "θ* {theta_star} vs θ_min {theta_min}");
+    let calm = number(&plan_json(&repo_file("scenarios/paper-two-uav.json"))["theta_star_s"]);
+    assert!(theta_star > calm, "θ* {theta_star} s, calm {calm} s");
+    let spread = number(&report["arrival_spread_s"]);
+    let planned = number(&report["planned_arrival_spread_s"]);
+    assert!(spread <= planned + 0.05, "arrival spread {spread} s, planned {planned} s");
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        eprintln!(
+            "limits: vehicle {} tracking RMS {:.2} cm, max {:.2} cm",
+            vehicle["id"],
+            number(&vehicle["tracking_rms_m"]) * 100.0,
+            number(&vehicle["tracking_max_m"]) * 100.0
+        );
+    }
+    eprintln!(
+        "limits: θ* {theta_star:.3} s (calm {calm:.3} s), arrival spread {:.1} ms (planned {:.1} ms)",
+        spread * 1000.0,
+        planned * 1000.0
+    );
+    (theta_star, calm, spread, planned)
+}
+
+#[test]
+fn a_slow_climber_is_planned_within_the_climb_rate_it_reports_and_arrives_with_the_other() {
+    let _light = load::light();
+    let dir = scratch_dir("fly", "slow-climber");
+    let scenario = repo_file("scenarios/paper-two-uav-slow-climber.json");
+    let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
+    assert_ran(&output);
+    assert_the_slow_climber_arrives(&read_report(&dir));
+    // The plan table says where the limit came from.
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        stdout.contains("θ_min set by its climb rate (MPC_Z_VEL_MAX_UP 0.25 m/s, from the vehicle)"),
+        "{stdout}"
+    );
+    assert!(processes_of(&dir.join("vehicle-under-test")).is_empty(), "vehicles left running");
+}
+
+#[test]
+fn attached_the_ground_sets_the_scenarios_params_and_plans_within_them() {
+    use rendezvous_tests::process::VehicleProcess;
+    let _light = load::light();
+    let dir = scratch_dir("fly", "attach-slow-climber");
+    // Started by hand without the scenario's params: vehicle 1 climbs at the default 2 m/s
+    // until the ground sets MPC_Z_VEL_MAX_UP.
+    let ports = [free_udp_port(), free_udp_port()];
+    let target = |i: usize| format!("127.0.0.1:{}", ports[i]);
+    let _first = VehicleProcess::spawn(&[
+        "--instance",
+        "0",
+        "--spawn",
+        "0,1,0",
+        "--speed",
+        "2",
+        "--api-target",
+        &target(0),
+    ]);
+    let _second = VehicleProcess::spawn(&[
+        "--instance",
+        "1",
+        "--spawn",
+        "-1,1,0",
+        "--speed",
+        "2",
+        "--api-target",
+        &target(1),
+    ]);
+    let output = Command::new(binary("ground"))
+        .args(["fly", "--attach", "--hold-s", "1", "--speed", "2"])
+        .arg(repo_file("scenarios/paper-two-uav-slow-climber.json"))
+        .args(["--listen", &target(0), "--listen", &target(1)])
+        .arg("--report")
+        .arg(dir.join("report.json"))
+        .arg("--rrd")
+        .arg(dir.join("flight.rrd"))
+        .output()
+        .unwrap();
+    assert_ran(&output);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("setting the scenario's params"), "{stderr}");
+    assert_the_slow_climber_arrives(&read_report(&dir));
+}
