@@ -3,7 +3,8 @@
 //! the sockets, the processes and the clock.
 //!
 //! The team moves through the phases together: connect (a HEARTBEAT and a position from
-//! every vehicle), plan (the shell plans from where the vehicles really are), arm, stream a
+//! every vehicle), learn each vehicle's limits ([`crate::mission::params`]), plan (the shell
+//! plans from where the vehicles really are, within those limits), arm, stream a
 //! hold setpoint at each start, switch to OFFBOARD, count down to a common start, fly the
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
 //! falls silent or dies fails the mission: the others hold where they are, then land.

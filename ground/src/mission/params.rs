@@ -23,8 +23,9 @@ pub struct ParamTimings {
 
 impl Default for ParamTimings {
     fn default() -> Self {
-        // Four tries a second: through 20 % loss each way, a read and its answer fail
-        // together 36 % of the time, so all seven of a vehicle are in well within the second.
+        // Four tries within the second: through 20 % loss each way a try fails 36 % of the
+        // time, so a limit is still missing after four 1.7 % of the time, and then planned
+        // at the model's default (and said so), never waited for.
         ParamTimings { resend_s: 0.25, read_timeout_s: 1.0, set_attempts: 8 }
     }
 }
