@@ -308,6 +308,34 @@ mod tests {
     }
 
     #[test]
+    fn the_plan_names_each_limit_its_source_and_what_set_theta_min() {
+        use super::PlanSummary;
+        use crate::planning::limits::VehicleLimits;
+        use crate::planning::team::plan_team_with_limits;
+        let scenario = crate::scenario::Scenario::paper();
+        // Vehicle 1 reported a slow climb (and nothing else); vehicle 2 nothing at all.
+        let mut reported = [None; 7];
+        reported[1] = Some(0.25);
+        let limits = [VehicleLimits::from_reported(&reported), VehicleLimits::model_defaults()];
+        let team = plan_team_with_limits(&scenario, &limits).unwrap();
+        let summary = PlanSummary::of("t", &team);
+        let table = summary.to_table();
+        assert!(
+            table.contains("θ_min set by its climb rate (MPC_Z_VEL_MAX_UP 0.25 m/s, from the vehicle)"),
+            "{table}"
+        );
+        assert!(table.contains("MPC_ACC_HOR 3 m/s² (model default)"), "{table}");
+        let json = serde_json::to_value(&summary).unwrap();
+        let first = &json["vehicles"][0];
+        assert_eq!(first["theta_min_param"], "MPC_Z_VEL_MAX_UP");
+        assert_eq!(first["limits"][1]["source"], "vehicle");
+        assert_eq!(first["limits"][0]["source"], "model_default");
+        assert_eq!(first["planning_fraction"], 0.9);
+        // θ* waits for the slow climber.
+        assert_eq!(team.theta_star_s, Some(team.vehicles[0].theta_min.min_s));
+    }
+
+    #[test]
     fn costs_keep_five_significant_digits() {
         assert_eq!(significant(19.26912), "19.269");
         assert_eq!(significant(0.0123456), "0.012346");
