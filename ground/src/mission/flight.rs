@@ -3,7 +3,8 @@
 //! the sockets, the processes and the clock.
 //!
 //! The team moves through the phases together: connect (a HEARTBEAT and a position from
-//! every vehicle), plan (the shell plans from where the vehicles really are), arm, stream a
+//! every vehicle), learn each vehicle's limits ([`crate::mission::params`]), plan (the shell
+//! plans from where the vehicles really are, within those limits), arm, stream a
 //! hold setpoint at each start, switch to OFFBOARD, count down to a common start, fly the
 //! plans on the mission clock, hold at the targets, land. A vehicle that refuses a command,
 //! falls silent or dies fails the mission: the others hold where they are, then land. With
@@ -16,6 +17,7 @@
 //! its plan, and it keeps its plan while held) and at its end (the held vehicle replans from
 //! its measured state).
 
+use crate::mission::params::{ParamExchange, ParamRequest, ParamStep, ParamTimings};
 use crate::planning::coordination::{CoordinationFunction, CoordinationReport};
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::{FlatState, Trajectory};
@@ -73,6 +75,8 @@ pub struct MissionConfig {
     pub recoordination: Option<InFlightCoordination>,
     /// A vehicle has arrived once within this distance of its target (the CMs' ETAs). [m]
     pub arrival_radius_m: f64,
+    /// Reading each vehicle's limits (and setting parameters first) before planning.
+    pub params: ParamTimings,
     /// What the others do when a vehicle is lost in flight.
     pub on_vehicle_loss: OnVehicleLoss,
 }
@@ -153,6 +157,7 @@ impl Default for MissionConfig {
             recoordination: None,
             on_vehicle_loss: OnVehicleLoss::Abort,
             arrival_radius_m: 0.05,
+            params: ParamTimings::default(),
         }
     }
 }
@@ -190,6 +195,13 @@ pub enum Event {
     },
     /// The user asked to stop (Ctrl-C).
     Interrupt,
+    /// PARAM_VALUE: a parameter's value, decoded by its type (`integer`: INT32).
+    Param {
+        vehicle: usize,
+        name: String,
+        value: f64,
+        integer: bool,
+    },
 }
 
 /// A setpoint to stream: position, velocity, acceleration and yaw in ENU.
@@ -250,6 +262,18 @@ pub enum Action {
     Recoordinate(RecoordinationRequest),
     /// A line for the user.
     Say(String),
+    /// PARAM_REQUEST_READ of one parameter by name.
+    ParamRead {
+        vehicle: usize,
+        name: String,
+    },
+    /// PARAM_SET, as an INT32 (bytewise) or a REAL32.
+    ParamSet {
+        vehicle: usize,
+        name: String,
+        value: f64,
+        integer: bool,
+    },
 }
 
 /// What the CU and the TPs need to re-coordinate in flight.
@@ -362,6 +386,10 @@ pub struct RecoordinatedVehicle {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Phase {
     Connecting,
+    /// Setting the scenario's parameters on attached vehicles, each read back.
+    SettingParams,
+    /// Reading every vehicle's limits.
+    ReadingLimits,
     AwaitingPlan,
     Arming,
     Prestreaming {
@@ -485,11 +513,14 @@ pub struct Mission {
     forced: Vec<ForcedRecoordination>,
     hold_records: Vec<HoldRecord>,
     losses: Vec<LossRecord>,
+    /// Each vehicle's limits as learned before planning.
+    params: ParamExchange,
 }
 
 impl Mission {
     /// `names` say which vehicle is which in messages ("vehicle 1 at 127.0.0.1:14541").
     pub fn new(config: MissionConfig, names: Vec<String>, now_s: f64) -> Mission {
+        let params = ParamExchange::new(config.params, names.clone());
         let vehicles = names
             .into_iter()
             .map(|name| VehicleState {
@@ -531,7 +562,20 @@ impl Mission {
             forced: Vec::new(),
             hold_records: Vec::new(),
             losses: Vec::new(),
+            params,
         }
+    }
+
+    /// Parameters to set on `vehicle` (and read back) before its limits are read: for
+    /// vehicles the ground attached to, which did not boot with the scenario's `params`.
+    pub fn set_params_first(&mut self, vehicle: usize, params: Vec<(String, f64)>) {
+        self.params.set_first(vehicle, params);
+    }
+
+    /// What `vehicle` reported of its limits ([`rendezvous_common::limits::LimitParam::ALL`]
+    /// order), once [`Action::PlanFrom`] is out.
+    pub fn reported_limits(&self, vehicle: usize) -> [Option<f64>; 7] {
+        self.params.reported(vehicle)
     }
 
     /// The holds a vehicle is to make in flight (the scenario's `events`), in time order.
@@ -1067,6 +1111,9 @@ impl Mission {
                 }
             }
             Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
+            Event::Param { vehicle, ref name, value, integer } => {
+                self.params.on_param(vehicle, name, value, integer);
+            }
         }
     }
 
@@ -1145,12 +1192,35 @@ impl Mission {
         match self.phase.clone() {
             Phase::Connecting => {
                 if self.vehicles.iter().all(|v| v.last_heartbeat_s.is_some() && v.position_m.is_some()) {
+                    if self.params.has_sets() {
+                        self.enter(Phase::SettingParams);
+                        actions.push(Action::Say("setting the scenario's params".into()));
+                    } else {
+                        self.enter(Phase::ReadingLimits);
+                    }
+                    self.advance(now_s, actions);
+                }
+            }
+            Phase::SettingParams => match self.params.setting_step(now_s) {
+                ParamStep::Waiting(requests) => actions.extend(requests.into_iter().map(param_action)),
+                ParamStep::Failed(vehicle, why) => self.fail(vehicle, why, now_s, actions),
+                ParamStep::Done => {
+                    self.enter(Phase::ReadingLimits);
+                    self.advance(now_s, actions);
+                }
+            },
+            Phase::ReadingLimits => match self.params.reading_step(now_s) {
+                ParamStep::Waiting(requests) => actions.extend(requests.into_iter().map(param_action)),
+                ParamStep::Failed(vehicle, why) => self.fail(vehicle, why, now_s, actions),
+                ParamStep::Done => {
+                    actions.extend(self.params.fallbacks().into_iter().map(Action::Say));
+                    // Planned from where they are now, after the exchange.
                     let positions_m =
                         self.vehicles.iter().map(|v| v.position_m.unwrap_or_default()).collect();
                     self.enter(Phase::AwaitingPlan);
                     actions.push(Action::PlanFrom { positions_m });
                 }
-            }
+            },
             Phase::AwaitingPlan | Phase::Done => {}
             Phase::Arming => {
                 if self.all_done_and_confirmed(|v| v.armed) {
@@ -1320,7 +1390,9 @@ impl Mission {
         actions.push(Action::Say(format!("aborting: {reason}")));
         self.abort_reason.get_or_insert(reason);
         match self.phase {
-            Phase::Connecting | Phase::AwaitingPlan => self.phase = Phase::Done,
+            Phase::Connecting | Phase::SettingParams | Phase::ReadingLimits | Phase::AwaitingPlan => {
+                self.phase = Phase::Done
+            }
             Phase::Landing { .. } => {}
             _ => {
                 for v in self.vehicles.iter_mut() {
@@ -1362,6 +1434,15 @@ impl Mission {
     /// Every vehicle acknowledged the phase's command and its HEARTBEAT shows the effect.
     fn all_done_and_confirmed(&self, shows: impl Fn(&VehicleState) -> bool) -> bool {
         self.vehicles.iter().all(|v| v.done && shows(v))
+    }
+}
+
+fn param_action(request: ParamRequest) -> Action {
+    match request {
+        ParamRequest::Read { vehicle, name } => Action::ParamRead { vehicle, name },
+        ParamRequest::Set { vehicle, name, value, integer } => {
+            Action::ParamSet { vehicle, name, value, integer }
+        }
     }
 }
 
@@ -1518,6 +1599,18 @@ mod tests {
                         self.react(actions);
                     }
                     Action::Say(text) => self.said.push(text),
+                    // The fake vehicles report the model's limits and take every set.
+                    Action::ParamRead { vehicle, name } => {
+                        if let Some(param) = rendezvous_common::limits::LimitParam::from_name(&name)
+                            && !self.silent[vehicle]
+                        {
+                            let value = param.default_value();
+                            replies.push(Event::Param { vehicle, name, value, integer: false });
+                        }
+                    }
+                    Action::ParamSet { vehicle, name, value, integer } => {
+                        replies.push(Event::Param { vehicle, name, value, integer });
+                    }
                 }
             }
             if !replies.is_empty() {
@@ -2050,9 +2143,11 @@ mod tests {
                 measured_at_s: 0.0,
             },
         ];
-        let actions = mission.update(0.1, &events);
-        assert!(matches!(actions[0], Action::PlanFrom { .. }));
-        assert!(mission.start(Err("too close".into()), 0.1).is_empty());
+        mission.update(0.1, &events);
+        // Unanswered, the limits' read ends after its timeout.
+        let actions = mission.update(1.1, &[]);
+        assert!(actions.iter().any(|a| matches!(a, Action::PlanFrom { .. })), "{actions:?}");
+        assert!(mission.start(Err("too close".into()), 1.1).is_empty());
         assert_eq!(
             mission.ending(),
             Some(Ending::Aborted { reason: "planning failed: too close".into(), failed: vec![] })

@@ -2,6 +2,7 @@
 
 use crate::mission::flight::RecoordinationRecord;
 use crate::mission::flight_log::{LatencySummary, LinkLog, ProcessCpu, VehicleOutcome};
+use crate::planning::limits::{LimitSource, PLANNING_FRACTION};
 use crate::planning::plan::{AxisCosts, Trajectory};
 use crate::planning::progress::ProgressEstimate;
 use crate::planning::team::TeamPlan;
@@ -33,6 +34,26 @@ pub struct VehiclePlanSummary {
     pub arrival_offset_s: f64,
     pub initial: TrajectorySummary,
     pub coordinated: TrajectorySummary,
+    /// The vehicle's controller limits the plan keeps within (to the planning fraction of
+    /// each speed and acceleration limit), in PX4's units, with where each came from.
+    pub limits: Vec<LimitSummary>,
+    /// The fraction of the vehicle's speed and acceleration limits planned to.
+    pub planning_fraction: f64,
+    /// What set θ_min ("climb rate", "thrust"); null when nothing bounds it.
+    pub theta_min_set_by: Option<String>,
+    /// The PX4 parameter that set θ_min, if one of the vehicle's limits did.
+    pub theta_min_param: Option<&'static str>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LimitSummary {
+    /// PX4's name (`MPC_Z_VEL_MAX_UP`).
+    pub name: &'static str,
+    /// In `unit`.
+    pub value: f64,
+    pub unit: &'static str,
+    /// `vehicle`, `scenario_params` or `model_default`.
+    pub source: LimitSource,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -114,6 +135,20 @@ impl PlanSummary {
                     arrival_offset_s: plan.report.arrival_offset_s,
                     initial: TrajectorySummary::of(&plan.initial),
                     coordinated: TrajectorySummary::of(&plan.coordinated),
+                    limits: plan
+                        .limits
+                        .values()
+                        .iter()
+                        .map(|v| LimitSummary {
+                            name: v.param.name(),
+                            value: v.value,
+                            unit: v.param.unit(),
+                            source: v.source,
+                        })
+                        .collect(),
+                    planning_fraction: PLANNING_FRACTION,
+                    theta_min_set_by: plan.theta_min.set_by.map(|b| b.label().to_owned()),
+                    theta_min_param: plan.theta_min.set_by.and_then(|b| b.param()).map(|p| p.name()),
                 })
                 .collect(),
             min_separation: team.closest_approach.map(|closest| SeparationSummary {
@@ -145,6 +180,26 @@ impl PlanSummary {
                 } else {
                     String::new()
                 },
+            );
+            if let Some(by) = &vehicle.theta_min_set_by {
+                let source = vehicle
+                    .theta_min_param
+                    .and_then(|name| vehicle.limits.iter().find(|l| l.name == name))
+                    .map_or(String::new(), |l| {
+                        format!(" ({} {} {}, from the {})", l.name, l.value, l.unit, source_label(l.source))
+                    });
+                let _ = writeln!(out, "  θ_min set by its {by}{source}");
+            }
+            let limits: Vec<String> = vehicle
+                .limits
+                .iter()
+                .map(|l| format!("{} {} {} ({})", l.name, l.value, l.unit, source_label(l.source)))
+                .collect();
+            let _ = writeln!(
+                out,
+                "  limits, planned to {:.0} % of speeds and accelerations: {}",
+                vehicle.planning_fraction * 100.0,
+                limits.join(", ")
             );
             let _ = writeln!(
                 out,
@@ -187,6 +242,10 @@ impl PlanSummary {
         }
         out
     }
+}
+
+fn source_label(source: LimitSource) -> &'static str {
+    source.label()
 }
 
 /// Five significant digits, in plain notation where that stays short.
@@ -249,6 +308,34 @@ mod tests {
     }
 
     #[test]
+    fn the_plan_names_each_limit_its_source_and_what_set_theta_min() {
+        use super::PlanSummary;
+        use crate::planning::limits::VehicleLimits;
+        use crate::planning::team::plan_team_with_limits;
+        let scenario = crate::scenario::Scenario::paper();
+        // Vehicle 1 reported a slow climb (and nothing else); vehicle 2 nothing at all.
+        let mut reported = [None; 7];
+        reported[1] = Some(0.25);
+        let limits = [VehicleLimits::from_reported(&reported), VehicleLimits::model_defaults()];
+        let team = plan_team_with_limits(&scenario, &limits).unwrap();
+        let summary = PlanSummary::of("t", &team);
+        let table = summary.to_table();
+        assert!(
+            table.contains("θ_min set by its climb rate (MPC_Z_VEL_MAX_UP 0.25 m/s, from the vehicle)"),
+            "{table}"
+        );
+        assert!(table.contains("MPC_ACC_HOR 3 m/s² (model default)"), "{table}");
+        let json = serde_json::to_value(&summary).unwrap();
+        let first = &json["vehicles"][0];
+        assert_eq!(first["theta_min_param"], "MPC_Z_VEL_MAX_UP");
+        assert_eq!(first["limits"][1]["source"], "vehicle");
+        assert_eq!(first["limits"][0]["source"], "model_default");
+        assert_eq!(first["planning_fraction"], 0.9);
+        // θ* waits for the slow climber.
+        assert_eq!(team.theta_star_s, Some(team.vehicles[0].theta_min.min_s));
+    }
+
+    #[test]
     fn costs_keep_five_significant_digits() {
         assert_eq!(significant(19.26912), "19.269");
         assert_eq!(significant(0.0123456), "0.012346");
@@ -295,6 +382,10 @@ pub struct FlightReport {
     /// The vehicles lost in flight while the others flew on: which, when, why.
     pub lost: Vec<LossSummary>,
     pub vehicles: Vec<VehicleFlightSummary>,
+    /// The plan as made before the flight (`ground plan --json`'s): per vehicle the limits
+    /// it was planned within, where each came from, and what set its θ_min. Null if the
+    /// flight ended before planning.
+    pub plan: Option<PlanSummary>,
 }
 
 /// One hold in flight.
@@ -420,6 +511,7 @@ impl FlightReport {
             recoordinations: Vec::new(),
             holds: Vec::new(),
             lost: Vec::new(),
+            plan: None,
             vehicles: log
                 .vehicles
                 .iter()
@@ -480,6 +572,12 @@ impl FlightReport {
             vehicle.setpoint_latency = link.latency();
             vehicle.cpu = link.process_cpu;
         }
+        self
+    }
+
+    /// Adds the plan made before the flight.
+    pub fn with_plan(mut self, plan: Option<PlanSummary>) -> Self {
+        self.plan = plan;
         self
     }
 

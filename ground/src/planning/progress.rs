@@ -271,7 +271,7 @@ impl FinalApproach {
     fn entry_s(&self, offset_m: &Vector3<f64>) -> Option<f64> {
         let r = self.radius_m;
         let distance = |k: usize| (self.from_target_m[k] + offset_m).norm();
-        if self.from_target_m.is_empty() || !(distance(0) <= r) {
+        if self.from_target_m.is_empty() || distance(0).is_nan() || distance(0) > r {
             return None;
         }
         let at = |k: f64| self.end_s - k * Self::STEP_S;
@@ -298,7 +298,7 @@ impl FinalApproach {
     /// (negative: earlier); 0 when the offset would keep it outside, or is beyond
     /// [`FinalApproach::REACH_M`]. [s]
     pub fn delay_s(&self, offset_m: &Vector3<f64>) -> f64 {
-        if !(offset_m.norm() <= Self::REACH_M) {
+        if offset_m.norm().is_nan() || offset_m.norm() > Self::REACH_M {
             return 0.0;
         }
         self.entry_s(offset_m).map_or(0.0, |entry_s| entry_s - self.own_entry_s)

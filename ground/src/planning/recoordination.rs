@@ -255,7 +255,7 @@ fn retimed(times_s: &[f64], total_s: f64, from_plan: bool, timing: RestTiming) -
         }
         let alpha = (total_s - kept_s) / scaled_s;
         let needs_room = keep_first || keep_last;
-        if needs_room && !(alpha >= MIN_LATER_SCALE) {
+        if needs_room && (alpha.is_nan() || alpha < MIN_LATER_SCALE) {
             continue;
         }
         return (0..n).map(|i| if kept(i) { times_s[i] } else { times_s[i] * alpha }).collect();
