@@ -186,6 +186,23 @@ pub fn processes_of(binary: &Path) -> Vec<u32> {
 }
 
 /// A free loopback UDP port: bound, read and released, for a process to bind next.
+/// Waits for `child` to exit, polling every 50 ms; panics naming `what` if it has not within
+/// `timeout`.
+pub fn wait_within(
+    child: &mut std::process::Child,
+    timeout: std::time::Duration,
+    what: &str,
+) -> std::process::ExitStatus {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(std::time::Instant::now() < deadline, "{what} never finished within {timeout:?}");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).expect("a free loopback port").port()
 }

@@ -5,6 +5,7 @@ use rendezvous_common::proto::Px4Mode;
 use rendezvous_tests::attached::ProxiedTeam;
 use rendezvous_tests::gcs::runtime;
 use rendezvous_tests::load;
+use rendezvous_tests::process::wait_within;
 use rendezvous_tests::proxy::{Direction, FaultModel};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use serde_json::Value;
@@ -117,13 +118,7 @@ fn a_vehicle_whose_heartbeat_stops_is_lost_and_the_other_holds_and_lands() {
     }
     team.vehicles[0].proxy.blackhole(Direction::ToGround, true);
     let silenced = Instant::now();
-    let status = loop {
-        if let Some(status) = ground.try_wait().unwrap() {
-            break status;
-        }
-        assert!(silenced.elapsed() < Duration::from_secs(40), "the ground never finished");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_within(&mut ground, Duration::from_secs(40), "the ground");
     let finished_s = silenced.elapsed().as_secs_f64();
     println!("blackhole: ground exited {status} {finished_s:.1} s after the silence; {}", team.summary());
     assert_eq!(status.code(), Some(1));

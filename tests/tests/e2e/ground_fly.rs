@@ -1,7 +1,7 @@
 //! `ground fly` end to end: the ground and real vehicle processes over loopback UDP.
 
 use rendezvous_tests::load;
-use rendezvous_tests::process::{binary, free_udp_port, private_copy, processes_of};
+use rendezvous_tests::process::{binary, free_udp_port, private_copy, processes_of, wait_within};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -152,13 +152,11 @@ fn a_vehicle_killed_mid_flight_makes_the_other_land_and_the_ground_fail() {
     let victim = *vehicles.iter().min().unwrap();
     Command::new("kill").args(["-KILL", &victim.to_string()]).status().unwrap();
 
-    let status = loop {
-        if let Some(status) = ground.try_wait().unwrap() {
-            break status;
-        }
-        assert!(Instant::now() < deadline + Duration::from_secs(40), "the ground never finished");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_within(
+        &mut ground,
+        deadline.saturating_duration_since(Instant::now()) + Duration::from_secs(40),
+        "the ground",
+    );
     assert!(!status.success(), "the ground must fail when a vehicle dies");
     let report = read_report(&dir);
     assert_eq!(report["ending"], "aborted");
@@ -227,14 +225,7 @@ fn ctrl_c_mid_flight_lands_everyone_and_keeps_the_record() {
     // Well into the flight (vehicles up, plans running), then Ctrl-C.
     std::thread::sleep(Duration::from_secs(8));
     Command::new("kill").args(["-INT", &ground.id().to_string()]).status().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(40);
-    let status = loop {
-        if let Some(status) = ground.try_wait().unwrap() {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "the ground never finished after Ctrl-C");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_within(&mut ground, Duration::from_secs(40), "the ground after Ctrl-C");
     assert!(!status.success(), "an interrupted flight is not a success");
     let report = read_report(&dir);
     assert_eq!(report["ending"], "aborted");

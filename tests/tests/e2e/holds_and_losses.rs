@@ -4,14 +4,14 @@
 //! `continue` and `abort` (`scenarios/five-vehicles-one-lost.json`).
 
 use rendezvous_tests::load;
-use rendezvous_tests::process::{binary, private_copy, processes_of};
+use rendezvous_tests::process::{binary, private_copy, processes_of, wait_within};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 fn repo_file(relative: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)
@@ -186,14 +186,7 @@ fn fly_and_kill(dir: &Path, scenario: &Path) -> ExitStatus {
         })
         .expect("the victim runs");
     Command::new("kill").args(["-KILL", &victim.to_string()]).status().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Some(status) = ground.try_wait().unwrap() {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "the ground never finished");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_within(&mut ground, Duration::from_secs(60), "the ground");
     let stderr = reader.join().unwrap();
     assert!(processes_of(&vehicle_binary).is_empty(), "vehicles left running\n{stderr}");
     status
