@@ -284,16 +284,6 @@ impl FinalApproach {
         }
     }
 
-    /// When the plan itself enters the radius for good. [s]
-    pub fn own_entry_s(&self) -> f64 {
-        self.own_entry_s
-    }
-
-    /// How long before its end the plan enters the radius for good. [s]
-    pub fn gap_s(&self) -> f64 {
-        self.end_s - self.own_entry_s
-    }
-
     /// How much later than the plan itself a vehicle `offset_m` off it enters the radius
     /// (negative: earlier); 0 when the offset would keep it outside, or is beyond
     /// [`FinalApproach::REACH_M`]. [s]

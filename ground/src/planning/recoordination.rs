@@ -1,6 +1,6 @@
 //! Re-coordination in flight, pure: states and estimates in, a new θ* and new plans out.
 //!
-//! In flight each vehicle's CM estimates its ETA (its plan's arrival plus its lag,
+//! In flight each vehicle's CM estimates its ETA (its plan's end plus its lag and offset delay,
 //! [`crate::planning::progress`]). Once the ETAs, less the arrival offsets, spread by more
 //! than a threshold ([`should_recoordinate`]), the CU picks a new θ* from them by the
 //! scenario's coordination function ([`recoordinate`]) and every TP replans the rest of its
