@@ -4,7 +4,7 @@
 //! `continue` and `abort` (`scenarios/five-vehicles-one-lost.json`).
 
 use rendezvous_tests::load;
-use rendezvous_tests::process::{binary, private_copy, processes_of, wait_within};
+use rendezvous_tests::process::{processes_of, wait_within};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -27,23 +27,9 @@ fn edited_scenario(dir: &Path, shipped: &str, edit: impl FnOnce(&mut Value)) -> 
     path
 }
 
-/// `ground fly` on a private copy of the vehicle binary (so that the test finds exactly its
-/// vehicles), at twice real time, holding 1 s at the targets; report and recording in `dir`.
+/// `ground fly` at twice real time, holding 1 s at the targets; report and recording in `dir`.
 fn ground_fly(dir: &Path, scenario: &Path) -> Command {
-    let vehicle = private_copy("vehicle", dir, "vehicle-under-test");
-    let mut command = Command::new(binary("ground"));
-    command
-        .arg("fly")
-        .arg(scenario)
-        .args(["--free-ports", "--gcs-target", "none", "--speed", "2", "--hold-s", "1"])
-        .arg("--vehicle-bin")
-        .arg(&vehicle)
-        .arg("--report")
-        .arg(dir.join("report.json"))
-        .arg("--rrd")
-        .arg(dir.join("flight.rrd"))
-        .stdin(Stdio::null());
-    command
+    crate::ground_fly::ground_fly(dir, Some(scenario), &["--speed", "2", "--hold-s", "1"])
 }
 
 fn fly(dir: &Path, scenario: &Path) -> Value {
