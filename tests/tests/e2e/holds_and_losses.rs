@@ -34,13 +34,7 @@ fn ground_fly(dir: &Path, scenario: &Path) -> Command {
 
 fn fly(dir: &Path, scenario: &Path) -> Value {
     let output = ground_fly(dir, scenario).output().unwrap();
-    assert!(
-        output.status.success(),
-        "ground fly failed ({}):\n{}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    );
+    crate::ground_fly::assert_ran(&output);
     assert!(processes_of(&dir.join("vehicle-under-test")).is_empty(), "vehicles left running");
     read_report(dir)
 }
