@@ -681,6 +681,50 @@ pub fn socket_drops(table: &str, local: SocketAddr) -> Option<u64> {
     })
 }
 
+/// The local addresses of the UDP sockets process `pid` holds (Linux: the sockets among its
+/// /proc file descriptors, looked up in /proc/net/udp and udp6); `None` where the system
+/// cannot tell.
+pub fn udp_sockets_of_process(pid: u32) -> Option<Vec<SocketAddr>> {
+    let inodes: Vec<u64> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .ok()?
+        .filter_map(|entry| {
+            let target = std::fs::read_link(entry.ok()?.path()).ok()?;
+            target.to_str()?.strip_prefix("socket:[")?.strip_suffix(']')?.parse().ok()
+        })
+        .collect();
+    let mut found = Vec::new();
+    for table in ["/proc/net/udp", "/proc/net/udp6"] {
+        let Ok(text) = std::fs::read_to_string(table) else { continue };
+        let ours = udp_table_sockets(&text).into_iter().filter(|(_, inode)| inodes.contains(inode));
+        found.extend(ours.map(|(address, _)| address));
+    }
+    Some(found)
+}
+
+/// Each socket of a /proc/net/udp table: its local address (hex words in the machine's
+/// byte order, then the port) and its inode (field 10).
+fn udp_table_sockets(table: &str) -> Vec<(SocketAddr, u64)> {
+    table
+        .lines()
+        .skip(1)
+        .filter_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let (address, port) = fields.get(1)?.split_once(':')?;
+            let port = u16::from_str_radix(port, 16).ok()?;
+            let words = (0..address.len() / 8)
+                .map(|k| address.get(8 * k..8 * k + 8).and_then(|w| u32::from_str_radix(w, 16).ok()))
+                .collect::<Option<Vec<u32>>>()?;
+            let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_ne_bytes()).collect();
+            let ip = match bytes.len() {
+                4 => std::net::IpAddr::from(<[u8; 4]>::try_from(bytes).ok()?),
+                16 => std::net::IpAddr::from(<[u8; 16]>::try_from(bytes).ok()?),
+                _ => return None,
+            };
+            Some((SocketAddr::new(ip, port), fields.get(9)?.parse().ok()?))
+        })
+        .collect()
+}
+
 /// Errors a UDP receive can report for an earlier send (ICMP unreachable), not for the
 /// socket itself.
 fn is_transient(e: &io::Error) -> bool {
@@ -912,6 +956,24 @@ mod tests {
         assert_eq!(socket_drops(&table, "127.0.0.1:12346".parse().unwrap()), Some(5), "bound to 0.0.0.0");
         assert_eq!(socket_drops(&table, "127.0.0.2:12345".parse().unwrap()), None);
         assert_eq!(socket_drops(&table, "127.0.0.1:1".parse().unwrap()), None);
+    }
+
+    #[test]
+    fn a_processs_udp_sockets_are_found_by_inode() {
+        let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops\n\
+            \x20 101: 0100007F:3039 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4242 2 0000000000000000 17\n\
+            \x20 102: 00000000:303A 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4243 2 0000000000000000 5\n";
+        let ne = |ip: [u8; 4]| format!("{:08X}", u32::from_ne_bytes(ip));
+        let table = table.replace("0100007F", &ne([127, 0, 0, 1]));
+        assert_eq!(
+            udp_table_sockets(&table),
+            [("127.0.0.1:12345".parse().unwrap(), 4242), ("0.0.0.0:12346".parse().unwrap(), 4243)]
+        );
+        if cfg!(target_os = "linux") {
+            let socket = std::net::UdpSocket::bind(LOOPBACK).unwrap();
+            let ours = udp_sockets_of_process(std::process::id()).unwrap();
+            assert!(ours.contains(&socket.local_addr().unwrap()), "{ours:?}");
+        }
     }
 
     #[cfg(target_os = "linux")]

@@ -1,22 +1,24 @@
 //! Each command of `ground`, run: where files go by default, how long to wait for the
 //! vehicles, and which exit status an ending gives.
 
-use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, RingArgs};
+use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, RingArgs, StopArgs};
 use anyhow::Context as _;
-use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
+use rendezvous_common::px4::{API_BIND_BASE_PORT, API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
 use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig, OnVehicleLoss};
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
-use rendezvous_ground::output::report::{FlightReport, PlanSummary};
+use rendezvous_ground::output::report::PlanSummary;
+use rendezvous_ground::output::run_file::RunFile;
 use rendezvous_ground::planning::recoordination::RecoordinationPolicy;
 use rendezvous_ground::planning::team::{coordination_function, plan_team};
 use rendezvous_ground::scenario::generate::ring_json;
 use rendezvous_ground::scenario::{Scenario, ScenarioError, VehicleLossPolicy};
-use rendezvous_ground::shell::fly::{FlyOptions, fly};
-use rendezvous_ground::shell::land::{LandTarget, land_with_signing};
-use rendezvous_ground::shell::vehicles::{SigningKeyFile, VehicleSource};
+use rendezvous_ground::shell::fly::{FlyOptions, RunFiles, flight_report, fly};
+use rendezvous_ground::shell::land::{LandTarget, land_with_signing, run_file_targets};
+use rendezvous_ground::shell::stop::{ProcessEnd, end_processes};
+use rendezvous_ground::shell::vehicles::{SigningKeyFile, VehicleSource, process_running};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -38,6 +40,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Plan { scenario, json, plots } => plan(scenario.as_deref(), json, plots.as_deref()),
         Command::Fly(args) => fly_command(args),
         Command::Land(args) => land_command(&args),
+        Command::Stop(args) => stop_command(&args),
         Command::Generate { kind: GenerateKind::Ring(args) } => generate_ring(&args),
     }
 }
@@ -64,7 +67,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     let signing =
         args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
     let source = if args.attach {
-        let (listen, vehicles) = resolve(&args.addresses, scenario.vehicles.len())?;
+        let (listen, vehicles) = resolve(&args.addresses, scenario.vehicles.len(), false)?;
         VehicleSource::Attach { listen, vehicles }
     } else {
         let binary = match &args.vehicle_bin {
@@ -100,6 +103,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     };
     let rrd = args.rrd.clone().unwrap_or_else(|| default_run_file(&scenario.name));
     let report_path = args.report.clone().unwrap_or_else(|| rrd.with_extension("json"));
+    let run_path = RunFile::beside(&report_path);
     let viewer = match (&args.connect, args.spawn) {
         (Some(url), _) => Some(LiveViewer::Connect(url.clone())),
         (None, true) => Some(LiveViewer::Spawn(ViewerSpawn::from_env())),
@@ -116,25 +120,29 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
         rrd: rrd.clone(),
         viewer,
         signing,
+        files: Some(RunFiles {
+            report: report_path.clone(),
+            run: run_path.clone(),
+            scenario_file: args.scenario.clone(),
+        }),
     };
+    eprintln!(
+        "run file: {} (`ground land --run` or `ground stop --run` find the vehicles by it)",
+        run_path.display()
+    );
 
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     let outcome = runtime.block_on(fly(options, rendezvous_common::process::interrupted()))?;
 
-    let report = FlightReport::of(
-        &outcome.log,
-        &outcome.ending,
+    let report = flight_report(
+        &outcome,
+        &scenario_name,
         arrival_radius_m,
         args.speed,
-        outcome.time_to_first_setpoint_s,
         started.elapsed().as_secs_f64(),
-    )
-    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
-    .with_recoordinations(outcome.recoordinations)
-    .with_holds_and_losses(outcome.holds, outcome.losses)
-    .with_plan(outcome.team.as_ref().map(|team| PlanSummary::of(&scenario_name, team)));
+    );
     print!("{}", report.to_table());
-    write_json(&report_path, &report)?;
+    report.write(&report_path).with_context(|| format!("writing {}", report_path.display()))?;
     println!("report: {}", report_path.display());
     println!("recording: {}", rrd.display());
     if let Some(dir) = &args.plots {
@@ -151,10 +159,12 @@ fn default_run_file(scenario: &str) -> PathBuf {
 }
 
 /// One listen address per vehicle (PX4's push ports by default) and each vehicle's own
-/// address where given.
+/// address where given, or with `greet_px4_ports` and none given, PX4's API port on this
+/// host (127.0.0.1:14580+i), where a vehicle that pushes elsewhere still hears a greeting.
 fn resolve(
     addresses: &AttachAddresses,
     vehicles: usize,
+    greet_px4_ports: bool,
 ) -> anyhow::Result<(Vec<SocketAddr>, Vec<Option<SocketAddr>>)> {
     let any_port = |port| SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), port);
     if let Some(hosts) = &addresses.vehicle_hosts {
@@ -180,6 +190,11 @@ fn resolve(
     };
     let mut vehicle_addrs: Vec<Option<SocketAddr>> =
         addresses.vehicle_addrs.iter().copied().map(Some).collect();
+    if vehicle_addrs.is_empty() && greet_px4_ports {
+        vehicle_addrs = (0..vehicles)
+            .map(|i| port_of(API_BIND_BASE_PORT, i).map(|port| SocketAddr::from((Ipv4Addr::LOCALHOST, port))))
+            .collect();
+    }
     vehicle_addrs.resize(vehicles, None);
     Ok((listen, vehicle_addrs))
 }
@@ -203,29 +218,113 @@ fn generate_ring(args: &RingArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `ground land --attach`: every vehicle down, or exit 1 naming those still up.
+/// `ground land --attach` or `--run`: every vehicle down, or exit 1 naming those still up.
 fn land_command(args: &LandArgs) -> anyhow::Result<ExitCode> {
-    let scenario = load(args.scenario.as_deref())?;
-    let signing_key =
-        args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
-    let signing = SharedSigning::new(signing_key.map(|file| file.key));
-    let (listen, addresses) = resolve(&args.addresses, scenario.vehicles.len())?;
-    if listen.len() != scenario.vehicles.len() {
+    let (targets, signing_key) = match &args.run {
+        Some(path) => {
+            let run = RunFile::read(path)?;
+            refuse_if_ground_runs(&run, path)?;
+            let (targets, skipped) = run_file_targets(&run);
+            for (id, why) in skipped {
+                println!("vehicle {id}: not landed: {why}");
+            }
+            (targets, signing_key_file(args.signing_key.as_deref(), &run)?)
+        }
+        None => {
+            let scenario = load(args.scenario.as_deref())?;
+            let (listen, addresses) = resolve(&args.addresses, scenario.vehicles.len(), true)?;
+            if listen.len() != scenario.vehicles.len() {
+                anyhow::bail!(
+                    "--attach needs one listen address per vehicle: {} given for {} vehicles",
+                    listen.len(),
+                    scenario.vehicles.len()
+                );
+            }
+            let targets = scenario
+                .vehicles
+                .iter()
+                .zip(listen.iter().zip(&addresses))
+                .map(|(vehicle, (&listen, &address))| LandTarget {
+                    system_id: vehicle.id,
+                    listen,
+                    vehicle: address,
+                })
+                .collect();
+            let key =
+                args.signing_key.as_deref().map(SigningKeyFile::read).transpose().context("--signing-key")?;
+            (targets, key)
+        }
+    };
+    land_targets(&targets, args.timeout_s, signing_key)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `ground stop --run`: lands the run's vehicles, then ends the processes its ground
+/// started, saying which; exit 1 if any vehicle was not brought down or a process survived.
+fn stop_command(args: &StopArgs) -> anyhow::Result<ExitCode> {
+    let run = RunFile::read(&args.run)?;
+    refuse_if_ground_runs(&run, &args.run)?;
+    let (targets, skipped) = run_file_targets(&run);
+    for (id, why) in skipped {
+        println!("vehicle {id}: not landed: {why}");
+    }
+    let signing_key = signing_key_file(args.signing_key.as_deref(), &run)?;
+    // The processes are ended whether or not the landing worked: that is what was asked.
+    let landed = land_targets(&targets, args.timeout_s, signing_key);
+    if let Err(err) = &landed {
+        eprintln!("error: {err:#}");
+    }
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let ends = runtime.block_on(end_processes(&run));
+    let mut survived = false;
+    for (vehicle, end) in run.vehicles.iter().zip(&ends) {
+        survived |= matches!(end, ProcessEnd::StillRunning { .. });
+        println!("vehicle {}: {end}", vehicle.system_id);
+    }
+    Ok(if landed.is_ok() && !survived { ExitCode::SUCCESS } else { ExitCode::from(EXIT_FLIGHT_FAILED) })
+}
+
+/// A run file's ground that still runs flies its vehicles: it is the one to stop them.
+fn refuse_if_ground_runs(run: &RunFile, path: &Path) -> anyhow::Result<()> {
+    if process_running(&run.ground) {
         anyhow::bail!(
-            "--attach needs one listen address per vehicle: {} given for {} vehicles",
-            listen.len(),
-            scenario.vehicles.len()
+            "the ground that flew {} (pid {}) is still running: interrupt it (Ctrl-C, or `kill -INT {}`) \
+             and it lands and ends its vehicles itself",
+            path.display(),
+            run.ground.pid,
+            run.ground.pid
         );
     }
-    let targets: Vec<LandTarget> = scenario
-        .vehicles
-        .iter()
-        .zip(listen.iter().zip(&addresses))
-        .map(|(vehicle, (&listen, &address))| LandTarget { system_id: vehicle.id, listen, vehicle: address })
-        .collect();
-    let config = LandConfig { timeout_s: args.timeout_s, ..LandConfig::default() };
+    Ok(())
+}
+
+/// `--signing-key` if given, else the key file a signed run names.
+fn signing_key_file(given: Option<&Path>, run: &RunFile) -> anyhow::Result<Option<SigningKeyFile>> {
+    if let Some(path) = given {
+        return Ok(Some(SigningKeyFile::read(path).context("--signing-key")?));
+    }
+    match (&run.signing.key_file, run.signing.enabled) {
+        (Some(path), true) => Ok(Some(
+            SigningKeyFile::read(path)
+                .with_context(|| format!("the signing key file the run file names, {}", path.display()))?,
+        )),
+        _ => Ok(None),
+    }
+}
+
+/// Lands the targets and says how each came down.
+fn land_targets(
+    targets: &[LandTarget],
+    timeout_s: f64,
+    signing_key: Option<SigningKeyFile>,
+) -> anyhow::Result<()> {
+    if targets.is_empty() {
+        return Ok(());
+    }
+    let signing = SharedSigning::new(signing_key.map(|file| file.key));
+    let config = LandConfig { timeout_s, ..LandConfig::default() };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
-    let down = runtime.block_on(land_with_signing(&targets, config, signing))?;
+    let down = runtime.block_on(land_with_signing(targets, config, signing))?;
     for (target, down) in targets.iter().zip(down) {
         let how = match down {
             Down::AlreadyDisarmed => "already disarmed",
@@ -233,7 +332,7 @@ fn land_command(args: &LandArgs) -> anyhow::Result<ExitCode> {
         };
         println!("vehicle {}: {how}", target.system_id);
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 /// Writes the figures and names them on stderr.
@@ -241,12 +340,6 @@ fn write_figures(log: &FlightLog, dir: &Path) -> anyhow::Result<()> {
     let written = rendezvous_ground::output::plots::write_figures(log, dir)?;
     eprintln!("figures: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     Ok(())
-}
-
-fn write_json(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
-    create_parent(path)?;
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
 }
 
 fn create_parent(path: &Path) -> anyhow::Result<()> {

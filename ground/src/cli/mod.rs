@@ -40,6 +40,8 @@ pub enum Command {
     /// Land vehicles that are already running (after a ground that flew them died): NAV_LAND
     /// to each until it accepts, then wait until each is disarmed or on the ground.
     Land(LandArgs),
+    /// Land the vehicles of a run file, then end the vehicle processes its ground started.
+    Stop(StopArgs),
     /// Write a generated scenario (seeded, deterministic).
     Generate {
         #[command(subcommand)]
@@ -137,16 +139,34 @@ fn positive(text: &str) -> Result<f64, String> {
 pub struct LandArgs {
     /// Scenario file (JSON) naming the vehicles (their order and system ids); the paper's
     /// two-vehicle scenario when left out.
+    #[arg(conflicts_with = "run")]
     pub scenario: Option<PathBuf>,
-    /// Land vehicles that are already running (required: `land` starts none).
-    #[arg(long, required = true)]
+    /// Land vehicles that are already running, found by their addresses (without any: each
+    /// is listened for at 14540+i and greeted at 127.0.0.1:14580+i, PX4's ports).
+    #[arg(long, required_unless_present = "run")]
     pub attach: bool,
+    /// Land the vehicles a `ground fly` flew, found by its run file (`<report>.run.json`).
+    #[arg(long, value_name = "FILE", conflicts_with = "attach")]
+    pub run: Option<PathBuf>,
     #[command(flatten)]
     pub addresses: AttachAddresses,
     /// Give up (exit 1, naming the vehicles still up) after this long. [s]
     #[arg(long, default_value_t = 60.0, value_parser = positive)]
     pub timeout_s: f64,
     /// MAVLink 2 signing key of the vehicles: a file holding 64 hex digits (32 bytes).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct StopArgs {
+    /// The run file of the flight (`<report>.run.json`, printed by `ground fly`).
+    #[arg(long, value_name = "FILE")]
+    pub run: PathBuf,
+    /// Give up landing after this long (the processes are ended all the same). [s]
+    #[arg(long, default_value_t = 60.0, value_parser = positive)]
+    pub timeout_s: f64,
+    /// MAVLink 2 signing key file (default: the one the run file names, if it signed).
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
 }

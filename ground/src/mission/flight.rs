@@ -412,6 +412,26 @@ pub enum Phase {
     Done,
 }
 
+impl Phase {
+    /// Its name in the report: `connecting`, ..., `flying`, `landing`, `aborting`, `done`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Phase::Connecting => "connecting",
+            Phase::SettingParams => "setting params",
+            Phase::ReadingLimits => "reading limits",
+            Phase::AwaitingPlan => "planning",
+            Phase::Arming => "arming",
+            Phase::Prestreaming { .. } => "prestreaming",
+            Phase::EnteringOffboard => "entering offboard",
+            Phase::Countdown { .. } => "countdown",
+            Phase::Flying { .. } => "flying",
+            Phase::Landing { .. } => "landing",
+            Phase::Aborting { .. } => "aborting",
+            Phase::Done => "done",
+        }
+    }
+}
+
 /// How the mission ended, once [`Phase::Done`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum Ending {

@@ -660,6 +660,19 @@ impl Recorder {
         Ok(())
     }
 
+    /// Sends the samples held so far and starts the stream's flush without waiting for it:
+    /// called every half second in flight, so that a ground killed mid-flight leaves a file
+    /// (without a footer) that holds everything up to the last call. Does not block.
+    pub fn send_held(&mut self) -> Result<(), VizError> {
+        let ids: Vec<u8> = self.vehicles.keys().copied().collect();
+        for id in ids {
+            self.send_pending(id)?;
+        }
+        self.stream()?
+            .flush_async()
+            .map_err(|err| VizError::Flush { sinks: self.sinks.clone(), message: err.to_string() })
+    }
+
     /// Sends the held samples and the flown paths' last points, finalises the file (its
     /// footer) and waits up to [`FLUSH_TIMEOUT`] for a live viewer to take everything. Errors
     /// name the sinks.

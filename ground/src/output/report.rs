@@ -281,7 +281,7 @@ mod tests {
 
     #[test]
     fn a_missed_target_is_no_success_and_leaves_no_spread() {
-        let report = FlightReport::of(&one_missed(), &Ending::Completed, 0.05, 1.0, None, 1.0);
+        let report = FlightReport::of(&one_missed(), Some(&Ending::Completed), 0.05, 1.0, None, 1.0);
         assert!(!report.succeeded());
         assert_eq!(report.ending, "missed");
         assert_eq!(
@@ -299,7 +299,7 @@ mod tests {
         let mut both = one_missed();
         both.vehicles.truncate(1);
         assert_eq!(both.vehicles[0].outcome, VehicleOutcome::Completed);
-        let report = FlightReport::of(&both, &Ending::Completed, 0.05, 1.0, None, 1.0);
+        let report = FlightReport::of(&both, Some(&Ending::Completed), 0.05, 1.0, None, 1.0);
         assert!(
             report.succeeded()
                 && report.arrival_spread_s == Some(0.0)
@@ -345,13 +345,21 @@ mod tests {
     }
 }
 
+/// [`FlightReport::ending`] of the copies written while the flight runs.
+pub const IN_PROGRESS: &str = "in progress";
+
 /// `ground fly --report`: what the flight measured, on the vehicles' own timestamps.
 #[derive(Debug, Clone, Serialize)]
 pub struct FlightReport {
     pub scenario: String,
     /// `completed` (every vehicle arrived), `missed` (the mission ran to its end but some
-    /// vehicle never arrived) or `aborted`.
+    /// vehicle never arrived), `lost`, `aborted`; or `in progress` in the copies rewritten
+    /// during the flight.
     pub ending: String,
+    /// The executor's phase when this was written (`done` once the flight has ended).
+    pub phase: String,
+    /// Mission time when this was written; null before the mission clock starts. [s]
+    pub mission_time_s: Option<f64>,
     /// Why the flight stopped early.
     pub reason: Option<String>,
     /// [s]
@@ -431,6 +439,8 @@ pub struct VehicleFlightSummary {
     pub reason: Option<String>,
     /// Telemetry samples recorded.
     pub samples: usize,
+    /// Mission time of the latest of them. [s]
+    pub last_sample_s: Option<f64>,
     /// Delivered rate of every message kind the vehicle sent, by MAVLink name, between its
     /// first and latest arrival. [Hz of mission time]
     pub telemetry_hz: BTreeMap<&'static str, f64>,
@@ -450,7 +460,7 @@ pub struct VehicleFlightSummary {
 impl FlightReport {
     pub fn of(
         log: &crate::mission::flight_log::FlightLog,
-        ending: &crate::mission::flight::Ending,
+        ending: Option<&crate::mission::flight::Ending>,
         arrival_radius_m: f64,
         speed: f64,
         time_to_first_setpoint_s: Option<f64>,
@@ -472,15 +482,13 @@ impl FlightReport {
                 _ => None,
             })
             .collect();
+        use crate::mission::flight::Ending;
         let (ending_label, reason) = match ending {
-            crate::mission::flight::Ending::Completed if missed.is_empty() && lost.is_empty() => {
-                ("completed", None)
-            }
-            crate::mission::flight::Ending::Completed if lost.is_empty() => {
-                ("missed", Some(missed.join("; ")))
-            }
-            crate::mission::flight::Ending::Completed => ("lost", Some([lost, missed].concat().join("; "))),
-            crate::mission::flight::Ending::Aborted { reason, .. } => ("aborted", Some(reason.clone())),
+            None => (IN_PROGRESS, None),
+            Some(Ending::Completed) if missed.is_empty() && lost.is_empty() => ("completed", None),
+            Some(Ending::Completed) if lost.is_empty() => ("missed", Some(missed.join("; "))),
+            Some(Ending::Completed) => ("lost", Some([lost, missed].concat().join("; "))),
+            Some(Ending::Aborted { reason, .. }) => ("aborted", Some(reason.clone())),
         };
         let arrival_spread_s = log.arrival_spread_s(arrival_radius_m);
         let not_arrived: Vec<String> = log
@@ -497,6 +505,8 @@ impl FlightReport {
         FlightReport {
             scenario: log.scenario.clone(),
             ending: ending_label.to_owned(),
+            phase: if ending.is_some() { "done" } else { "unknown" }.to_owned(),
+            mission_time_s: None,
             reason,
             theta_star_s: log.theta_star_s,
             arrival_spread_s,
@@ -535,6 +545,7 @@ impl FlightReport {
                             VehicleOutcome::InProgress | VehicleOutcome::Completed => None,
                         },
                         samples: vehicle.samples.len(),
+                        last_sample_s: vehicle.samples.last().map(|s| s.mission_time_s),
                         telemetry_hz: BTreeMap::new(),
                         setpoint_hz: None,
                         setpoint_latency: None,
@@ -573,6 +584,20 @@ impl FlightReport {
             vehicle.cpu = link.process_cpu;
         }
         self
+    }
+
+    /// When it was written: the executor's phase and the mission time then.
+    pub fn at(mut self, phase: &str, mission_time_s: Option<f64>) -> Self {
+        self.phase = phase.to_owned();
+        self.mission_time_s = mission_time_s;
+        self
+    }
+
+    /// Writes it as JSON, atomically (a reader, or a ground killed meanwhile, finds the
+    /// previous copy or this one whole).
+    pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)? + "\n";
+        super::write_atomically(path, text.as_bytes())
     }
 
     /// Adds the plan made before the flight.

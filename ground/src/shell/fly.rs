@@ -7,16 +7,19 @@
 
 use super::progress::{Progress, VehicleProgress};
 use super::vehicles::{
-    SigningKeyFile, SpawnSettings, VehicleProcess, VehicleSource, ground_link_config, send_to, vehicle_name,
+    SigningKeyFile, SpawnSettings, VehicleProcess, VehicleSource, ground_link_config, process_id, send_to,
+    vehicle_name,
 };
 use crate::link::{self, VehicleMessage};
 use crate::mission::clock_sync::{ClockSync, RoundTrip};
 use crate::mission::flight::{
-    Action, Ending, Event, Hold, Mission, MissionConfig, Phase, RecoordinationRecord, recoordinate_team,
+    Action, CMD_ARM_DISARM, Ending, Event, Hold, Mission, MissionConfig, Phase, RecoordinationRecord,
+    recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
 use crate::output::recording::{LiveViewer, Recorder};
-use crate::output::report::{HoldSummary, LossSummary, PlanSummary};
+use crate::output::report::{FlightReport, HoldSummary, LossSummary, PlanSummary};
+use crate::output::run_file::{ApiLink, GcsLink, RUN_FILE_FORMAT, RunFile, RunVehicle, SigningState};
 use crate::planning::limits::VehicleLimits;
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::Trajectory;
@@ -25,8 +28,9 @@ use crate::planning::team::{TeamPlan, plan_request, plan_team_with_limits};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
 use nalgebra::{UnitQuaternion, Vector3};
-use rendezvous_common::link::{LinkError, MavLink, Received, Receivers};
+use rendezvous_common::link::{LinkError, MavLink, Received, Receivers, udp_sockets_of_process};
 use rendezvous_common::proto::encode::Outgoing;
+use rendezvous_common::px4::GCS_TARGET_PORT;
 use rendezvous_common::signing::SharedSigning;
 use std::collections::VecDeque;
 use std::future::Future;
@@ -57,6 +61,10 @@ const RECEIVE_QUEUE_DATAGRAMS: usize = 4096;
 const MAX_AWAITING_EFFECT: usize = 1024;
 /// How often each CM's estimate is kept for the report and the recording (mission time). [s]
 const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
+/// How often, in flight, the report is rewritten and the recording's held samples are sent
+/// on (wall): a ground killed mid-flight loses about this much of either, plus the time a
+/// write takes and the recording's batching (200 ms).
+const SNAPSHOT_PERIOD: Duration = Duration::from_millis(500);
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -73,12 +81,32 @@ pub struct FlyOptions {
     /// MAVLink 2 signing (docs/interop.md item 20): every link signs and refuses unsigned,
     /// wrongly signed and replayed frames; started vehicles get the same key file.
     pub signing: Option<SigningKeyFile>,
+    /// The files kept up to date while the flight runs; `None` writes neither.
+    pub files: Option<RunFiles>,
+}
+
+/// The files a flight keeps up to date while it runs, so that a ground killed mid-flight
+/// leaves its vehicles findable and loses at most about a second of what it measured.
+#[derive(Debug, Clone)]
+pub struct RunFiles {
+    /// The JSON report, rewritten every [`SNAPSHOT_PERIOD`] with `"ending": "in progress"`
+    /// (the caller writes the final one).
+    pub report: PathBuf,
+    /// The [`RunFile`]: written before the first arm and whenever an address is learned.
+    pub run: PathBuf,
+    /// The scenario file flown, if one was named.
+    pub scenario_file: Option<PathBuf>,
 }
 
 /// What a flight produced, whatever its ending.
 pub struct FlyOutcome {
     pub log: FlightLog,
-    pub ending: Ending,
+    /// `None` while the flight runs (a snapshot for the report).
+    pub ending: Option<Ending>,
+    /// The executor's phase when this was taken.
+    pub phase: &'static str,
+    /// Mission time when this was taken; `None` before the mission clock starts. [s]
+    pub mission_time_s: Option<f64>,
     /// Absent if the flight ended before planning.
     pub team: Option<TeamPlan>,
     /// From the command to the first mission setpoint (planning and coordination included),
@@ -245,6 +273,12 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut child_check = every(CHILD_CHECK_PERIOD);
     let mut heartbeat = every(GCS_HEARTBEAT_PERIOD);
     let mut timesync = every(TIMESYNC_PERIOD);
+    let mut snapshot = every(SNAPSHOT_PERIOD);
+    // The report copy being written off the event loop; a new one waits until it is done.
+    let mut snapshot_writing: Option<tokio::task::JoinHandle<()>> = None;
+    // How many vehicle addresses the run file holds (`None`: not written yet).
+    let mut run_file_addresses: Option<usize> = None;
+    update_run_file(&options, &links, &peers, &mut run_file_addresses);
 
     while mission.phase() != &Phase::Done {
         tokio::select! {
@@ -317,8 +351,39 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     send(&links, peer, &link::timesync_request(peer.id, sent_ns)).await;
                 }
             }
+            _ = snapshot.tick() => {
+                if let Some(recorder) = recorder.as_mut()
+                    && let Err(err) = recorder.send_held()
+                {
+                    tracing::warn!("Rerun recording: {err}");
+                }
+                if let Some(files) = &options.files
+                    && snapshot_writing.as_ref().is_none_or(tokio::task::JoinHandle::is_finished)
+                {
+                    let measured = Measured {
+                        scenario,
+                        team: &team,
+                        peers: &peers,
+                        mission: &mission,
+                        links: &links,
+                        time_to_first_setpoint_s: first_setpoint,
+                        command_started,
+                    };
+                    let outcome = measured.outcome(None, clock_s(Instant::now()));
+                    let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
+                    let arrival_radius_m = scenario.arrival_radius_m;
+                    let wall_time_s = command_started.elapsed().as_secs_f64();
+                    snapshot_writing = Some(tokio::task::spawn_blocking(move || {
+                        let report = flight_report(&outcome, &name, arrival_radius_m, speed, wall_time_s);
+                        if let Err(err) = report.write(&path) {
+                            tracing::warn!("writing the report {}: {err}", path.display());
+                        }
+                    }));
+                }
+            }
             _ = ticker.tick() => {
                 let now_s = clock_s(Instant::now());
+                update_run_file(&options, &links, &peers, &mut run_file_addresses);
                 for (index, peer) in peers.iter().enumerate() {
                     mission.set_setpoint_lead_s(index, peer.clock.uplink_delay_s().unwrap_or(0.0));
                 }
@@ -355,6 +420,9 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     send(&links, peer, &link::param_set(peer.id, &name, value, integer)).await;
                 }
                 Action::Command { vehicle, command, params, confirmation } => {
+                    if command == CMD_ARM_DISARM {
+                        update_run_file(&options, &links, &peers, &mut run_file_addresses);
+                    }
                     let peer = &peers[vehicle];
                     send(&links, peer, &link::command(peer.id, command, confirmation, params)).await;
                 }
@@ -401,9 +469,11 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     progress.finish();
     warn_of_refused_frames(&links, &peers);
     drop(receivers);
+    // A late copy must not replace the final report, which the caller writes.
+    if let Some(writing) = snapshot_writing.take() {
+        let _ = writing.await;
+    }
     let ending = mission.ending().unwrap_or(Ending::Aborted { reason: "unknown".into(), failed: Vec::new() });
-    // Without a start there is no mission time: no samples are kept.
-    let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
     let cpus = super::vehicles::stop_all(peers.iter_mut().map(|peer| peer.process.take()).collect()).await;
     for (peer, cpu) in peers.iter_mut().zip(cpus) {
         if cpu.is_some() {
@@ -418,42 +488,159 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             Err(err) => tracing::warn!("Rerun recording: {err}"),
         }
     }
-    let ground_socket_drops = links.iter().map(|link| link.kernel_drops()).sum();
-    let ground_cpu = super::vehicles::own_cpu(command_started.elapsed().as_secs_f64());
-    let log = flight_log(scenario, &team, &peers, &mission, &ending, start_s);
-    let shift_s = if start_s.is_finite() { start_s } else { 0.0 };
-    let links = peers.iter().map(|peer| link_log_on_mission_clock(&peer.link_log, shift_s)).collect();
-    let flying_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
-    Ok(FlyOutcome {
-        log,
-        ending,
-        team,
+    let measured = Measured {
+        scenario,
+        team: &team,
+        peers: &peers,
+        mission: &mission,
+        links: &links,
         time_to_first_setpoint_s: first_setpoint,
-        links,
-        flying_until_s,
-        ground_cpu,
-        ground_socket_drops,
-        recoordinations: mission.recoordinations().to_vec(),
-        holds: mission
-            .holds()
-            .iter()
-            .map(|hold| HoldSummary {
-                vehicle_id: peers[hold.vehicle].id,
-                at_s: hold.at_s,
-                end_s: hold.end_s,
-                position_m: hold.position_m.into(),
-            })
-            .collect(),
-        losses: mission
-            .losses()
-            .iter()
-            .map(|loss| LossSummary {
-                vehicle_id: peers[loss.vehicle].id,
-                at_s: loss.at_s,
-                reason: loss.reason.clone(),
-            })
-            .collect(),
-    })
+        command_started,
+    };
+    Ok(measured.outcome(Some(ending), clock_s(Instant::now())))
+}
+
+/// The report of a flight (or of the flight so far, for a snapshot).
+pub fn flight_report(
+    outcome: &FlyOutcome,
+    scenario_name: &str,
+    arrival_radius_m: f64,
+    speed: f64,
+    wall_time_s: f64,
+) -> FlightReport {
+    FlightReport::of(
+        &outcome.log,
+        outcome.ending.as_ref(),
+        arrival_radius_m,
+        speed,
+        outcome.time_to_first_setpoint_s,
+        wall_time_s,
+    )
+    .at(outcome.phase, outcome.mission_time_s)
+    .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
+    .with_recoordinations(outcome.recoordinations.clone())
+    .with_holds_and_losses(outcome.holds.clone(), outcome.losses.clone())
+    .with_plan(outcome.team.as_ref().map(|team| PlanSummary::of(scenario_name, team)))
+}
+
+/// What the flight loop holds that a [`FlyOutcome`] is made of.
+struct Measured<'a> {
+    scenario: &'a Scenario,
+    team: &'a Option<TeamPlan>,
+    peers: &'a [Peer],
+    mission: &'a Mission,
+    links: &'a [Arc<MavLink>],
+    time_to_first_setpoint_s: Option<f64>,
+    command_started: Instant,
+}
+
+impl Measured<'_> {
+    /// Everything measured up to ground time `now_s`: at the end with the ending, during
+    /// the flight (`ending` `None`) for the report's snapshots.
+    fn outcome(&self, ending: Option<Ending>, now_s: f64) -> FlyOutcome {
+        let (mission, peers) = (self.mission, self.peers);
+        // Without a start there is no mission time: no samples are kept.
+        let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
+        let ground_socket_drops = self.links.iter().map(|link| link.kernel_drops()).sum();
+        let ground_cpu = super::vehicles::own_cpu(self.command_started.elapsed().as_secs_f64());
+        let log = flight_log(self.scenario, self.team, peers, mission, ending.as_ref(), start_s);
+        let shift_s = if start_s.is_finite() { start_s } else { 0.0 };
+        let links = peers.iter().map(|peer| link_log_on_mission_clock(&peer.link_log, shift_s)).collect();
+        let flying_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
+        FlyOutcome {
+            log,
+            ending,
+            phase: mission.phase().label(),
+            mission_time_s: mission.mission_time_s(now_s),
+            team: self.team.clone(),
+            time_to_first_setpoint_s: self.time_to_first_setpoint_s,
+            links,
+            flying_until_s,
+            ground_cpu,
+            ground_socket_drops,
+            recoordinations: mission.recoordinations().to_vec(),
+            holds: mission
+                .holds()
+                .iter()
+                .map(|hold| HoldSummary {
+                    vehicle_id: peers[hold.vehicle].id,
+                    at_s: hold.at_s,
+                    end_s: hold.end_s,
+                    position_m: hold.position_m.into(),
+                })
+                .collect(),
+            losses: mission
+                .losses()
+                .iter()
+                .map(|loss| LossSummary {
+                    vehicle_id: peers[loss.vehicle].id,
+                    at_s: loss.at_s,
+                    reason: loss.reason.clone(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Writes the run file if it is missing or the ground has learned an address since.
+/// Failing to write it is said, not fatal: the flight itself does not need it.
+fn update_run_file(
+    options: &FlyOptions,
+    links: &[Arc<MavLink>],
+    peers: &[Peer],
+    written: &mut Option<usize>,
+) {
+    let Some(files) = &options.files else { return };
+    let known = peers.iter().filter(|peer| peer.address.is_some()).count();
+    if *written == Some(known) {
+        return;
+    }
+    *written = Some(known);
+    if let Err(err) = run_file(options, files, links, peers).write(&files.run) {
+        tracing::warn!("{err}");
+    }
+}
+
+/// What the run file says now.
+fn run_file(options: &FlyOptions, files: &RunFiles, links: &[Arc<MavLink>], peers: &[Peer]) -> RunFile {
+    let pushes_to = match &options.source {
+        VehicleSource::Spawn { gcs_target, .. } => {
+            Some(gcs_target.clone().unwrap_or_else(|| format!("{}:{GCS_TARGET_PORT}", Ipv4Addr::LOCALHOST)))
+        }
+        VehicleSource::Attach { .. } => None,
+    };
+    let vehicles = peers
+        .iter()
+        .map(|peer| {
+            let process = peer.process.as_ref().and_then(VehicleProcess::id);
+            // Its GCS socket is the one of its process's that is not its API link.
+            let gcs = match (process, peer.address) {
+                (Some(process), Some(api)) => udp_sockets_of_process(process.pid)
+                    .and_then(|sockets| sockets.into_iter().find(|s| s.port() != api.port())),
+                _ => None,
+            };
+            RunVehicle {
+                system_id: peer.id,
+                instance: peer.process.as_ref().map(VehicleProcess::instance),
+                process,
+                api_link: ApiLink { vehicle: peer.address, ground: links[peer.link].local_addr() },
+                gcs_link: GcsLink { vehicle: gcs, pushes_to: pushes_to.clone() },
+            }
+        })
+        .collect();
+    RunFile {
+        format: RUN_FILE_FORMAT,
+        scenario: options.scenario.name.clone(),
+        scenario_file: files.scenario_file.clone(),
+        ground: process_id(std::process::id()),
+        report: files.report.clone(),
+        recording: options.rrd.clone(),
+        signing: SigningState {
+            enabled: options.signing.is_some(),
+            key_file: options.signing.as_ref().map(|signing| signing.path.clone()),
+        },
+        vehicles,
+    }
 }
 
 /// A link log with its times moved from the ground clock to the mission clock.
@@ -763,7 +950,7 @@ fn flight_log(
     team: &Option<TeamPlan>,
     peers: &[Peer],
     mission: &Mission,
-    ending: &Ending,
+    ending: Option<&Ending>,
     start_s: f64,
 ) -> FlightLog {
     let Some(team) = team else {
@@ -790,8 +977,11 @@ fn flight_log(
                 VehicleOutcome::Lost { reason: reason.to_owned() }
             }
             (Some(reason), _) => VehicleOutcome::Failed { reason: reason.to_owned() },
-            (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
-            (None, Ending::Aborted { reason, .. }) => VehicleOutcome::Aborted { reason: reason.clone() },
+            (None, None) => VehicleOutcome::InProgress,
+            (None, Some(Ending::Completed)) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
+            (None, Some(Ending::Aborted { reason, .. })) => {
+                VehicleOutcome::Aborted { reason: reason.clone() }
+            }
         };
         vehicle.progress = peer.progress_log.clone();
     }

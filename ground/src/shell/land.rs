@@ -1,13 +1,15 @@
 //! `ground land`, the async shell around the [`Lander`]: one MAVLink link per vehicle,
 //! addressed as `ground fly --attach` addresses them.
 
+use super::vehicles::process_running;
 use super::vehicles::{send_to, vehicle_name};
 use crate::link::{self, GROUND_COMPONENT_ID, GROUND_SYSTEM_ID, VehicleMessage};
 use crate::mission::landing::{CMD_LAND, Down, LandConfig, LandEvent, LandTimeout, Lander};
+use crate::output::run_file::RunFile;
 use rendezvous_common::link::{LinkConfig, LinkError, MavLink, Received, Receivers};
 use rendezvous_common::proto::encode::Outgoing;
 use rendezvous_common::signing::SharedSigning;
-use std::net::SocketAddr;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::time::Instant;
@@ -21,7 +23,8 @@ const GREETING_PERIOD_S: f64 = 1.0;
 const RECEIVE_QUEUE_DATAGRAMS: usize = 256;
 
 /// One vehicle to land: its system id, where to listen for it, and its own address if known
-/// (greeted, so that it answers us even if it pushes elsewhere).
+/// or guessed (greeted, so that it answers us even if it pushes elsewhere; replaced by the
+/// address it answers from).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LandTarget {
     pub system_id: u8,
@@ -39,6 +42,33 @@ pub enum LandError {
     },
     #[error(transparent)]
     Timeout(#[from] LandTimeout),
+}
+
+/// The vehicles of a run file to land, and those not to land with why: a vehicle whose
+/// process has ended is not in the air, and one its ground never heard was never armed.
+pub fn run_file_targets(run: &RunFile) -> (Vec<LandTarget>, Vec<(u8, String)>) {
+    let mut targets = Vec::new();
+    let mut skipped = Vec::new();
+    for vehicle in &run.vehicles {
+        if let Some(process) = &vehicle.process
+            && !process_running(process)
+        {
+            skipped.push((vehicle.system_id, format!("its process {} has ended", process.pid)));
+            continue;
+        }
+        let Some(address) = vehicle.api_link.vehicle else {
+            skipped.push((vehicle.system_id, "its ground never heard it, so never armed it".to_owned()));
+            continue;
+        };
+        let any_port = |ip: IpAddr| SocketAddr::new(ip, 0);
+        let listen = if address.ip().is_loopback() {
+            any_port(IpAddr::V4(Ipv4Addr::LOCALHOST))
+        } else {
+            any_port(IpAddr::V4(Ipv4Addr::UNSPECIFIED))
+        };
+        targets.push(LandTarget { system_id: vehicle.system_id, listen, vehicle: Some(address) });
+    }
+    (targets, skipped)
 }
 
 struct Peer {
@@ -107,7 +137,9 @@ pub async fn land_with_signing(
 
 fn take_frames(peer: &mut Peer, index: usize, received: &Received, events: &mut Vec<LandEvent>) {
     for frame in received.frames.iter().filter(|frame| link::from_autopilot(frame, peer.id)) {
-        peer.address.get_or_insert(received.from);
+        // Where it answers from is where it is: a greeting may have gone to an address
+        // that only guessed (PX4's default ports).
+        peer.address = Some(received.from);
         match link::read(frame) {
             Some(VehicleMessage::Ack { command, result }) => {
                 events.push(LandEvent::Ack { vehicle: index, command, result });

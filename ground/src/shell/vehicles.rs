@@ -4,6 +4,7 @@
 
 use crate::link::{GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
 use crate::mission::flight_log::ProcessCpu;
+use crate::output::run_file::ProcessId;
 use crate::scenario::VehicleSpec;
 use rendezvous_common::link::{LinkConfig, MavLink};
 use rendezvous_common::proto::encode::Outgoing;
@@ -141,6 +142,10 @@ impl SpawnSettings<'_> {
 #[derive(Debug)]
 pub struct VehicleProcess {
     child: Child,
+    /// Its PX4 instance (port offset).
+    instance: usize,
+    /// Its pid and start time, read once it started.
+    id: Option<ProcessId>,
     /// [wall]
     started: Instant,
 }
@@ -169,7 +174,19 @@ impl VehicleProcess {
             .kill_on_drop(true);
         #[cfg(unix)]
         command.process_group(0);
-        Ok(VehicleProcess { child: command.spawn()?, started: Instant::now() })
+        let child = command.spawn()?;
+        let id = child.id().map(process_id);
+        Ok(VehicleProcess { child, instance, id, started: Instant::now() })
+    }
+
+    /// Its PX4 instance (port offset).
+    pub fn instance(&self) -> usize {
+        self.instance
+    }
+
+    /// Its pid and start time, for the run file.
+    pub fn id(&self) -> Option<ProcessId> {
+        self.id
     }
 
     /// How it ended, once it has.
@@ -215,6 +232,56 @@ pub fn own_cpu(wall_s: f64) -> Option<ProcessCpu> {
 fn process_cpu_s(pid: &str) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     parse_stat_cpu_ticks(&stat).map(|ticks| ticks as f64 / CLOCK_TICKS_PER_S)
+}
+
+/// Process `pid` as it runs now, with its start time where /proc tells.
+pub fn process_id(pid: u32) -> ProcessId {
+    ProcessId { pid, start_ticks: read_stat(pid).and_then(|stat| parse_stat(&stat)).map(|s| s.start_ticks) }
+}
+
+/// Whether `process` still runs: its pid is in use by a process that started when it did
+/// (not a later one reusing the pid) and has not ended (a zombie has).
+pub fn process_running(process: &ProcessId) -> bool {
+    match read_stat(process.pid).and_then(|stat| parse_stat(&stat)) {
+        Some(stat) => stat.state != 'Z' && process.start_ticks.is_none_or(|ticks| ticks == stat.start_ticks),
+        // Without /proc, ask the kernel whether the pid exists.
+        None if !Path::new("/proc/self/stat").exists() => signal(process.pid, None).is_ok(),
+        None => false,
+    }
+}
+
+/// Sends `signal` to `pid` (`None`: only checks that it could be sent).
+pub fn signal(pid: u32, signal: Option<rustix::process::Signal>) -> std::io::Result<()> {
+    let pid = i32::try_from(pid)
+        .ok()
+        .and_then(rustix::process::Pid::from_raw)
+        .ok_or_else(|| std::io::Error::other(format!("{pid} is not a process id")))?;
+    match signal {
+        Some(signal) => rustix::process::kill_process(pid, signal)?,
+        None => rustix::process::test_kill_process(pid)?,
+    }
+    Ok(())
+}
+
+fn read_stat(pid: u32) -> Option<String> {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()
+}
+
+/// What `ground stop` needs of a /proc/PID/stat line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Stat {
+    /// Field 3: `R`, `S`, `D`, `Z` (zombie), ...
+    state: char,
+    /// Field 22: start time in clock ticks after boot.
+    start_ticks: u64,
+}
+
+/// Fields are counted after the command name's last `)`, which may hold spaces.
+fn parse_stat(stat: &str) -> Option<Stat> {
+    let mut fields = stat[stat.rfind(')')? + 1..].split_whitespace();
+    let state = fields.next()?.chars().next()?;
+    let start_ticks = fields.nth(18)?.parse().ok()?; // fields 4..=21 skipped
+    Some(Stat { state, start_ticks })
 }
 
 /// /proc reports CPU times in USER_HZ ticks, 100 per second on every Linux.
@@ -322,6 +389,24 @@ mod tests {
         if cfg!(target_os = "linux") {
             assert!(process_cpu_s("self").is_some());
         }
+    }
+
+    #[test]
+    fn a_process_is_known_by_its_pid_and_start_time() {
+        let stat = "4242 (vehicle (x) 2) Z 1 4242 4242 0 -1 4194304 500 0 0 0 123 45 0 0 20 0 3 0 98765 0 0";
+        assert_eq!(parse_stat(stat), Some(Stat { state: 'Z', start_ticks: 98765 }));
+        assert_eq!(parse_stat("4242 (vehicle) S 1 2"), None);
+        if cfg!(target_os = "linux") {
+            let me = process_id(std::process::id());
+            assert!(me.start_ticks.is_some());
+            assert!(process_running(&me));
+            let later = ProcessId { start_ticks: me.start_ticks.map(|t| t + 1), ..me };
+            assert!(!process_running(&later), "a pid reused by a later process is not ours");
+        }
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let id = process_id(child.id());
+        child.wait().unwrap();
+        assert!(!process_running(&id), "an ended (and reaped) process is not running");
     }
 
     #[test]
