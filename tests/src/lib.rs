@@ -13,6 +13,8 @@
 //!   reordering, a blackhole per direction) between the ground and one vehicle, loopback only.
 //! - [`python`]: a cached venv with pinned PyPI MAVLink tools (pymavlink, ...) and the
 //!   interop scripts of `tests/interop/` run with it.
+//! - [`rerun_cli`]: the Rerun CLI of the crate's version (from PyPI, cached), and what its
+//!   `rrd print` says of a recording.
 //! - [`scratch`]: a fresh directory per test, and the report `ground fly` writes there.
 //! - [`load`]: which tests run alone, the ones that measure rates and timing, and which
 //!   run side by side.
@@ -24,4 +26,5 @@ pub mod load;
 pub mod process;
 pub mod proxy;
 pub mod python;
+pub mod rerun_cli;
 pub mod scratch;

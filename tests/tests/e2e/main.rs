@@ -16,8 +16,11 @@
 //! - [`interop_mavsdk`]: MAVSDK's native and gRPC bindings fly vehicles.
 //! - [`interop_pymavlink`]: every observable docs/interop.md item checked with pymavlink, and a
 //!   user's own pymavlink ground.
+//! - [`killed_ground`]: `ground fly` SIGKILLed before arming, in flight and while landing:
+//!   what its report and recording keep, `ground land --run` and `ground stop --run`.
 //! - [`process_faults`]: the ground killed mid-flight (failsafes, `ground land`), a vehicle
 //!   that does not answer, a vehicle restarted.
+//! - [`recording`]: the Rerun recording of the paper's flight read back by the Rerun CLI.
 //! - [`signing`]: MAVLink 2 signing against pymavlink's attacks, SETUP_SIGNING, MAVProxy's
 //!   passphrase, the signed ground.
 //! - [`swarm`]: ten vehicles at real time, every stream at its rate.
@@ -40,7 +43,9 @@ mod hosts;
 mod interop_mavproxy;
 mod interop_mavsdk;
 mod interop_pymavlink;
+mod killed_ground;
 mod process_faults;
+mod recording;
 mod signing;
 mod swarm;
 mod tracking;
