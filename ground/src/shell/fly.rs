@@ -276,6 +276,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut snapshot = every(SNAPSHOT_PERIOD);
     // The report copy being written off the event loop; a new one waits until it is done.
     let mut snapshot_writing: Option<tokio::task::JoinHandle<()>> = None;
+    let mut snapshot_due = false;
     // How many vehicle addresses the run file holds (`None`: not written yet).
     let mut run_file_addresses: Option<usize> = None;
     update_run_file(&options, &links, &peers, &mut run_file_addresses);
@@ -357,29 +358,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 {
                     tracing::warn!("Rerun recording: {err}");
                 }
-                if let Some(files) = &options.files
-                    && snapshot_writing.as_ref().is_none_or(tokio::task::JoinHandle::is_finished)
-                {
-                    let measured = Measured {
-                        scenario,
-                        team: &team,
-                        peers: &peers,
-                        mission: &mission,
-                        links: &links,
-                        time_to_first_setpoint_s: first_setpoint,
-                        command_started,
-                    };
-                    let outcome = measured.outcome(None, clock_s(Instant::now()));
-                    let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
-                    let arrival_radius_m = scenario.arrival_radius_m;
-                    let wall_time_s = command_started.elapsed().as_secs_f64();
-                    snapshot_writing = Some(tokio::task::spawn_blocking(move || {
-                        let report = flight_report(&outcome, &name, arrival_radius_m, speed, wall_time_s);
-                        if let Err(err) = report.write(&path) {
-                            tracing::warn!("writing the report {}: {err}", path.display());
-                        }
-                    }));
-                }
+                snapshot_due = options.files.is_some();
             }
             _ = ticker.tick() => {
                 let now_s = clock_s(Instant::now());
@@ -396,6 +375,33 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     show_progress(&progress, &mission, now_s, &peers);
                 }
             }
+        }
+        // A copy of the report, once the one before it is written (if that is slow, this
+        // one starts as soon as it is done rather than a period later).
+        if snapshot_due
+            && let Some(files) = &options.files
+            && snapshot_writing.as_ref().is_none_or(tokio::task::JoinHandle::is_finished)
+        {
+            snapshot_due = false;
+            let measured = Measured {
+                scenario,
+                team: &team,
+                peers: &peers,
+                mission: &mission,
+                links: &links,
+                time_to_first_setpoint_s: first_setpoint,
+                command_started,
+            };
+            let outcome = measured.outcome(None, clock_s(Instant::now()));
+            let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
+            let arrival_radius_m = scenario.arrival_radius_m;
+            let wall_time_s = command_started.elapsed().as_secs_f64();
+            snapshot_writing = Some(tokio::task::spawn_blocking(move || {
+                let report = flight_report(&outcome, &name, arrival_radius_m, speed, wall_time_s);
+                if let Err(err) = report.write(&path) {
+                    tracing::warn!("writing the report {}: {err}", path.display());
+                }
+            }));
         }
         // What the executor asked for, in its order.
         for action in std::mem::take(&mut actions) {

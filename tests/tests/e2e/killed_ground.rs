@@ -12,7 +12,7 @@ use rendezvous_common::proto::Px4Mode;
 use rendezvous_tests::gcs::{TestGcs, runtime};
 use rendezvous_tests::load;
 use rendezvous_tests::process::{binary, processes_of, wait_within};
-use rendezvous_tests::rerun_cli::{rerun_cli, scalar_rows};
+use rendezvous_tests::rerun_cli::{rerun_cli, run, scalar_rows, text};
 use rendezvous_tests::scratch::{number, scratch_dir};
 use serde_json::Value;
 use std::net::SocketAddr;
@@ -253,6 +253,18 @@ fn a_ground_killed_in_flight_loses_under_a_second_and_one_command_lands_its_vehi
         recording_loss_s <= RECORDING_LOSS_BOUND_S,
         "the recording ends {recording_loss_s} s before the kill at {mission_at_kill_s} s"
     );
+    // Without a footer it does not verify; `rerun rrd optimize` writes a copy that does,
+    // with every row (docs/flying.md).
+    let verify = |path: &Path| run(Command::new(&cli).args(["rrd", "verify"]).arg(path), "rerun rrd verify");
+    assert!(!verify(&rrd).status.success(), "a killed ground's recording has no footer");
+    let optimized = run(Command::new(&cli).args(["rrd", "optimize"]).arg(&rrd), "rerun rrd optimize");
+    assert!(optimized.status.success(), "rerun rrd optimize: {}", text(&optimized.stderr));
+    let fixed = flight.dir.join("fixed.rrd");
+    std::fs::write(&fixed, &optimized.stdout).unwrap();
+    let verified = verify(&fixed);
+    assert!(verified.status.success(), "rerun rrd verify {}: {}", fixed.display(), text(&verified.stderr));
+    let rows = |path: &Path| scalar_rows(&cli, path, "plots/1/tracking_error").len();
+    assert_eq!(rows(&fixed), rows(&rrd));
 
     // The failsafe: out of OFFBOARD within COM_OF_LOSS_T (1 s), holding, armed, in the air.
     let run: Value = serde_json::from_str(&std::fs::read_to_string(flight.run_file()).unwrap()).unwrap();
