@@ -65,6 +65,10 @@ const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
 /// on (wall): a ground killed mid-flight loses about this much of either, plus the time a
 /// write takes and the recording's batching (200 ms).
 const SNAPSHOT_PERIOD: Duration = Duration::from_millis(500);
+/// A report copy is taken on the event loop (the samples copied, the rest is done off it):
+/// a long flight of a large team makes that copy long, so copies are spaced at least this
+/// many times their cost apart, keeping them to 2 % of the loop's time.
+const SNAPSHOT_COST_SPACING: u32 = 50;
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -277,6 +281,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     // The report copy being written off the event loop; a new one waits until it is done.
     let mut snapshot_writing: Option<tokio::task::JoinHandle<()>> = None;
     let mut snapshot_due = false;
+    let mut next_snapshot = Instant::now();
     // How many vehicle addresses the run file holds (`None`: not written yet).
     let mut run_file_addresses: Option<usize> = None;
     update_run_file(&options, &links, &peers, &mut run_file_addresses);
@@ -381,8 +386,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         if snapshot_due
             && let Some(files) = &options.files
             && snapshot_writing.as_ref().is_none_or(tokio::task::JoinHandle::is_finished)
+            && Instant::now() >= next_snapshot
         {
             snapshot_due = false;
+            let copying = Instant::now();
             let measured = Measured {
                 scenario,
                 team: &team,
@@ -393,6 +400,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 command_started,
             };
             let outcome = measured.outcome(None, clock_s(Instant::now()));
+            next_snapshot = copying + copying.elapsed() * SNAPSHOT_COST_SPACING;
             let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
             let arrival_radius_m = scenario.arrival_radius_m;
             let wall_time_s = command_started.elapsed().as_secs_f64();
