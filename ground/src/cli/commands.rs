@@ -356,3 +356,38 @@ fn load(path: Option<&Path>) -> Result<Scenario, ScenarioError> {
         None => Ok(Scenario::paper()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser as _;
+
+    fn addresses(args: &[&str]) -> AttachAddresses {
+        let cli = Cli::try_parse_from([&["ground", "land", "--attach"], args].concat()).unwrap();
+        match cli.command {
+            Command::Land(land) => land.addresses,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn land_without_addresses_listens_and_greets_at_px4s_ports() {
+        let (listen, greet) = resolve(&addresses(&[]), 2, true).unwrap();
+        let at = |text: &str| text.parse::<SocketAddr>().unwrap();
+        assert_eq!(listen, [at("0.0.0.0:14540"), at("0.0.0.0:14541")]);
+        assert_eq!(greet, [Some(at("127.0.0.1:14580")), Some(at("127.0.0.1:14581"))]);
+        // fly --attach greets nobody it was not told of; given addresses win.
+        assert_eq!(resolve(&addresses(&[]), 2, false).unwrap().1, [None, None]);
+        let given = addresses(&["--vehicle-addr", "10.0.0.5:14580"]);
+        assert_eq!(resolve(&given, 2, true).unwrap().1, [Some(at("10.0.0.5:14580")), None]);
+    }
+
+    #[test]
+    fn land_takes_a_run_file_or_attach_but_not_both() {
+        assert!(Cli::try_parse_from(["ground", "land"]).is_err(), "neither");
+        assert!(Cli::try_parse_from(["ground", "land", "--run", "r.run.json"]).is_ok());
+        assert!(Cli::try_parse_from(["ground", "land", "--run", "r.run.json", "--attach"]).is_err());
+        assert!(Cli::try_parse_from(["ground", "land", "s.json", "--run", "r.run.json"]).is_err());
+        assert!(Cli::try_parse_from(["ground", "stop"]).is_err(), "stop needs its run file");
+    }
+}

@@ -334,6 +334,11 @@ fn a_ground_killed_while_landing_leaves_its_vehicles_landing_by_themselves() {
     let mut rng = ChaCha8Rng::seed_from_u64(18);
     let mut flight = Flight::start("while-landing");
     flight.wait_for_report("the landing", |r| r["phase"] == "landing");
+    // While its ground runs, the run file's vehicles are that ground's to bring down.
+    let (refused, _) = flight.ground_with_run_file("stop");
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && said.contains("is still running"), "{said}");
+    assert_eq!(processes_of(&flight.vehicle_binary).len(), 2, "a refused stop ends nothing");
     std::thread::sleep(Duration::from_secs_f64(rng.gen_range(0.1..0.8)));
     flight.kill_ground();
     let report = flight.report().unwrap();
