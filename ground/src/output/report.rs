@@ -280,6 +280,31 @@ mod tests {
     }
 
     #[test]
+    fn a_report_written_in_flight_is_in_progress_and_no_success() {
+        let mut log = one_missed();
+        for vehicle in &mut log.vehicles {
+            vehicle.outcome = VehicleOutcome::InProgress;
+        }
+        let report = FlightReport::of(&log, None, 0.05, 1.0, None, 1.0).at("flying", Some(1.5));
+        assert_eq!((report.ending.as_str(), report.phase.as_str()), (super::IN_PROGRESS, "flying"));
+        assert!(!report.succeeded() && report.reason.is_none());
+        assert_eq!(report.mission_time_s, Some(1.5));
+        // Both logs' last samples are at 2 s.
+        let last: Vec<Option<f64>> = report.vehicles.iter().map(|v| v.last_sample_s).collect();
+        assert!(last.iter().all(|t| t.is_some_and(|t| (t - 2.0).abs() < 0.05)), "{last:?}");
+        let ended = FlightReport::of(&one_missed(), Some(&Ending::Completed), 0.05, 1.0, None, 1.0);
+        assert_eq!(ended.phase, "done");
+
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("report.json");
+        report.write(&path).unwrap();
+        ended.write(&path).unwrap();
+        let read: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(read["ending"], "missed", "the last write replaces the copy whole");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left");
+    }
+
+    #[test]
     fn a_missed_target_is_no_success_and_leaves_no_spread() {
         let report = FlightReport::of(&one_missed(), Some(&Ending::Completed), 0.05, 1.0, None, 1.0);
         assert!(!report.succeeded());
