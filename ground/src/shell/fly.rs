@@ -65,10 +65,11 @@ const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
 /// on (wall): a ground killed mid-flight loses about this much of either, plus the time a
 /// write takes and the recording's batching (200 ms).
 const SNAPSHOT_PERIOD: Duration = Duration::from_millis(500);
-/// A report copy is taken on the event loop (the samples copied, the rest is done off it):
-/// a long flight of a large team makes that copy long, so copies are spaced at least this
-/// many times their cost apart, keeping them to 2 % of the loop's time.
-const SNAPSHOT_COST_SPACING: u32 = 50;
+/// A report copy is computed off the event loop, from every sample so far: for a long
+/// flight of a large team that takes a while (about 0.1 s for 250 vehicles after 46 s, in
+/// a release build), so copies start at least this many times that apart, keeping them to
+/// a fifth of a core.
+const SNAPSHOT_COST_SPACING: u32 = 5;
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -278,8 +279,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut heartbeat = every(GCS_HEARTBEAT_PERIOD);
     let mut timesync = every(TIMESYNC_PERIOD);
     let mut snapshot = every(SNAPSHOT_PERIOD);
-    // The report copy being written off the event loop; a new one waits until it is done.
-    let mut snapshot_writing: Option<tokio::task::JoinHandle<()>> = None;
+    // The report copy being written off the event loop, which gives back the samples it
+    // was lent and how long it took; a new one waits until it is done.
+    let mut snapshot_writing: Option<tokio::task::JoinHandle<(SampleMirror, Duration)>> = None;
+    let mut mirror = SampleMirror::default();
     let mut snapshot_due = false;
     let mut next_snapshot = Instant::now();
     // How many vehicle addresses the run file holds (`None`: not written yet).
@@ -381,15 +384,28 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 }
             }
         }
-        // A copy of the report, once the one before it is written (if that is slow, this
-        // one starts as soon as it is done rather than a period later).
+        // A copy of the report: once the one before it is written (if that was slow, this
+        // one starts as soon as it is done rather than a period later), from the samples
+        // that one gives back plus those heard since.
+        if snapshot_writing.as_ref().is_some_and(tokio::task::JoinHandle::is_finished)
+            && let Some(written) = snapshot_writing.take()
+        {
+            // Finished, so this does not wait; a writer that panicked gave nothing back.
+            match written.await {
+                Ok((back, took)) => {
+                    mirror = back;
+                    next_snapshot = Instant::now() + took * SNAPSHOT_COST_SPACING;
+                }
+                Err(err) => tracing::warn!("writing the report: {err}"),
+            }
+        }
         if snapshot_due
             && let Some(files) = &options.files
-            && snapshot_writing.as_ref().is_none_or(tokio::task::JoinHandle::is_finished)
+            && snapshot_writing.is_none()
             && Instant::now() >= next_snapshot
         {
             snapshot_due = false;
-            let copying = Instant::now();
+            mirror.catch_up(&peers, mission.flight_start_s());
             let measured = Measured {
                 scenario,
                 team: &team,
@@ -399,16 +415,20 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 time_to_first_setpoint_s: first_setpoint,
                 command_started,
             };
-            let outcome = measured.outcome(None, clock_s(Instant::now()));
-            next_snapshot = copying + copying.elapsed() * SNAPSHOT_COST_SPACING;
+            let mut outcome = measured.outcome_without_samples(clock_s(Instant::now()));
             let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
             let arrival_radius_m = scenario.arrival_radius_m;
             let wall_time_s = command_started.elapsed().as_secs_f64();
+            let mut lent = std::mem::take(&mut mirror);
             snapshot_writing = Some(tokio::task::spawn_blocking(move || {
+                let started = std::time::Instant::now();
+                lent.lend_to(&mut outcome.log);
                 let report = flight_report(&outcome, &name, arrival_radius_m, speed, wall_time_s);
+                lent.take_back(&mut outcome.log);
                 if let Err(err) = report.write(&path) {
                     tracing::warn!("writing the report {}: {err}", path.display());
                 }
+                (lent, started.elapsed())
             }));
         }
         // What the executor asked for, in its order.
@@ -552,12 +572,23 @@ impl Measured<'_> {
     /// Everything measured up to ground time `now_s`: at the end with the ending, during
     /// the flight (`ending` `None`) for the report's snapshots.
     fn outcome(&self, ending: Option<Ending>, now_s: f64) -> FlyOutcome {
+        self.outcome_of(ending, now_s, true)
+    }
+
+    /// The flight so far with every vehicle's samples left out: a [`SampleMirror`] holds
+    /// them for the report's copies.
+    fn outcome_without_samples(&self, now_s: f64) -> FlyOutcome {
+        self.outcome_of(None, now_s, false)
+    }
+
+    fn outcome_of(&self, ending: Option<Ending>, now_s: f64, with_samples: bool) -> FlyOutcome {
         let (mission, peers) = (self.mission, self.peers);
         // Without a start there is no mission time: no samples are kept.
         let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
         let ground_socket_drops = self.links.iter().map(|link| link.kernel_drops()).sum();
         let ground_cpu = super::vehicles::own_cpu(self.command_started.elapsed().as_secs_f64());
-        let log = flight_log(self.scenario, self.team, peers, mission, ending.as_ref(), start_s);
+        let log =
+            flight_log(self.scenario, self.team, peers, mission, ending.as_ref(), start_s, with_samples);
         let shift_s = if start_s.is_finite() { start_s } else { 0.0 };
         let links = peers.iter().map(|peer| link_log_on_mission_clock(&peer.link_log, shift_s)).collect();
         let flying_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
@@ -592,6 +623,48 @@ impl Measured<'_> {
                     reason: loss.reason.clone(),
                 })
                 .collect(),
+        }
+    }
+}
+
+/// Every vehicle's samples on the mission clock, as far as the report's copies have taken
+/// them: each copy converts only the samples new since the last, lends them all to its
+/// writer (off the event loop) and gets them back, so the loop never copies a whole
+/// flight. A sample keeps the clock offset known when it was taken in; the final report
+/// maps every sample with the last one.
+#[derive(Debug, Default)]
+struct SampleMirror {
+    samples: Vec<Vec<TrackSample>>,
+    /// How many of each peer's raw samples are in.
+    taken: Vec<usize>,
+}
+
+impl SampleMirror {
+    /// Takes in the samples heard since the last call (none before the mission clock
+    /// starts, or before a vehicle's clock offset is known).
+    fn catch_up(&mut self, peers: &[Peer], start_s: Option<f64>) {
+        self.samples.resize_with(peers.len(), Vec::new);
+        self.taken.resize(peers.len(), 0);
+        let Some(start_s) = start_s else { return };
+        for (index, peer) in peers.iter().enumerate() {
+            let Some(offset_s) = peer.clock.offset_s() else { continue };
+            let new = peer.raw[self.taken[index]..].iter().map(|raw| raw.on_mission_clock(offset_s, start_s));
+            self.samples[index].extend(new.filter(|s| s.mission_time_s.is_finite()));
+            self.taken[index] = peer.raw.len();
+        }
+    }
+
+    /// Moves the samples into the log's vehicles (in peer order), for
+    /// [`SampleMirror::take_back`].
+    fn lend_to(&mut self, log: &mut FlightLog) {
+        for (vehicle, samples) in log.vehicles.iter_mut().zip(&mut self.samples) {
+            vehicle.samples = std::mem::take(samples);
+        }
+    }
+
+    fn take_back(&mut self, log: &mut FlightLog) {
+        for (vehicle, samples) in log.vehicles.iter_mut().zip(&mut self.samples) {
+            *samples = std::mem::take(&mut vehicle.samples);
         }
     }
 }
@@ -966,6 +1039,7 @@ fn flight_log(
     mission: &Mission,
     ending: Option<&Ending>,
     start_s: f64,
+    with_samples: bool,
 ) -> FlightLog {
     let Some(team) = team else {
         return FlightLog { scenario: scenario.name.clone(), theta_star_s: None, vehicles: Vec::new() };
@@ -976,12 +1050,14 @@ fn flight_log(
     let measured_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
     for ((index, vehicle), peer) in log.vehicles.iter_mut().enumerate().zip(peers) {
         let offset_s = peer.clock.offset_s().unwrap_or(0.0);
-        vehicle.samples = peer
-            .raw
-            .iter()
-            .map(|raw| raw.on_mission_clock(offset_s, start_s))
-            .filter(|s| s.mission_time_s.is_finite())
-            .collect();
+        if with_samples {
+            vehicle.samples = peer
+                .raw
+                .iter()
+                .map(|raw| raw.on_mission_clock(offset_s, start_s))
+                .filter(|s| s.mission_time_s.is_finite())
+                .collect();
+        }
         vehicle.measured_until_s = measured_until_s;
         if let Some(plan) = mission.plan(index) {
             vehicle.plan = plan.clone();
