@@ -19,8 +19,8 @@
 //! | 5..=7 | | the datagram is delivered (several may arrive within one tick) |
 //!
 //! The checks ([`check_tick`]): position, velocity, attitude, body rates and rotor speeds
-//! finite; rotor speeds within the model's range; the vehicle within [`MAX_EXCURSION_M`] of
-//! where it started; sim time advanced by exactly one step; at most one COMMAND_ACK per
+//! finite; rotor speeds within the model's range; the vehicle no faster, and no further from
+//! where it started, than its speed limits allow ([`SpeedEnvelope`]); sim time advanced by exactly one step; at most one COMMAND_ACK per
 //! command frame and a bounded number of messages per tick; every message sent encodes and
 //! decodes back as one frame. A violation panics with what was wrong, which is what a fuzzer
 //! reports as a crash.
@@ -49,9 +49,12 @@ pub const GCS_COMPONENT_ID: u8 = 190;
 pub const MAX_TICKS_PER_PROGRAM: usize = 3_000;
 /// Ticks run after the program, so the effects of its last frames are flown too.
 pub const SETTLE_TICKS: usize = 200;
-/// [m] How far from its start the vehicle may get within one program: far more than it can
-/// fly in [`MAX_TICKS_PER_PROGRAM`] at any accepted speed limit, far less than a blow-up.
-pub const MAX_EXCURSION_M: f64 = 500.0;
+/// How far the vehicle's speed may pass the limit it flies to: the position controller
+/// clamps its velocity demand to the limits (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, the
+/// takeoff and landing speeds) and attitude targets are refused, so only the velocity loop's
+/// overshoot is left. Measured under the hostile tests' programs: at most 0.99 of the climb
+/// limit; 10 % on top.
+pub const SPEED_OVERSHOOT: f64 = 1.1;
 /// Messages one tick may send besides the replies to its frames (telemetry, STATUSTEXT).
 pub const MAX_UNPROMPTED_PER_TICK: usize = 64;
 /// The largest datagram a program builds, in bytes (a UDP payload is never larger here).
@@ -331,7 +334,7 @@ impl Reader<'_> {
 /// checking every tick. Panics on the first violation.
 pub fn run_program(sim: &mut Sim, program: &[u8]) -> Outcome {
     let templates = templates();
-    let start_m = sim.position_enu_m();
+    let mut envelope = SpeedEnvelope::starting(sim);
     let mut outcome = Outcome::default();
     let mut reader = Reader { data: program, at: 0 };
     let mut datagram: Vec<u8> = Vec::new();
@@ -405,7 +408,7 @@ pub fn run_program(sim: &mut Sim, program: &[u8]) -> Outcome {
                     if outcome.ticks >= MAX_TICKS_PER_PROGRAM {
                         break;
                     }
-                    checked_tick(sim, &mut inbox, start_m, &mut outcome);
+                    checked_tick(sim, &mut inbox, &mut envelope, &mut outcome);
                 }
             }
             4 => {
@@ -421,7 +424,7 @@ pub fn run_program(sim: &mut Sim, program: &[u8]) -> Outcome {
     }
     deliver(&mut datagram, &mut inbox, peer, &mut outcome);
     for _ in 0..SETTLE_TICKS {
-        checked_tick(sim, &mut inbox, start_m, &mut outcome);
+        checked_tick(sim, &mut inbox, &mut envelope, &mut outcome);
     }
     outcome
 }
@@ -447,11 +450,88 @@ fn widen_v2_payload(frame: &mut Vec<u8>, len: usize) {
     frame[1] = len as u8;
 }
 
+/// Where the vehicle may be, and how fast, after a program's ticks: never faster than the
+/// highest speed limits it has had so far (times [`SPEED_OVERSHOOT`]), except downward,
+/// where it may also fall (unpowered, from the highest point it reached: drag only slows
+/// it), and never further from its start than those speeds times the time elapsed.
+#[derive(Debug, Clone)]
+pub struct SpeedEnvelope {
+    start_m: nalgebra::Vector3<f64>,
+    started: rendezvous_common::time::SimTime,
+    /// The highest limits so far. [m/s]
+    horizontal_mps: f64,
+    up_mps: f64,
+    down_mps: f64,
+    /// The highest altitude so far, ENU up. [m]
+    highest_m: f64,
+}
+
+impl SpeedEnvelope {
+    /// The envelope of a program starting now, from where `sim` is.
+    pub fn starting(sim: &Sim) -> SpeedEnvelope {
+        let mut envelope = SpeedEnvelope {
+            start_m: sim.position_enu_m(),
+            started: sim.now(),
+            horizontal_mps: 0.0,
+            up_mps: 0.0,
+            down_mps: 0.0,
+            highest_m: sim.position_enu_m().z,
+        };
+        envelope.widen(sim);
+        envelope
+    }
+
+    /// Takes in the vehicle's current limits and altitude.
+    fn widen(&mut self, sim: &Sim) {
+        use crate::params::Param;
+        let p = sim.params();
+        self.horizontal_mps = self.horizontal_mps.max(p.f64(Param::MPC_XY_VEL_MAX));
+        self.up_mps = self.up_mps.max(p.f64(Param::MPC_Z_VEL_MAX_UP)).max(p.f64(Param::MPC_TKO_SPEED));
+        self.down_mps = self.down_mps.max(p.f64(Param::MPC_Z_VEL_MAX_DN)).max(p.f64(Param::MPC_LAND_SPEED));
+        self.highest_m = self.highest_m.max(sim.position_enu_m().z);
+    }
+
+    /// Panics, saying what and by how much, if `sim`'s state lies outside the envelope.
+    pub fn check(&mut self, sim: &Sim) {
+        let s = sim.state();
+        let v = s.velocity_mps;
+        let horizontal_mps = SPEED_OVERSHOOT * self.horizontal_mps;
+        let up_mps = SPEED_OVERSHOOT * self.up_mps;
+        // A fall from the highest point reached, starting at the descent limit.
+        let fallen_m = (self.highest_m - s.position_m.z).max(0.0);
+        let down_mps =
+            ((SPEED_OVERSHOOT * self.down_mps).powi(2) + 2.0 * crate::model::GRAVITY_MPS2 * fallen_m).sqrt();
+        let speed_xy = v.xy().norm();
+        assert!(
+            speed_xy <= horizontal_mps,
+            "horizontal speed {speed_xy:.3} m/s, limits allow {horizontal_mps:.3}"
+        );
+        assert!(v.z <= up_mps, "climbing at {:.3} m/s, limits allow {up_mps:.3}", v.z);
+        assert!(-v.z <= down_mps, "descending at {:.3} m/s, limits and a fall allow {down_mps:.3}", -v.z);
+        // A millimetre for the step the position is integrated in.
+        let elapsed_s = sim.now().saturating_since(self.started).as_secs_f64();
+        let moved = s.position_m - self.start_m;
+        let reach_m = horizontal_mps * elapsed_s + 1e-3;
+        assert!(
+            moved.xy().norm() <= reach_m,
+            "{:.3} m from its start in {elapsed_s:.3} s, limits allow {reach_m:.3}",
+            moved.xy().norm()
+        );
+        let rise_m = up_mps * elapsed_s + 1e-3;
+        assert!(
+            moved.z <= rise_m,
+            "{:.3} m above its start in {elapsed_s:.3} s, limits allow {rise_m:.3}",
+            moved.z
+        );
+        self.widen(sim);
+    }
+}
+
 /// One tick on `inbox` (emptied), then every check of the module docs.
 fn checked_tick(
     sim: &mut Sim,
     inbox: &mut Vec<Incoming<u8>>,
-    start_m: nalgebra::Vector3<f64>,
+    envelope: &mut SpeedEnvelope,
     outcome: &mut Outcome,
 ) {
     let before = sim.now();
@@ -460,7 +540,7 @@ fn checked_tick(
     outcome.ticks += 1;
     outcome.frames += frames.len();
     outcome.messages_sent += out.len();
-    check_tick(sim, before, &frames, &out, start_m);
+    check_tick(sim, before, &frames, &out, envelope);
     outcome.acks += out.iter().filter(|o| matches!(o.message, OutMessage::Ack(_))).count();
 }
 
@@ -470,7 +550,7 @@ pub fn check_tick<P>(
     before: rendezvous_common::time::SimTime,
     frames: &[Incoming<P>],
     out: &[Outbound<P>],
-    start_m: nalgebra::Vector3<f64>,
+    envelope: &mut SpeedEnvelope,
 ) {
     let s = sim.state();
     let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
@@ -489,8 +569,7 @@ pub fn check_tick<P>(
         "rotor speeds {:?} outside 0..={max_rotor} rad/s",
         s.rotor_speeds_radps
     );
-    let excursion = (s.position_m - start_m).norm();
-    assert!(excursion < MAX_EXCURSION_M, "vehicle {excursion:.1} m from its start");
+    envelope.check(sim);
     assert_eq!(sim.now(), before + sim.step(), "sim time advances one step per tick");
     let commands =
         frames.iter().filter(|f| matches!(f.frame.message_id, COMMAND_INT_ID | COMMAND_LONG_ID)).count();

@@ -742,10 +742,13 @@ proptest! {
         payload.extend([1, 1, frame]);
         let bytes = Encoder::new(GCS_SYS, GCS_COMP).encode(0, &RawMessage { message_id: SET_POSITION_TARGET_LOCAL_NED_DATA::ID, payload }).unwrap();
         let inbox: Vec<_> = decode_datagram(&bytes).frames.into_iter().map(|f| rendezvous_vehicle::Incoming::new(GCS, f)).collect();
+        // No faster, and no further in its 0.2 s, than its speed limits allow, whatever the
+        // setpoint asks (the harness's envelope panics, naming the speed or distance).
+        let mut envelope = rendezvous_vehicle::fuzzing::SpeedEnvelope::starting(&sim);
         for _ in 0..200 {
             sim.tick(&inbox);
+            prop_assert!(sim.state().is_finite());
+            envelope.check(&sim);
         }
-        prop_assert!(sim.state().is_finite());
-        prop_assert!(sim.position_enu_m().norm() < 1e3);
     }
 }
