@@ -14,6 +14,7 @@
 //! - [`python`]: a cached venv with pinned PyPI MAVLink tools (pymavlink, ...) and the
 //!   interop scripts of `tests/interop/` run with it.
 //! - [`scratch`]: a fresh directory per test, and the report `ground fly` writes there.
+//! - [`versus_plan`]: a flown report against its plan: arrivals, spread, tracking.
 //! - [`load`]: which tests run alone, the ones that measure rates and timing, and which
 //!   run side by side.
 
@@ -25,3 +26,4 @@ pub mod process;
 pub mod proxy;
 pub mod python;
 pub mod scratch;
+pub mod versus_plan;

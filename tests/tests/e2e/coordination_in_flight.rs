@@ -4,6 +4,7 @@
 use crate::ground_fly::{assert_ran, ground_fly, repo_file};
 use rendezvous_tests::load;
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
+use rendezvous_tests::versus_plan::{ARRIVAL_TOLERANCE_S, FlightVersusPlan, SPREAD_TOLERANCE_S};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -30,6 +31,19 @@ fn recoordinations(report: &Value) -> usize {
     report["recoordinations"].as_array().unwrap().len()
 }
 
+/// The headwind's flights against their (last) plans: vehicle 2, in calm air, arrives within
+/// [`ARRIVAL_TOLERANCE_S`] of its plan; vehicle 1, pushed back all the way, arrives late by
+/// more than 80 ms (measured +104 and +106 ms, with re-coordination off and on: the
+/// re-coordinated plans wait for its ETA, they do not take its lag out).
+fn assert_only_the_wind_makes_vehicle_1_late(name: &str, report: &Value) -> FlightVersusPlan {
+    let flown = FlightVersusPlan::of(report);
+    eprintln!("versus plan, {name}: {flown}");
+    let late_s = |id: u64| flown.vehicles.iter().find(|v| v.id == id).unwrap().arrival_error_s();
+    assert!(late_s(2).abs() <= ARRIVAL_TOLERANCE_S, "{flown}");
+    assert!(late_s(1) > 0.08, "{flown}");
+    flown
+}
+
 #[test]
 fn in_a_headwind_without_recoordination_the_arrivals_spread() {
     let report = fly("headwind-off", "scenarios/paper-two-uav-headwind.json", false);
@@ -41,6 +55,7 @@ fn in_a_headwind_without_recoordination_the_arrivals_spread() {
     let spread = number(&report["arrival_spread_s"]);
     let planned = number(&report["planned_arrival_spread_s"]);
     assert!(spread > planned + 0.08, "arrival spread {spread} s, planned {planned} s");
+    assert_only_the_wind_makes_vehicle_1_late("headwind, not re-coordinated", &report);
 }
 
 #[test]
@@ -50,13 +65,12 @@ fn in_a_headwind_recoordination_brings_the_arrivals_together() {
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed", "{vehicle}");
     }
-    // The team waits for vehicle 1 (measured: 5 re-coordinations, θ* 9.301 → 9.558 s,
-    // arrivals 7.3 ms apart).
+    // The team waits for vehicle 1 (measured: 5 re-coordinations, θ* 9.301 → 9.558 s).
     assert!(recoordinations(&report) >= 1, "{report}");
     let theta_star = number(&report["theta_star_s"]);
     let first = &report["recoordinations"][0];
     assert!(theta_star > number(&first["theta_star_before_s"]) + 0.1, "θ* {theta_star}");
-    let spread = number(&report["arrival_spread_s"]);
-    let planned = number(&report["planned_arrival_spread_s"]);
-    assert!(spread <= planned + 0.05, "arrival spread {spread} s, planned {planned} s");
+    // Together, closer than the calm plans' own 68 ms (measured 7.3 and 10.3 ms apart).
+    let flown = assert_only_the_wind_makes_vehicle_1_late("headwind, re-coordinated", &report);
+    assert!(flown.spread_s <= SPREAD_TOLERANCE_S, "{flown}");
 }

@@ -8,6 +8,7 @@ use rendezvous_tests::load;
 use rendezvous_tests::process::wait_within;
 use rendezvous_tests::proxy::{Direction, FaultModel};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
+use rendezvous_tests::versus_plan::assert_flown_as_planned;
 use serde_json::Value;
 use std::process::Output;
 
@@ -73,8 +74,7 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
         m.first_setpoint_s,
         m.telemetry_hz
     );
-    assert!(m.spread_s <= 0.1, "arrival spread {} s", m.spread_s);
-    assert!(m.worst_rms_m <= max_rms_m, "tracking RMS {} m", m.worst_rms_m);
+    assert_flown_as_planned(name, &report).assert_tracking_rms_at_most(max_rms_m);
     // The faults really happened, in the proportions asked for.
     for vehicle in &team.vehicles {
         for direction in [Direction::ToVehicle, Direction::ToGround] {
@@ -89,7 +89,8 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
 #[test]
 fn five_percent_loss_and_20_ms_delay() {
     let _light = load::light();
-    fly_the_paper_through("loss5", FaultModel::lossy(0.05, 0.020, 0.010), 5, 0.03);
+    // Worst RMS measured 0.26 and 0.36 cm; 3x.
+    fly_the_paper_through("loss5", FaultModel::lossy(0.05, 0.020, 0.010), 5, 0.011);
 }
 
 /// What makes this one pass: TIMESYNC round trips give each vehicle's clock offset (telemetry
@@ -99,7 +100,8 @@ fn five_percent_loss_and_20_ms_delay() {
 #[test]
 fn twenty_percent_loss_and_50_ms_delay() {
     let _light = load::light();
-    fly_the_paper_through("loss20", FaultModel::lossy(0.20, 0.050, 0.020), 20, 0.03);
+    // Worst RMS measured 0.43 and 0.49 cm; 3x.
+    fly_the_paper_through("loss20", FaultModel::lossy(0.20, 0.050, 0.020), 20, 0.015);
 }
 
 #[test]

@@ -3,6 +3,7 @@
 use rendezvous_tests::load;
 use rendezvous_tests::process::{binary, free_udp_port, private_copy, processes_of, wait_within};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
+use rendezvous_tests::versus_plan::assert_flown_as_planned;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -51,13 +52,14 @@ fn the_papers_vehicles_arrive_together_at_real_time() {
     assert_ran(&output);
     let report = read_report(&dir);
     assert_eq!(report["ending"], "completed");
-    let spread = number(&report["arrival_spread_s"]);
-    assert!(spread <= 0.1, "arrival spread {spread} s");
+    let flown = assert_flown_as_planned("paper", &report);
+    // Worst vehicle's RMS measured 0.21 and 0.21 cm in two runs beside the other e2e tests
+    // (arrivals 6.2, 6.3 ms early); 3x.
+    flown.assert_tracking_rms_at_most(0.0065);
     // Calm: the CMs' ETAs stay together, so the team never re-coordinates.
     assert_eq!(report["recoordinations"].as_array().unwrap().len(), 0, "{report}");
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed");
-        assert!(number(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
         assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
         // Arrival happens near θ*: within the last second of the plan.
         let arrival = number(&vehicle["arrival_time_s"]);
@@ -83,8 +85,12 @@ fn without_coordination_the_arrivals_are_over_a_second_apart() {
     let scenario = repo_file("scenarios/paper-two-uav-uncoordinated.json");
     let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
     assert_ran(&output);
-    let spread = number(&read_report(&dir)["arrival_spread_s"]);
+    let report = read_report(&dir);
+    let spread = number(&report["arrival_spread_s"]);
     assert!(spread > 1.0, "arrival spread {spread} s");
+    // Apart as their plans are: each vehicle still flies its own. Worst RMS measured 0.22 and
+    // 0.22 cm; 3x.
+    assert_flown_as_planned("uncoordinated", &report).assert_tracking_rms_at_most(0.0065);
 }
 
 #[test]
@@ -96,10 +102,10 @@ fn five_vehicles_at_twice_real_time_arrive_together() {
     assert_ran(&output);
     let report = read_report(&dir);
     assert_eq!(report["vehicles"].as_array().unwrap().len(), 5);
-    let spread = number(&report["arrival_spread_s"]);
-    assert!(spread <= 0.1, "arrival spread {spread} s");
+    let flown = assert_flown_as_planned("five", &report);
+    // Worst RMS measured 0.37 and 0.31 cm at twice real time; 3x.
+    flown.assert_tracking_rms_at_most(0.011);
     for vehicle in report["vehicles"].as_array().unwrap() {
-        assert!(number(&vehicle["tracking_rms_m"]) <= 0.02, "{vehicle}");
         assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
     }
 }
@@ -213,7 +219,8 @@ fn the_ground_attaches_to_vehicles_that_are_already_running() {
     assert_ran(&output);
     let report = read_report(&dir);
     assert_eq!(report["ending"], "completed");
-    assert!(number(&report["arrival_spread_s"]) <= 0.1);
+    // Worst RMS measured 0.30 and 0.22 cm; 3x.
+    assert_flown_as_planned("attach", &report).assert_tracking_rms_at_most(0.009);
 }
 
 #[test]
@@ -279,9 +286,10 @@ fn assert_the_slow_climber_arrives(report: &serde_json::Value) -> (f64, f64, f64
     assert!((theta_star - theta_min).abs() < 1e-6, "θ* {theta_star} vs θ_min {theta_min}");
     let calm = number(&plan_json(&repo_file("scenarios/paper-two-uav.json"))["theta_star_s"]);
     assert!(theta_star > calm, "θ* {theta_star} s, calm {calm} s");
-    let spread = number(&report["arrival_spread_s"]);
-    let planned = number(&report["planned_arrival_spread_s"]);
-    assert!(spread <= planned + 0.05, "arrival spread {spread} s, planned {planned} s");
+    let flown = assert_flown_as_planned("slow climber", report);
+    // A slow flight: worst RMS measured 0.03 to 0.05 cm in four flights (both tests, two runs); 3x.
+    flown.assert_tracking_rms_at_most(0.0015);
+    let (spread, planned) = (flown.spread_s, flown.planned_spread_s);
     for vehicle in report["vehicles"].as_array().unwrap() {
         eprintln!(
             "limits: vehicle {} tracking RMS {:.2} cm, max {:.2} cm",

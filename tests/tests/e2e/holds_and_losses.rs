@@ -6,6 +6,7 @@
 use rendezvous_tests::load;
 use rendezvous_tests::process::{processes_of, wait_within};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
+use rendezvous_tests::versus_plan::assert_flown_as_planned;
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -71,6 +72,8 @@ fn a_held_vehicle_without_recoordination_arrives_its_hold_late() {
     assert_eq!(holds.len(), 1);
     assert_eq!(holds[0]["vehicle_id"], 2);
     assert_eq!((number(&holds[0]["at_s"]), number(&holds[0]["end_s"])), (HOLD_AT_S, HOLD_AT_S + HOLD_S));
+    // Its plan moved by the hold, vehicle 2 flies it as it does the calm one.
+    assert_flown_as_planned("hold, re-coordination off", &report);
     eprintln!(
         "hold, re-coordination off: spread {spread_s:.4} s, RMS {:.4} / {:.4} m",
         number(&vehicle(&report, 1)["tracking_rms_m"]),
@@ -86,7 +89,8 @@ fn the_team_recoordinates_around_a_hold_and_arrives_together() {
     assert_eq!(report["ending"], "completed");
     // Measured: 31.8 ms (the plans' own 31 ms); the paper flight's bound.
     let spread_s = number(&report["arrival_spread_s"]);
-    assert!(spread_s <= 0.1, "arrival spread {spread_s} s");
+    // Against the plans as last re-coordinated, at the hold's end.
+    assert_flown_as_planned("hold, re-coordination on", &report);
     let recoordinations = report["recoordinations"].as_array().unwrap();
     // At the hold's start θ* moves by the hold: vehicle 2 goes on at 5 s and needs the 6.3 s
     // its plan had left from 3 s. Measured: 9.301 → 11.301 s.
@@ -193,11 +197,11 @@ fn with_continue_the_others_fly_on_without_a_killed_vehicle_and_arrive_together(
     assert!((KILL_AT_S - 0.1..KILL_AT_S + 0.6).contains(&lost_at_s), "lost at {lost_at_s} s");
     for v in report["vehicles"].as_array().unwrap().iter().filter(|v| v["id"] != VICTIM_ID) {
         assert_eq!(v["status"], "completed", "{v}");
-        assert!(number(&v["tracking_rms_m"]) <= 0.02, "{v}");
     }
-    // The four arrive together (measured below; the five-vehicle flight's bound).
+    // The four arrive as last re-coordinated, without vehicle 3.
     let spread_s = number(&report["arrival_spread_s"]);
-    assert!(spread_s <= 0.1, "arrival spread {spread_s} s");
+    // Worst RMS measured 0.29 and 0.41 cm; 3x.
+    assert_flown_as_planned("loss, continue", &report).assert_tracking_rms_at_most(0.012);
     // θ* from the four: the CU re-coordinated without vehicle 3.
     let recoordination = report["recoordinations"]
         .as_array()

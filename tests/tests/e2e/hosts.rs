@@ -5,6 +5,7 @@
 use rendezvous_tests::load;
 use rendezvous_tests::process::{VehicleProcess, binary, fly_and_report, port_free_on_all, ring_scenario};
 use rendezvous_tests::scratch::scratch_dir;
+use rendezvous_tests::versus_plan::{ARRIVAL_TOLERANCE_S, FlightVersusPlan, SPREAD_AT_MOST_PLANNED_PLUS_S};
 use serde_json::Value;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::process::Command;
@@ -60,17 +61,17 @@ fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
     // The generated ring's paths are rotations of one another, so their plans enter the
     // arrival radius together (a few ms apart from the file's 0.1 mm rounding): the flown
     // spread is the system's own.
-    let spread = report["arrival_spread_s"].as_f64().expect("every vehicle arrived");
-    let planned = report["planned_arrival_spread_s"].as_f64().unwrap();
-    assert!(planned <= 0.005, "planned arrival spread {planned} s");
-    assert!(spread <= 0.1, "arrival spread {spread} s (planned {planned} s)");
+    let flown = FlightVersusPlan::of(&report);
+    eprintln!("versus plan, hosts: {flown}");
+    assert!(flown.planned_spread_s <= 0.005, "{flown}");
+    flown.assert_spread_at_most_planned_plus(SPREAD_AT_MOST_PLANNED_PLUS_S);
+    flown.assert_arrivals_within(ARRIVAL_TOLERANCE_S);
+    // Worst RMS measured 0.07 and 0.25 cm; 3x.
+    flown.assert_tracking_rms_at_most(0.0075);
     let flown: Vec<&Value> = report["vehicles"].as_array().unwrap().iter().collect();
     assert_eq!(flown.len(), 3);
     for v in flown {
         assert_eq!(v["status"], "completed", "{v}");
-        assert!(v["tracking_rms_m"].as_f64().unwrap() <= 0.02, "{v}");
-        let late_s = v["arrival_time_s"].as_f64().unwrap() - v["planned_arrival_time_s"].as_f64().unwrap();
-        assert!(late_s.abs() <= 0.05, "vehicle {} arrives {late_s} s off its plan", v["id"]);
     }
     for vehicle in &mut vehicles {
         assert!(vehicle.try_wait().is_none(), "the ground does not end vehicles it did not start");

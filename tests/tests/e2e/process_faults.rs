@@ -11,6 +11,7 @@ use rendezvous_tests::gcs::runtime;
 use rendezvous_tests::load;
 use rendezvous_tests::proxy::FaultModel;
 use rendezvous_tests::scratch::{read_report, scratch_dir};
+use rendezvous_tests::versus_plan::assert_flown_as_planned;
 use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
@@ -235,7 +236,10 @@ fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
     let mut team = ProxiedTeam::paper(FaultModel::PERFECT, 3);
     let output = team.ground_fly(&dir, &["--hold-s", "0.5"]).output().unwrap();
     assert!(output.status.success(), "first flight: {}", String::from_utf8_lossy(&output.stderr));
-    assert_eq!(read_report(&dir)["ending"], "completed");
+    let report = read_report(&dir);
+    assert_eq!(report["ending"], "completed");
+    // Both flights: worst RMS measured 0.21 to 0.34 cm in four flights; 3x.
+    assert_flown_as_planned("before the restart", &report).assert_tracking_rms_at_most(0.010);
     let rt = runtime();
     // A changed parameter on the old process; then both restarted with their instances.
     let default_alt = rt.block_on(async {
@@ -286,5 +290,5 @@ fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
     assert!(output.status.success(), "second flight: {}", String::from_utf8_lossy(&output.stderr));
     let report = read_report(&again);
     assert_eq!(report["ending"], "completed");
-    assert!(report["arrival_spread_s"].as_f64().unwrap() <= 0.1, "{report}");
+    assert_flown_as_planned("after the restart", &report).assert_tracking_rms_at_most(0.010);
 }

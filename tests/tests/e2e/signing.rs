@@ -251,8 +251,9 @@ fn the_signed_ground_flies_the_papers_scenario() {
         .arg(&key_path);
     let report = fly_and_report(ground, &dir);
     assert_eq!(report["ending"], "completed", "{report}");
-    let spread = report["arrival_spread_s"].as_f64().unwrap();
-    assert!(spread <= 0.15, "arrival spread {spread} s");
+    // Worst RMS measured 0.30 and 0.21 cm; 3x.
+    rendezvous_tests::versus_plan::assert_flown_as_planned("signed", &report)
+        .assert_tracking_rms_at_most(0.009);
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed", "{vehicle}");
         assert!(vehicle["final_error_m"].as_f64().unwrap() <= 0.05, "{vehicle}");

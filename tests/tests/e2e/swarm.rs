@@ -7,6 +7,7 @@ use mavlink::dialects::common::MavMessage;
 use rendezvous_tests::load;
 use rendezvous_tests::process::{binary, fly_and_report, private_copy, processes_of, ring_scenario};
 use rendezvous_tests::scratch::{number, scratch_dir};
+use rendezvous_tests::versus_plan::{ARRIVAL_TOLERANCE_S, FlightVersusPlan, SPREAD_AT_MOST_PLANNED_PLUS_S};
 use rendezvous_vehicle::telemetry::DEFAULT_RATES_HZ;
 use std::process::Command;
 
@@ -33,20 +34,19 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
     // The generated ring's paths are rotations of one another, so their plans enter the
     // arrival radius together (a few ms apart from the file's 0.1 mm rounding): the flown
     // spread is the system's own.
-    let spread = number(&report["arrival_spread_s"]);
-    let planned = number(&report["planned_arrival_spread_s"]);
-    assert!(planned <= 0.005, "planned arrival spread {planned} s");
-    assert!(spread <= 0.1, "arrival spread {spread} s (planned {planned} s)");
+    let flown = FlightVersusPlan::of(&report);
+    eprintln!("versus plan, swarm of {VEHICLES}: {flown}");
+    assert!(flown.planned_spread_s <= 0.005, "{flown}");
+    flown.assert_spread_at_most_planned_plus(SPREAD_AT_MOST_PLANNED_PLUS_S);
+    flown.assert_arrivals_within(ARRIVAL_TOLERANCE_S);
+    // Worst RMS measured 0.27 and 0.31 cm; 3x.
+    flown.assert_tracking_rms_at_most(0.0095);
     // The ground's socket had room for everything the vehicles sent.
     if cfg!(target_os = "linux") {
         assert_eq!(report["ground_socket_drops"], 0, "datagrams dropped at the ground's socket");
     }
     for v in vehicles {
         assert_eq!(v["status"], "completed", "{v}");
-        // Each arrives when its plan says, to within a few telemetry periods.
-        let late_s = number(&v["arrival_time_s"]) - number(&v["planned_arrival_time_s"]);
-        assert!(late_s.abs() <= 0.05, "vehicle {} arrives {late_s} s off its plan", v["id"]);
-        assert!(number(&v["tracking_rms_m"]) <= 0.02, "{v}");
         assert!(number(&v["final_error_m"]) <= 0.05, "{v}");
         // Every stream the vehicle sends by default reaches the ground at its rate ±10 %.
         for (message_id, rate_hz) in DEFAULT_RATES_HZ {
