@@ -347,6 +347,13 @@ impl ProxyConfig {
     }
 }
 
+/// Whether a datagram holds a SET_POSITION_TARGET_LOCAL_NED frame (CRC checked).
+fn holds_a_setpoint(datagram: &[u8]) -> bool {
+    use mavlink::MessageData as _;
+    let setpoint = mavlink::dialects::common::SET_POSITION_TARGET_LOCAL_NED_DATA::ID;
+    rendezvous_common::proto::decode_datagram(datagram).frames.iter().any(|f| f.message_id == setpoint)
+}
+
 fn is_loopback(addr: &SocketAddr) -> bool {
     match addr.ip() {
         IpAddr::V4(ip) => ip.is_loopback(),
@@ -367,6 +374,8 @@ struct Shared {
     vehicle_given: bool,
     /// Datagrams from a source outside 127.0.0.0/8, ignored.
     foreign: u64,
+    /// When a datagram holding a SET_POSITION_TARGET_LOCAL_NED was last sent to the vehicle.
+    last_setpoint_sent: Option<Instant>,
 }
 
 /// A running proxy; stops when dropped.
@@ -415,6 +424,7 @@ impl FaultProxy {
             vehicle: config.vehicle,
             vehicle_given: config.vehicle.is_some(),
             foreign: 0,
+            last_setpoint_sent: None,
         }));
         let (stop, stopped) = tokio::sync::oneshot::channel();
         let runtime =
@@ -461,6 +471,12 @@ impl FaultProxy {
     /// Datagrams from outside 127.0.0.0/8 that were ignored.
     pub fn foreign_datagrams(&self) -> u64 {
         self.lock().foreign
+    }
+
+    /// When the proxy last sent the vehicle a setpoint (SET_POSITION_TARGET_LOCAL_NED):
+    /// what starts a vehicle's offboard-loss timeout (COM_OF_LOSS_T) once the ground stops.
+    pub fn last_setpoint_sent(&self) -> Option<Instant> {
+        self.lock().last_setpoint_sent
     }
 
     /// One line per direction, for test output.
@@ -548,6 +564,7 @@ async fn forward(
             (to_vehicle, to_ground, shared.vehicle)
         };
         let mut failures = [0u64; 2];
+        let mut setpoint_sent = None;
         for packet in &to_vehicle {
             // Not yet heard from the vehicle: nowhere to send (counted as a send failure).
             let sent = match vehicle {
@@ -555,6 +572,12 @@ async fn forward(
                 None => false,
             };
             failures[Direction::ToVehicle.index()] += u64::from(!sent);
+            if sent && holds_a_setpoint(packet) {
+                setpoint_sent = Some(Instant::now());
+            }
+        }
+        if setpoint_sent.is_some() {
+            lock().last_setpoint_sent = setpoint_sent;
         }
         for packet in &to_ground {
             let sent = ground_socket.send_to(packet, ground).await.is_ok();

@@ -85,7 +85,7 @@ async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (W
 
 #[test]
 fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down() {
-    // When the offboard loss comes after the kill, to within 50 ms: alone.
+    // When the offboard loss comes after the last setpoint, to within 100 ms: alone.
     let _heavy = load::heavy();
     let dir = scratch_dir("process-faults", "killed-ground");
     let (team, ground) = team_in_flight(&dir, 1, "");
@@ -99,12 +99,21 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
         for (index, seen) in watcher.seen.iter().enumerate() {
             let (at, text) =
                 seen.texts.iter().find(|(at, t)| *at > killed && t.contains("Offboard lost")).unwrap();
-            let after_s = at.duration_since(killed).as_secs_f64();
-            println!("vehicle {}: \"{text}\" {after_s:.3} s after the ground died", index + 1);
-            // The last setpoint left at most one 20 ms period before the kill.
+            let last_setpoint = team.vehicles[index].proxy.last_setpoint_sent().expect("setpoints were sent");
+            let after_s = at.duration_since(last_setpoint).as_secs_f64();
+            println!(
+                "vehicle {}: \"{text}\" {after_s:.3} s after the last setpoint, {:.3} s after the ground died",
+                index + 1,
+                at.duration_since(killed).as_secs_f64()
+            );
+            // The vehicle's COM_OF_LOSS_T runs from the last setpoint it received, which the
+            // proxy sent just before: no earlier than 20 ms short of it (a physics clock 2 %
+            // fast, the flood test's bound on its pace), no later than 100 ms past it (a tick,
+            // then the STATUSTEXT's way to the watcher on a loaded machine). Measured: 1.004
+            // and 1.005 s.
             assert!(
-                (OFFBOARD_LOSS_S - 0.05..=OFFBOARD_LOSS_S + 0.25).contains(&after_s),
-                "offboard loss after {after_s} s"
+                (OFFBOARD_LOSS_S - 0.02..=OFFBOARD_LOSS_S + 0.1).contains(&after_s),
+                "offboard loss {after_s} s after the last setpoint, COM_OF_LOSS_T {OFFBOARD_LOSS_S} s"
             );
             assert!(text.contains("position hold"), "COM_OBL_RC_ACT 0 is position hold: {text}");
         }
