@@ -8,7 +8,7 @@ use rendezvous_tests::load;
 use rendezvous_tests::process::wait_within;
 use rendezvous_tests::proxy::{Direction, FaultModel};
 use rendezvous_tests::scratch::{number, read_report, scratch_dir};
-use rendezvous_tests::versus_plan::assert_flown_as_planned;
+use rendezvous_tests::versus_plan::{FlightVersusPlan, SPREAD_TOLERANCE_S};
 use serde_json::Value;
 use std::process::Output;
 
@@ -45,8 +45,15 @@ fn measure(report: &Value) -> Measured {
 }
 
 /// Flies the paper's scenario with `faults` on every link both ways and checks that both
-/// vehicles arrive together and track their plans.
-fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f64) {
+/// vehicles arrive within `arrival_tolerance_s` of their plans, spread as planned, and track
+/// them with an RMS of at most `max_rms_m`.
+fn fly_the_paper_through(
+    name: &str,
+    faults: FaultModel,
+    seed: u64,
+    arrival_tolerance_s: f64,
+    max_rms_m: f64,
+) {
     let dir = scratch_dir("faults", name);
     let team = ProxiedTeam::paper(faults, seed);
     let output = team.ground_fly(&dir, &["--hold-s", "1"]).output().expect("ground runs");
@@ -74,7 +81,11 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
         m.first_setpoint_s,
         m.telemetry_hz
     );
-    assert_flown_as_planned(name, &report).assert_tracking_rms_at_most(max_rms_m);
+    let flown = FlightVersusPlan::of(&report);
+    eprintln!("versus plan, {name}: {flown}");
+    flown.assert_arrivals_within(arrival_tolerance_s);
+    flown.assert_spread_within(SPREAD_TOLERANCE_S);
+    flown.assert_tracking_rms_at_most(max_rms_m);
     // The faults really happened, in the proportions asked for.
     for vehicle in &team.vehicles {
         for direction in [Direction::ToVehicle, Direction::ToGround] {
@@ -89,8 +100,10 @@ fn fly_the_paper_through(name: &str, faults: FaultModel, seed: u64, max_rms_m: f
 #[test]
 fn five_percent_loss_and_20_ms_delay() {
     let _light = load::light();
-    // Worst RMS measured 0.26 and 0.36 cm; 3x.
-    fly_the_paper_through("loss5", FaultModel::lossy(0.05, 0.020, 0.010), 5, 0.011);
+    // Worst arrival measured 8.2, 8.0, 4.0 ms off its plan (the calm flight's tolerance);
+    // worst RMS 0.26, 0.36, 0.23 cm, 3x.
+    let tolerance_s = rendezvous_tests::versus_plan::ARRIVAL_TOLERANCE_S;
+    fly_the_paper_through("loss5", FaultModel::lossy(0.05, 0.020, 0.010), 5, tolerance_s, 0.011);
 }
 
 /// What makes this one pass: TIMESYNC round trips give each vehicle's clock offset (telemetry
@@ -100,8 +113,10 @@ fn five_percent_loss_and_20_ms_delay() {
 #[test]
 fn twenty_percent_loss_and_50_ms_delay() {
     let _light = load::light();
-    // Worst RMS measured 0.43 and 0.49 cm; 3x.
-    fly_the_paper_through("loss20", FaultModel::lossy(0.20, 0.050, 0.020), 20, 0.015);
+    // A fifth of the 50 Hz telemetry lost, the rest 30 to 70 ms late: arrival is dated from
+    // sparser samples. Worst arrival measured 15.2, 11.9, 20.1 ms off its plan, 2x; worst
+    // RMS 0.43, 0.49, 0.42 cm, 3x.
+    fly_the_paper_through("loss20", FaultModel::lossy(0.20, 0.050, 0.020), 20, 0.040, 0.015);
 }
 
 #[test]
