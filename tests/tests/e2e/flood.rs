@@ -23,9 +23,9 @@ use std::time::{Duration, Instant};
 /// [datagrams/s] What the flood aims at.
 const FLOOD_RATE_PER_S: u64 = 50_000;
 /// [datagrams/s] The least the test's own flooder must reach for the run to be a flood at
-/// all. Its one thread reached 44 263 a second on two cores beside other builds (measured),
-/// short of the aim; the vehicle's checks hold at whatever rate it reached, which the output
-/// and every failure state.
+/// all. Its one thread reached 44 263 a second on two cores beside other builds, 49 996 and
+/// 49 999 without (measured); the vehicle's checks hold at whatever rate it reached, which
+/// the output and every failure state.
 const MIN_FLOOD_RATE_PER_S: f64 = 10_000.0;
 const FLOOD: Duration = Duration::from_secs(6);
 /// Source ports the flood comes from.
