@@ -197,7 +197,8 @@ def run(s, checks):
         saved = s.wait(r"Saved (\d+) parameters to (\S+)", 5.0)
         names = [line.split()[0] for line in open(saved.group(2)) if line.strip() and not line.startswith("#")]
         missing = {"MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MAV_SYS_ID", "SYS_AUTOSTART"} - set(names)
-        if ftp or count < 10 or int(saved.group(1)) != count or len(names) != count or missing:
+        # The count is checked against the vehicle's table by the Rust test that runs this.
+        if ftp or int(saved.group(1)) != count or len(names) != count or missing:
             raise CheckFailed(f"received {count} (ftp {ftp}), saved {saved.group(0)}, {len(names)} in the file, "
                               f"missing {missing}")
         if seconds > PARAMS_WITHIN:

@@ -267,7 +267,8 @@ async def check_offboard_pattern(ctx):
             await asyncio.sleep(0.05)
             if t > 1.0:
                 worst = max(worst, dist(d.ned, (n0 + pn, e0 + pe, -1.5)))
-        expect(worst < 0.5, f"circle tracking error up to {worst:.2f} m")
+        # Measured 5 to 7 cm; 3x (the Rust test bounds it so too).
+        expect(worst < 0.22, f"circle tracking error up to {worst:.2f} m")
         expect(all(m == FlightMode.OFFBOARD for m in d.modes[d.modes.index(FlightMode.OFFBOARD):]),
                f"left OFFBOARD: {names(d.modes)}")
         await d.offboard.stop()

@@ -93,7 +93,9 @@ fn a_mavproxy_session_connects_reads_parameters_and_flies() {
     drop(vehicle);
     let results = assert_passed(&run, &CHECKS, "MAVProxy session");
     let params = &results[1]["detail"];
-    assert!(params["received"].as_u64().unwrap() >= 10, "{params}");
+    // Every parameter of the vehicle's table, none twice.
+    let table = rendezvous_vehicle::ParamTable::new().count();
+    assert_eq!(params["received"].as_u64(), Some(table as u64), "the vehicle has {table}: {params}");
     eprintln!(
         "interop: MAVProxy received {} parameters {} s after it started, {} s after it detected the vehicle",
         params["received"], params["seconds_from_start"], params["seconds_from_detection"]

@@ -75,7 +75,7 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 /// by Param and Action, arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
 /// (LAND, on the ground, disarmed); then offboard: start() refused without a setpoint, an
 /// initial pos+vel+acc setpoint, OFFBOARD, a climb and a 1.5 m square of held corners, and a
-/// circle streamed with velocity and acceleration feed-forward, followed within 0.5 m.
+/// circle streamed with velocity and acceleration feed-forward, followed within 22 cm.
 #[test]
 fn mavsdk_flies_takeoff_land_and_offboard() {
     let _light = load::light();
@@ -84,7 +84,11 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
     let modes: Vec<&str> = flight["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
     assert!(modes.ends_with(&["TAKEOFF", "HOLD", "LAND"]), "{flight}");
     let offboard = &check(&results, "offboard_pos_vel_acc_pattern")["detail"]["1"];
-    assert!(offboard["circle_worst_error_m"].as_f64().unwrap() < 0.5, "{offboard}");
+    let worst_m = offboard["circle_worst_error_m"].as_f64().unwrap();
+    eprintln!("interop: MAVSDK's circle followed within {:.1} cm", worst_m * 100.0);
+    // Measured 5.7, 5.2, 5.5 and 7.3 cm at speed 2 beside other tests (MAVSDK streams at 20 Hz of
+    // wall time, 10 Hz of sim time, and reads telemetry as it comes); 3x.
+    assert!(worst_m < 0.22, "{offboard}");
     assert!(offboard["modes"].as_array().unwrap().iter().any(|m| m == "OFFBOARD"), "{offboard}");
 }
 
