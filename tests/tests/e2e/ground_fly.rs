@@ -61,6 +61,9 @@ fn the_papers_vehicles_arrive_together_at_real_time() {
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "completed");
         assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+        // How far its CM saw it behind its plan: measured 13.3 to 14.2 ms (vehicle 1) and
+        // 5.9 to 8.2 ms (vehicle 2) in 24 flights of this test; 3x.
+        assert!(number(&vehicle["max_lag_s"]) <= 0.045, "{vehicle}");
         // Arrival happens near θ*: within the last second of the plan.
         let arrival = number(&vehicle["arrival_time_s"]);
         let theta_star = number(&report["theta_star_s"]);
