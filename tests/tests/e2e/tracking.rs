@@ -12,7 +12,7 @@ use rendezvous_vehicle::VehicleModel;
 const DT_S: f64 = 1e-3;
 
 #[test]
-fn the_papers_uav_1_is_tracked_within_a_centimetre_and_a_half() {
+fn the_papers_uav_1_is_tracked_within_a_few_millimetres() {
     let _light = load::light();
     let team = plan_team(&Scenario::paper()).unwrap();
     let plan = &team.vehicles[0].coordinated;
@@ -21,8 +21,10 @@ fn the_papers_uav_1_is_tracked_within_a_centimetre_and_a_half() {
     let (rms_m, max_m) = record.tracking_error_m(plan.total_time_s());
     eprintln!("UAV 1 tracking: RMS {:.2} mm, max {:.2} mm", rms_m * 1e3, max_m * 1e3);
     // rotorpy's Crazyflie with its SE(3) controller: 1.44 cm RMS, 2.9 cm max on this path.
-    assert!(rms_m <= 0.015, "RMS tracking error {rms_m} m");
-    assert!(max_m <= 0.03, "max tracking error {max_m} m");
+    // Ours, measured: 1.87 mm RMS, 3.32 mm max, the same every run (one process, no clock);
+    // a third more allowed, so a retuned controller that tracks worse fails here.
+    assert!(rms_m <= 0.0025, "RMS tracking error {rms_m} m");
+    assert!(max_m <= 0.0045, "max tracking error {max_m} m");
 }
 
 #[test]
@@ -55,11 +57,14 @@ fn coordinated_vehicles_arrive_together_and_uncoordinated_ones_do_not() {
     let coordinated = Scenario::paper();
     let together = arrivals(&coordinated);
     eprintln!("coordinated arrivals (flown, planned) [s]: {together:?}");
+    // Measured 5.0 and 1.5 ms early, every run: 10 ms allowed.
     for (flown, planned) in &together {
-        assert!((flown - planned).abs() <= 0.02, "flown {flown} s, planned {planned} s");
+        assert!((flown - planned).abs() <= 0.01, "flown {flown} s, planned {planned} s");
     }
-    // Both plans end at θ*, but they enter the arrival radius at their own speeds.
-    assert!(spread(&together) <= 0.1, "arrivals {together:?}");
+    // Both plans end at θ*, but they enter the arrival radius at their own speeds (68 ms
+    // apart): the flown spread is theirs, to 10 ms (measured 64.0 ms).
+    let planned_spread = (together[0].1 - together[1].1).abs();
+    assert!((spread(&together) - planned_spread).abs() <= 0.01, "arrivals {together:?}");
 
     let mut uncoordinated = coordinated.clone();
     uncoordinated.coordination = CoordinationConfig::None;
