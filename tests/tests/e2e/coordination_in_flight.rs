@@ -50,8 +50,8 @@ fn in_a_headwind_without_recoordination_the_arrivals_spread() {
     assert_eq!(report["ending"], "completed", "{report}");
     assert_eq!(recoordinations(&report), 0);
     // Vehicle 1 is pushed 2 to 5 cm downwind of its plan and enters the arrival radius late
-    // (measured: 181 ms apart, against 68 ms planned): the disturbance is real, beyond the
-    // 50 ms over the plans' own spread that re-coordination must bring it within.
+    // (measured: 174.5, 180.0 and 178.4 ms apart, against 68 ms planned): the disturbance is
+    // real, far beyond the 30 ms apart that re-coordination must bring the arrivals within.
     let spread = number(&report["arrival_spread_s"]);
     let planned = number(&report["planned_arrival_spread_s"]);
     assert!(spread > planned + 0.08, "arrival spread {spread} s, planned {planned} s");

@@ -267,9 +267,9 @@ fn limit(vehicle: &serde_json::Value, name: &str) -> (f64, String) {
 }
 
 /// What both slow-climber flights check: both arrive, vehicle 1 was planned within the
-/// climb rate it reported, θ* is later than the calm flight's, and the arrivals spread no
-/// more than the plans' own spread (their arrival radii are entered at different times)
-/// plus 50 ms. Returns (θ*, calm θ*, spread, planned spread).
+/// climb rate it reported, θ* is later than the calm flight's, and each vehicle arrives as
+/// its plan does (their arrival radii are entered 183 ms apart). Returns (θ*, calm θ*,
+/// spread, planned spread).
 fn assert_the_slow_climber_arrives(report: &serde_json::Value) -> (f64, f64, f64, f64) {
     assert_eq!(report["ending"], "completed", "{report}");
     for vehicle in report["vehicles"].as_array().unwrap() {

@@ -87,9 +87,9 @@ fn the_team_recoordinates_around_a_hold_and_arrives_together() {
     let dir = scratch_dir("holds", "on");
     let report = fly(&dir, &repo_file("scenarios/paper-two-uav-pause.json"));
     assert_eq!(report["ending"], "completed");
-    // Measured: 31.8 ms (the plans' own 31 ms); the paper flight's bound.
     let spread_s = number(&report["arrival_spread_s"]);
-    // Against the plans as last re-coordinated, at the hold's end.
+    // Against the plans as last re-coordinated, at the hold's end (measured: spread 28.2 and
+    // 37.0 ms, the plans' 28 and 30 ms; arrivals at most 2.1 and 7.2 ms off).
     assert_flown_as_planned("hold, re-coordination on", &report);
     let recoordinations = report["recoordinations"].as_array().unwrap();
     // At the hold's start θ* moves by the hold: vehicle 2 goes on at 5 s and needs the 6.3 s

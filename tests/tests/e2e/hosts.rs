@@ -12,7 +12,7 @@ use std::process::Command;
 
 #[test]
 fn three_vehicles_on_their_own_addresses_with_the_same_ports_fly_together() {
-    // Arrival times at real time, each within 50 ms of its plan: alone, as it used to run.
+    // Arrival times at real time, each within 25 ms of its plan: alone, as it used to run.
     let _heavy = load::heavy();
     let dir = scratch_dir("hosts", "three");
     let hosts: Vec<IpAddr> = (2..=4).map(|last| IpAddr::V4(Ipv4Addr::new(127, 0, 0, last))).collect();
