@@ -85,7 +85,7 @@ async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (W
 
 #[test]
 fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down() {
-    // When the offboard loss comes after the last setpoint, to within 100 ms: alone.
+    // When the offboard loss comes after the last setpoint, to within 300 ms: alone.
     let _heavy = load::heavy();
     let dir = scratch_dir("process-faults", "killed-ground");
     let (team, ground) = team_in_flight(&dir, 1, "");
@@ -108,11 +108,12 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
             );
             // The vehicle's COM_OF_LOSS_T runs from the last setpoint it received, which the
             // proxy sent just before: no earlier than 20 ms short of it (a physics clock 2 %
-            // fast, the flood test's bound on its pace), no later than 100 ms past it (a tick,
-            // then the STATUSTEXT's way to the watcher on a loaded machine). Measured: 1.004
-            // and 1.005 s.
+            // fast, the flood test's bound on its pace), no later than 300 ms past it (a tick,
+            // then the STATUSTEXT's way to the watcher, on a machine that starves the
+            // vehicle). Measured: 1.004 to 1.011 s in three runs beside other builds, 1.272 s
+            // once at a load average of 8 on two cores.
             assert!(
-                (OFFBOARD_LOSS_S - 0.02..=OFFBOARD_LOSS_S + 0.1).contains(&after_s),
+                (OFFBOARD_LOSS_S - 0.02..=OFFBOARD_LOSS_S + 0.3).contains(&after_s),
                 "offboard loss {after_s} s after the last setpoint, COM_OF_LOSS_T {OFFBOARD_LOSS_S} s"
             );
             assert!(text.contains("position hold"), "COM_OBL_RC_ACT 0 is position hold: {text}");
