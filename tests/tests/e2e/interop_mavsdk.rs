@@ -86,7 +86,7 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
     let offboard = &check(&results, "offboard_pos_vel_acc_pattern")["detail"]["1"];
     let worst_m = offboard["circle_worst_error_m"].as_f64().unwrap();
     eprintln!("interop: MAVSDK's circle followed within {:.1} cm", worst_m * 100.0);
-    // Measured 5.7, 5.2, 5.5 and 7.3 cm at speed 2 beside other tests (MAVSDK streams at 20 Hz of
+    // Measured 5.2 to 7.3 cm in five runs at speed 2 beside other tests (MAVSDK streams at 20 Hz of
     // wall time, 10 Hz of sim time, and reads telemetry as it comes); 3x.
     assert!(worst_m < 0.22, "{offboard}");
     assert!(offboard["modes"].as_array().unwrap().iter().any(|m| m == "OFFBOARD"), "{offboard}");
