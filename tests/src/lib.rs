@@ -16,6 +16,7 @@
 //! - [`rerun_cli`]: the Rerun CLI of the crate's version (from PyPI, cached), and what its
 //!   `rrd print` says of a recording.
 //! - [`scratch`]: a fresh directory per test, and the report `ground fly` writes there.
+//! - [`versus_plan`]: a flown report against its plan: arrivals, spread, tracking.
 //! - [`load`]: which tests run alone, the ones that measure rates and timing, and which
 //!   run side by side.
 
@@ -28,3 +29,4 @@ pub mod proxy;
 pub mod python;
 pub mod rerun_cli;
 pub mod scratch;
+pub mod versus_plan;

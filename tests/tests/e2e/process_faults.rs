@@ -11,6 +11,7 @@ use rendezvous_tests::gcs::runtime;
 use rendezvous_tests::load;
 use rendezvous_tests::proxy::FaultModel;
 use rendezvous_tests::scratch::{read_report, scratch_dir};
+use rendezvous_tests::versus_plan::assert_flown_as_planned;
 use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
@@ -84,7 +85,7 @@ async fn kill_the_ground_mid_flight(team: &ProxiedTeam, mut ground: Child) -> (W
 
 #[test]
 fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down() {
-    // When the offboard loss comes after the kill, to within 50 ms: alone.
+    // When the offboard loss comes after the last setpoint, to within 300 ms: alone.
     let _heavy = load::heavy();
     let dir = scratch_dir("process-faults", "killed-ground");
     let (team, ground) = team_in_flight(&dir, 1, "");
@@ -98,12 +99,22 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
         for (index, seen) in watcher.seen.iter().enumerate() {
             let (at, text) =
                 seen.texts.iter().find(|(at, t)| *at > killed && t.contains("Offboard lost")).unwrap();
-            let after_s = at.duration_since(killed).as_secs_f64();
-            println!("vehicle {}: \"{text}\" {after_s:.3} s after the ground died", index + 1);
-            // The last setpoint left at most one 20 ms period before the kill.
+            let last_setpoint = team.vehicles[index].proxy.last_setpoint_sent().expect("setpoints were sent");
+            let after_s = at.duration_since(last_setpoint).as_secs_f64();
+            println!(
+                "vehicle {}: \"{text}\" {after_s:.3} s after the last setpoint, {:.3} s after the ground died",
+                index + 1,
+                at.duration_since(killed).as_secs_f64()
+            );
+            // The vehicle's COM_OF_LOSS_T runs from the last setpoint it received, which the
+            // proxy sent just before: no earlier than 20 ms short of it (a physics clock 2 %
+            // fast, the flood test's bound on its pace), no later than 300 ms past it (a tick,
+            // then the STATUSTEXT's way to the watcher, on a machine that starves the
+            // vehicle). Measured: 1.004 to 1.011 s in three runs beside other builds, 1.272 s
+            // once at a load average of 8 on two cores.
             assert!(
-                (OFFBOARD_LOSS_S - 0.05..=OFFBOARD_LOSS_S + 0.25).contains(&after_s),
-                "offboard loss after {after_s} s"
+                (OFFBOARD_LOSS_S - 0.02..=OFFBOARD_LOSS_S + 0.3).contains(&after_s),
+                "offboard loss {after_s} s after the last setpoint, COM_OF_LOSS_T {OFFBOARD_LOSS_S} s"
             );
             assert!(text.contains("position hold"), "COM_OBL_RC_ACT 0 is position hold: {text}");
         }
@@ -235,7 +246,10 @@ fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
     let mut team = ProxiedTeam::paper(FaultModel::PERFECT, 3);
     let output = team.ground_fly(&dir, &["--hold-s", "0.5"]).output().unwrap();
     assert!(output.status.success(), "first flight: {}", String::from_utf8_lossy(&output.stderr));
-    assert_eq!(read_report(&dir)["ending"], "completed");
+    let report = read_report(&dir);
+    assert_eq!(report["ending"], "completed");
+    // Both flights: worst RMS measured 0.21 to 0.34 cm in four flights; 3x.
+    assert_flown_as_planned("before the restart", &report).assert_tracking_rms_at_most(0.010);
     let rt = runtime();
     // A changed parameter on the old process; then both restarted with their instances.
     let default_alt = rt.block_on(async {
@@ -286,5 +300,5 @@ fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
     assert!(output.status.success(), "second flight: {}", String::from_utf8_lossy(&output.stderr));
     let report = read_report(&again);
     assert_eq!(report["ending"], "completed");
-    assert!(report["arrival_spread_s"].as_f64().unwrap() <= 0.1, "{report}");
+    assert_flown_as_planned("after the restart", &report).assert_tracking_rms_at_most(0.010);
 }
