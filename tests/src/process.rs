@@ -163,11 +163,26 @@ fn read_ready_line(stdout: ChildStdout) -> Result<Value, String> {
 
 /// A copy of a workspace binary under a unique name in `dir`, so that a test can find
 /// exactly the processes started from it ([`processes_of`]).
+///
+/// Returns once the copy can be executed. While it is written, a process another test
+/// thread forks inherits the open file until it execs, and until then the kernel refuses to
+/// run the copy ("Text file busy"); on a loaded machine that child may wait a while. A run
+/// of `--version` that starts proves no such child is left, and none can come after.
 pub fn private_copy(name: &str, dir: &Path, as_name: &str) -> PathBuf {
     let path = dir.join(as_name);
     std::fs::copy(binary(name), &path)
         .unwrap_or_else(|err| panic!("copying {name} to {}: {err}", path.display()));
-    path
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        match Command::new(&path).arg("--version").stdout(Stdio::null()).stderr(Stdio::null()).status() {
+            Ok(_) => return path,
+            Err(err) if err.kind() == std::io::ErrorKind::ExecutableFileBusy => {
+                assert!(std::time::Instant::now() < deadline, "{} stayed busy: {err}", path.display());
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(err) => panic!("running {} --version: {err}", path.display()),
+        }
+    }
 }
 
 /// PIDs of running processes whose command line starts with `binary` (Linux /proc).
