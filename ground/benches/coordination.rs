@@ -3,11 +3,12 @@
 //! (`plan_all`), the CU choosing θ* by the maximum (`coordinate`), every TP replanning to θ*
 //! (`replan`), and the three together (`pipeline`). `plan_team` adds what `ground plan` does
 //! besides (loading the model, checking limits and the closest approach of every pair) for
-//! the scenarios a file can hold (up to 254 vehicles).
+//! the scenarios a file can hold (up to 250 vehicles, PX4's MAV_SYS_ID range).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use rendezvous_common::model::VehicleModel;
+use rendezvous_common::px4::MAX_VEHICLES;
 use rendezvous_ground::planning::coordination::{
     Capabilities, CoordinationFunction, CoordinationManager, CoordinationReport, CoordinationUnit,
 };
@@ -26,7 +27,7 @@ struct Team {
 }
 
 /// The ring of `n` vehicles as the TPs and CMs see it (rest to rest, uniform allocation,
-/// crazyflie limits); ids wrap beyond 254, which only labels the reports.
+/// crazyflie limits); ids wrap beyond 250, which only labels the reports.
 fn team(n: usize) -> Team {
     let geometry = ring_geometry(&RingSettings::new(n, SEED)).expect("valid ring settings");
     let scenario = ring(&RingSettings::new(2, SEED)).expect("valid ring");
@@ -41,7 +42,7 @@ fn team(n: usize) -> Team {
         request.start = EndState::rest();
         request.end = EndState::rest();
         requests.push(request);
-        let vehicle_id = (index % 254 + 1) as u8;
+        let vehicle_id = (index % MAX_VEHICLES + 1) as u8;
         managers.push(CoordinationManager { vehicle_id, capabilities: limits, arrival_offset_s: 0.0 });
     }
     Team { managers, requests }
@@ -88,7 +89,7 @@ fn bench(c: &mut Criterion) {
                 replan(&plans, &coordinate(&reports))
             })
         });
-        if n <= 254 {
+        if n <= MAX_VEHICLES {
             let scenario = ring(&RingSettings::new(n, SEED)).expect("valid ring");
             group.bench_with_input(BenchmarkId::new("plan_team", n), &scenario, |b, scenario| {
                 b.iter(|| plan_team(black_box(scenario)).expect("ring plans"))

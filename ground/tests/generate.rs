@@ -50,17 +50,18 @@ fn the_shipped_ring_is_what_the_generator_writes() {
 #[test]
 fn bad_settings_exit_with_status_2_and_name_the_setting() {
     let output = Command::new(env!("CARGO_BIN_EXE_ground"))
-        .args(["generate", "ring", "--vehicles", "300", "--seed", "1"])
+        .args(["generate", "ring", "--vehicles", "251", "--seed", "1"])
         .output()
         .unwrap();
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(stderr.contains("vehicles: 300 given"), "{stderr}");
+    // One past PX4's MAV_SYS_ID maximum (250), which the vehicles would refuse.
+    assert!(stderr.contains("vehicles: 251 given, a scenario holds at most 250"), "{stderr}");
 }
 
 #[test]
 fn targets_are_distinct_and_starts_apart_on_the_ground() {
-    for (n, varied_paths) in [2, 10, 100, 254].into_iter().flat_map(|n| [(n, false), (n, true)]) {
+    for (n, varied_paths) in [2, 10, 100, 250].into_iter().flat_map(|n| [(n, false), (n, true)]) {
         let geometry = ring_geometry(&RingSettings { varied_paths, ..RingSettings::new(n, 11) }).unwrap();
         let targets: Vec<[f64; 3]> = geometry.waypoints_m.iter().map(|w| *w.last().unwrap()).collect();
         let starts: Vec<[f64; 3]> = geometry.waypoints_m.iter().map(|w| w[0]).collect();

@@ -5,7 +5,8 @@ use clap::Parser;
 use nalgebra::Vector3;
 use rendezvous_common::process::{init_tracing, interrupted};
 use rendezvous_common::px4::{
-    API_BIND_BASE_PORT, API_TARGET_BASE_PORT, GCS_BIND_BASE_PORT, GCS_TARGET_PORT, port_of,
+    API_BIND_BASE_PORT, API_TARGET_BASE_PORT, GCS_BIND_BASE_PORT, GCS_TARGET_PORT, VEHICLE_SYSTEM_IDS,
+    port_of,
 };
 use rendezvous_common::signing::SigningKey;
 use rendezvous_vehicle::VehicleModel;
@@ -152,11 +153,15 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> anyhow::Result<()> {
     let system_id = match args.sysid {
         Some(id) => id,
-        None => {
-            u8::try_from(u32::from(args.instance) + 1).ok().filter(|id| *id < 255).with_context(|| {
-                format!("--instance {} gives no system id below 255: pass --sysid", args.instance)
-            })?
-        }
+        None => u8::try_from(u32::from(args.instance) + 1)
+            .ok()
+            .filter(|id| VEHICLE_SYSTEM_IDS.contains(id))
+            .with_context(|| {
+                format!(
+                    "--instance {} gives no system id in {VEHICLE_SYSTEM_IDS:?} (MAV_SYS_ID): pass --sysid",
+                    args.instance
+                )
+            })?,
     };
     let signing_key =
         args.signing_key.as_deref().map(SigningKey::read_file).transpose().context("--signing-key")?;

@@ -19,6 +19,7 @@ use std::fmt;
 use std::path::Path;
 
 use mavlink::dialects::common::MavParamType;
+use rendezvous_common::px4::{MAX_VEHICLE_SYSTEM_ID, MIN_VEHICLE_SYSTEM_ID};
 use thiserror::Error;
 
 use crate::control::ControllerConfig;
@@ -296,7 +297,7 @@ param_table! {
         "Geofence radius around home (0: no limit)";
     GF_MAX_VER_DIST: "GF_MAX_VER_DIST", Real32, 0.0, [0.0, 10000.0], "m", [],
         "Geofence height above home (0: no limit)";
-    MAV_SYS_ID: "MAV_SYS_ID", Int32, 1.0, [1.0, 250.0], "", [],
+    MAV_SYS_ID: "MAV_SYS_ID", Int32, 1.0, [MIN_VEHICLE_SYSTEM_ID as f64, MAX_VEHICLE_SYSTEM_ID as f64], "", [],
         "MAVLink system id; a start-up override sets it, a change takes effect at the next start";
     MIS_TAKEOFF_ALT: "MIS_TAKEOFF_ALT", Real32, 2.5, [0.5, 500.0], "m", [],
         "Takeoff altitude above home (NAV_TAKEOFF, AUTO.TAKEOFF)";

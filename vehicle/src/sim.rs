@@ -46,6 +46,7 @@ use rendezvous_common::proto::{
     Address, Command, CommandAck, Frame, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
     decode_do_set_mode,
 };
+use rendezvous_common::px4::VEHICLE_SYSTEM_IDS;
 use rendezvous_common::signing::SigningKey;
 use rendezvous_common::time::{SimDuration, SimTime};
 use thiserror::Error;
@@ -139,7 +140,7 @@ impl SimConfig {
 pub enum SimError {
     #[error("physics rate {0} Hz is outside 50..=10000 Hz")]
     PhysicsRate(f64),
-    #[error("system id {0} is outside 1..=250 (MAV_SYS_ID)")]
+    #[error("system id {0} is outside {VEHICLE_SYSTEM_IDS:?} (MAV_SYS_ID)")]
     SystemId(u8),
     #[error("spawn position and yaw must be finite")]
     Spawn,

@@ -56,7 +56,7 @@ pub enum GenerateKind {
 
 #[derive(Debug, clap::Args)]
 pub struct RingArgs {
-    /// How many vehicles (1..=254, their system ids 1..=N).
+    /// How many vehicles (1..=250, their system ids 1..=N: PX4's MAV_SYS_ID range).
     #[arg(long)]
     pub vehicles: usize,
     /// Seeds the jitter of the starts and the choice of waypoints.

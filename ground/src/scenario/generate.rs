@@ -19,10 +19,8 @@
 //! for byte ([`ring_json`]).
 
 use crate::scenario::{Scenario, ScenarioError};
+use rendezvous_common::px4::{MAX_VEHICLES, VEHICLE_SYSTEM_IDS};
 use std::f64::consts::PI;
-
-/// The most vehicles a scenario can hold: ids are MAVLink system ids 1..=254.
-pub const MAX_SCENARIO_VEHICLES: usize = 254;
 
 /// `min_separation_m` of generated ring scenarios. [m]
 pub const RING_MIN_SEPARATION_M: f64 = 0.3;
@@ -80,7 +78,9 @@ impl RingSettings {
 pub enum GenerateError {
     #[error("vehicles: {0} given, at least 1 is needed")]
     NoVehicles(usize),
-    #[error("vehicles: {given} given, a scenario holds at most {MAX_SCENARIO_VEHICLES} (system ids 1..=254)")]
+    #[error(
+        "vehicles: {given} given, a scenario holds at most {MAX_VEHICLES}: the vehicles take system ids {VEHICLE_SYSTEM_IDS:?} (PX4's MAV_SYS_ID range)"
+    )]
     TooManyVehicles { given: usize },
     #[error("altitude_m: {0} must be a positive number of metres")]
     BadAltitude(f64),
@@ -176,7 +176,7 @@ pub fn ring_geometry(settings: &RingSettings) -> Result<RingGeometry, GenerateEr
 /// by hand rather than through a JSON value so that the fields keep a reader's order and each
 /// waypoint stays on one line.
 pub fn ring_json(settings: &RingSettings) -> Result<String, GenerateError> {
-    if settings.vehicles > MAX_SCENARIO_VEHICLES {
+    if settings.vehicles > MAX_VEHICLES {
         return Err(GenerateError::TooManyVehicles { given: settings.vehicles });
     }
     let geometry = ring_geometry(settings)?;
@@ -266,8 +266,11 @@ mod tests {
     fn bad_settings_are_named() {
         let err = ring(&RingSettings::new(0, 1)).unwrap_err();
         assert!(err.to_string().starts_with("vehicles:"), "{err}");
-        let err = ring(&RingSettings::new(255, 1)).unwrap_err();
-        assert!(err.to_string().contains("at most 254"), "{err}");
+        // PX4 takes MAV_SYS_ID 1..=250: 250 vehicles fit, 251 do not.
+        assert_eq!(ring(&RingSettings::new(250, 1)).unwrap().vehicles.last().unwrap().id, 250);
+        let err = ring(&RingSettings::new(251, 1)).unwrap_err();
+        assert!(err.to_string().contains("vehicles: 251 given, a scenario holds at most 250"), "{err}");
+        assert!(err.to_string().contains("1..=250 (PX4's MAV_SYS_ID range)"), "{err}");
         let err = ring(&RingSettings { altitude_m: -1.0, ..RingSettings::new(3, 1) }).unwrap_err();
         assert!(err.to_string().starts_with("altitude_m:"), "{err}");
         let err = ring(&RingSettings { radius_m: Some(1.0), ..RingSettings::new(100, 1) }).unwrap_err();

@@ -10,6 +10,7 @@ pub mod fuzzing;
 pub mod generate;
 
 use crate::planning::plan::MIN_SEGMENT_LENGTH_M;
+use rendezvous_common::px4::VEHICLE_SYSTEM_IDS;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -478,8 +479,14 @@ impl TimeAllocationConfig {
 
 impl VehicleSpec {
     fn validate(&self, path: &str) -> Result<(), (String, String)> {
-        if self.id == 0 || self.id == 255 {
-            return Err((format!("{path}.id"), format!("{} is not a vehicle system id (1..=254)", self.id)));
+        if !VEHICLE_SYSTEM_IDS.contains(&self.id) {
+            return Err((
+                format!("{path}.id"),
+                format!(
+                    "{} is outside the vehicles' system ids {VEHICLE_SYSTEM_IDS:?} (PX4's MAV_SYS_ID range)",
+                    self.id
+                ),
+            ));
         }
         if self.model.trim().is_empty() {
             return Err((format!("{path}.model"), "must name a model or a model file".into()));
@@ -909,9 +916,22 @@ mod tests {
     }
 
     #[test]
-    fn reserved_system_ids_are_rejected() {
+    fn system_ids_outside_px4s_mav_sys_id_range_are_rejected() {
         let (path, _) = invalid_at(&with_vehicle(r#"{"id": 0, "waypoints_m": [[5,0,0],[6,0,0]]}"#));
         assert_eq!(path, "vehicles[1].id");
+        // PX4 refuses MAV_SYS_ID above 250, so the vehicles would: the file says it first.
+        let vehicle = |id: u32| format!(r#"{{"id": {id}, "waypoints_m": [[5,0,0],[6,0,0]]}}"#);
+        assert_eq!(parse(&with_vehicle(&vehicle(250))).unwrap().vehicles[1].id, 250);
+        for id in [251, 254, 255] {
+            let (path, message) = invalid_at(&with_vehicle(&vehicle(id)));
+            assert_eq!(path, "vehicles[1].id");
+            assert_eq!(
+                message,
+                format!(
+                    "test.json: vehicles[1].id: {id} is outside the vehicles' system ids 1..=250 (PX4's MAV_SYS_ID range)"
+                )
+            );
+        }
         let (path, _) = invalid_at(&with_vehicle(r#"{"id": 256, "waypoints_m": [[5,0,0],[6,0,0]]}"#));
         assert_eq!(path, "vehicles[1].id");
     }

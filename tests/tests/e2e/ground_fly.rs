@@ -116,6 +116,20 @@ fn a_bad_scenario_exits_2_and_starts_no_vehicle() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("bad.json") && stderr.contains("time_allocation"), "{stderr}");
     assert!(processes_of(&dir.join("vehicle-under-test")).is_empty());
+
+    // An id the vehicles would refuse (PX4's MAV_SYS_ID stops at 250) is refused first.
+    let scenario = dir.join("id-251.json");
+    std::fs::write(
+        &scenario,
+        r#"{"name": "id", "time_allocation": {"method": "uniform", "v_pre_mps": 0.5},
+            "vehicles": [{"id": 251, "waypoints_m": [[0,0,0],[0,0,1]]}]}"#,
+    )
+    .unwrap();
+    let output = ground_fly(&dir, Some(&scenario), &[]).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("id-251.json: vehicles[0].id: 251 is outside"), "{stderr}");
+    assert!(processes_of(&dir.join("vehicle-under-test")).is_empty());
 }
 
 #[test]
