@@ -1,9 +1,11 @@
 //! Mission executors, pure (events and the clock in, actions out): [`flight`] from connection
 //! to landing, [`landing`] for `ground land`, [`clock_sync`] and the [`flight_log`] they keep;
-//! [`params`] is how the flight learns (and, attached, sets) each vehicle's limits first.
+//! [`params`] is how the flight learns (and, attached, sets) each vehicle's limits first;
+//! [`overload`] says when the ground no longer keeps up with its flight.
 
 pub mod clock_sync;
 pub mod flight;
 pub mod flight_log;
 pub mod landing;
+pub mod overload;
 pub mod params;
