@@ -1,13 +1,14 @@
 //! Each command of `ground`, run: where files go by default, how long to wait for the
 //! vehicles, and which exit status an ending gives.
 
-use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, RingArgs};
+use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, OnOverloadArg, RingArgs};
 use anyhow::Context as _;
 use rendezvous_common::px4::{API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
 use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig, OnVehicleLoss};
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
+use rendezvous_ground::mission::overload::OnOverload;
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
 use rendezvous_ground::output::report::{FlightReport, PlanSummary};
 use rendezvous_ground::planning::recoordination::RecoordinationPolicy;
@@ -107,7 +108,15 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     };
     let arrival_radius_m = scenario.arrival_radius_m;
     let scenario_name = scenario.name.clone();
+    // The ground's own vehicles are its to keep safe; attached ones may be flown by others.
+    let on_overload = match (args.on_overload, &source) {
+        (Some(OnOverloadArg::Abort), _) => OnOverload::Abort,
+        (Some(OnOverloadArg::Warn), _) => OnOverload::Warn,
+        (None, VehicleSource::Spawn { .. }) => OnOverload::Abort,
+        (None, VehicleSource::Attach { .. }) => OnOverload::Warn,
+    };
     let options = FlyOptions {
+        on_overload,
         scenario,
         source,
         speed: args.speed,
@@ -132,6 +141,7 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
     .with_recoordinations(outcome.recoordinations)
     .with_holds_and_losses(outcome.holds, outcome.losses)
+    .with_overload(outcome.overload)
     .with_plan(outcome.team.as_ref().map(|team| PlanSummary::of(&scenario_name, team)));
     print!("{}", report.to_table());
     write_json(&report_path, &report)?;

@@ -199,4 +199,17 @@ pub struct FlyArgs {
     /// unsigned or wrongly signed ones are refused; the vehicles started get the same file.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// What to do when the ground cannot keep up (setpoint rate below 90 % for over 1 s,
+    /// event loop late, datagrams dropped at its socket): `abort` holds and lands everyone
+    /// and exits 1, `warn` says so and flies on. Default: abort for the vehicles it starts,
+    /// warn with --attach.
+    #[arg(long, value_enum)]
+    pub on_overload: Option<OnOverloadArg>,
+}
+
+/// `--on-overload`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnOverloadArg {
+    Abort,
+    Warn,
 }

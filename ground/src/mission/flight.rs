@@ -195,6 +195,11 @@ pub enum Event {
     },
     /// The user asked to stop (Ctrl-C).
     Interrupt,
+    /// The ground is overloaded ([`crate::mission::overload`]) and is not to fly on: `reason`
+    /// names the measure.
+    Overload {
+        reason: String,
+    },
     /// PARAM_VALUE: a parameter's value, decoded by its type (`integer`: INT32).
     Param {
         vehicle: usize,
@@ -978,6 +983,16 @@ impl Mission {
             .fold(0.0, f64::max);
     }
 
+    /// Whether `vehicle` was told to land and has since been heard disarmed.
+    pub fn landed(&self, vehicle: usize) -> bool {
+        let Some(v) = self.vehicles.get(vehicle) else { return false };
+        let heard_since_landing = match (self.landing_start_s, v.last_heartbeat_s) {
+            (Some(landing_s), Some(heartbeat_s)) => heartbeat_s >= landing_s,
+            _ => false,
+        };
+        self.config.land && heard_since_landing && !v.armed
+    }
+
     /// Why each vehicle failed, if it did.
     pub fn failure(&self, vehicle: usize) -> Option<&str> {
         self.vehicles.get(vehicle).and_then(|v| v.failure.as_deref())
@@ -1111,6 +1126,7 @@ impl Mission {
                 }
             }
             Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
+            Event::Overload { ref reason } => self.abort(format!("overload: {reason}"), now_s, actions),
             Event::Param { vehicle, ref name, value, integer } => {
                 self.params.on_param(vehicle, name, value, integer);
             }
@@ -1278,12 +1294,17 @@ impl Mission {
                         .filter(|v| v.armed && v.failure.is_none())
                         .map(|v| v.name.as_str())
                         .collect();
-                    let reason = format!(
+                    let still_armed = format!(
                         "{} still armed {:.0} s after LAND",
                         still.join(", "),
                         self.config.land_timeout_s
                     );
-                    self.abort_reason.get_or_insert(reason);
+                    // After an abort too: the reason must not read as if all had landed.
+                    let reason = match self.abort_reason.take() {
+                        Some(first) => format!("{first}; {still_armed}"),
+                        None => still_armed,
+                    };
+                    self.abort_reason = Some(reason);
                     self.phase = Phase::Done;
                 }
             }
@@ -1803,6 +1824,27 @@ mod tests {
             team.mission.ending(),
             Some(Ending::Aborted { reason: "interrupted".into(), failed: vec![] })
         );
+    }
+
+    #[test]
+    fn an_overload_in_flight_holds_then_lands_everyone_naming_the_measure() {
+        let mut team = Team::new(2);
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        let reason = "setpoint rate 17.7 Hz below 45.0 Hz for 1.01 s".to_owned();
+        team.step(vec![Event::Overload { reason: reason.clone() }]);
+        let overloaded_s = team.now_s;
+        assert!(matches!(team.mission.phase(), Phase::Aborting { .. }));
+        team.run_until_done(60.0);
+        let lands: Vec<_> = team.commands.iter().filter(|c| c.2 == CMD_LAND).collect();
+        assert_eq!(lands.len(), 2, "both are told to land");
+        assert!(lands[0].0 - overloaded_s >= 1.0 - 1e-9, "held for the abort hold first");
+        assert_eq!(
+            team.mission.ending(),
+            Some(Ending::Aborted { reason: format!("overload: {reason}"), failed: vec![] })
+        );
+        assert!(team.mission.landed(0) && team.mission.landed(1), "both heard disarmed after LAND");
     }
 
     #[test]

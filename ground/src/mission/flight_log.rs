@@ -75,6 +75,8 @@ pub struct VehicleLog {
     /// descent) but arrival and final error are measured before it. [s]
     pub measured_until_s: f64,
     pub outcome: VehicleOutcome,
+    /// Told to land, and heard disarmed since.
+    pub landed: bool,
     /// What its CM estimated in flight (progress, lag, ETA), a few times a second.
     pub progress: Vec<ProgressEstimate>,
 }
@@ -92,6 +94,7 @@ impl VehicleLog {
             samples: Vec::new(),
             measured_until_s: f64::INFINITY,
             outcome: VehicleOutcome::InProgress,
+            landed: false,
             progress: Vec::new(),
         }
     }
@@ -250,6 +253,7 @@ pub(crate) fn straight_line_log(samples: &[(f64, f64)]) -> VehicleLog {
             .collect(),
         measured_until_s: f64::INFINITY,
         outcome: VehicleOutcome::InProgress,
+        landed: false,
         progress: Vec::new(),
     }
 }

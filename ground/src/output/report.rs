@@ -308,6 +308,36 @@ mod tests {
     }
 
     #[test]
+    fn a_team_that_falls_behind_and_never_arrives_is_no_success() {
+        // A swarm too large for the ground: every vehicle tracks at first, then falls
+        // further behind each sample and ends far from its target (1 m along x).
+        let behind = |id: u8| {
+            let mut log = straight_line_log(&[(0.5, 0.06), (1.0, 0.4), (1.5, 0.5), (2.0, 0.45), (2.5, 0.3)]);
+            log.vehicle_id = id;
+            log.outcome = log.flown_to_the_end(0.05);
+            log
+        };
+        let log =
+            FlightLog { scenario: "t".into(), theta_star_s: Some(2.0), vehicles: vec![behind(1), behind(2)] };
+        let report = FlightReport::of(&log, &Ending::Completed, 0.05, 1.0, None, 1.0);
+        assert!(!report.succeeded());
+        assert_eq!(report.ending, "missed");
+        for vehicle in &report.vehicles {
+            assert_eq!(vehicle.status, "missed");
+            assert_eq!(vehicle.arrival_time_s, None);
+            // 1 m − 0.3 m.
+            assert!((vehicle.final_error_m.unwrap() - 0.7).abs() < 1e-12);
+        }
+        // A vehicle whose outcome was never decided is not completed either.
+        let mut undecided = one_missed();
+        undecided.vehicles.truncate(1);
+        undecided.vehicles[0].outcome = VehicleOutcome::InProgress;
+        let report = FlightReport::of(&undecided, &Ending::Completed, 0.05, 1.0, None, 1.0);
+        assert!(!report.succeeded());
+        assert_eq!(report.reason.as_deref(), Some("vehicle 1 has no outcome"));
+    }
+
+    #[test]
     fn the_plan_names_each_limit_its_source_and_what_set_theta_min() {
         use super::PlanSummary;
         use crate::planning::limits::VehicleLimits;
@@ -381,6 +411,9 @@ pub struct FlightReport {
     pub holds: Vec<HoldSummary>,
     /// The vehicles lost in flight while the others flew on: which, when, why.
     pub lost: Vec<LossSummary>,
+    /// The first overload the ground found itself in while the team flew (its setpoint
+    /// rate, its event loop's lag, the kernel's drops at its sockets); null if none.
+    pub overload: Option<OverloadSummary>,
     pub vehicles: Vec<VehicleFlightSummary>,
     /// The plan as made before the flight (`ground plan --json`'s): per vehicle the limits
     /// it was planned within, where each came from, and what set its θ_min. Null if the
@@ -397,6 +430,29 @@ pub struct HoldSummary {
     pub end_s: f64,
     /// Where the vehicle was held. [m]
     pub position_m: [f64; 3],
+}
+
+/// An overload of the ground in flight (`ground::mission::overload`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OverloadSummary {
+    /// `setpoint_rate`, `event_loop_lag` or `kernel_drops`.
+    pub measure: &'static str,
+    /// The measure when found, in `unit`.
+    pub value: f64,
+    /// The floor (setpoint rate) or ceiling (lag, drops) it passed, in `unit`.
+    pub threshold: f64,
+    /// `Hz`, `s` or `datagrams`.
+    pub unit: &'static str,
+    /// How long it had been past the threshold. [s]
+    pub for_s: f64,
+    /// Mission time it was found. [s]
+    pub at_s: f64,
+    /// The vehicle whose setpoints fell behind, for `setpoint_rate`.
+    pub vehicle_id: Option<u8>,
+    /// `abort` (held and landed everyone) or `warn` (flew on).
+    pub action: &'static str,
+    /// For people.
+    pub description: String,
 }
 
 /// A vehicle lost in flight, the others flying on.
@@ -427,6 +483,8 @@ pub struct VehicleFlightSummary {
     pub status: String,
     /// Mission time it was lost at, when the others flew on without it. [s]
     pub lost_at_s: Option<f64>,
+    /// Told to land, and heard disarmed since.
+    pub landed: bool,
     /// Why it did not complete.
     pub reason: Option<String>,
     /// Telemetry samples recorded.
@@ -461,6 +519,8 @@ impl FlightReport {
             .iter()
             .filter_map(|v| match &v.outcome {
                 VehicleOutcome::Missed { reason } => Some(format!("vehicle {} {reason}", v.vehicle_id)),
+                // Whatever did not decide its outcome, it did not complete.
+                VehicleOutcome::InProgress => Some(format!("vehicle {} has no outcome", v.vehicle_id)),
                 _ => None,
             })
             .collect();
@@ -511,6 +571,7 @@ impl FlightReport {
             recoordinations: Vec::new(),
             holds: Vec::new(),
             lost: Vec::new(),
+            overload: None,
             plan: None,
             vehicles: log
                 .vehicles
@@ -527,6 +588,7 @@ impl FlightReport {
                         final_error_m: vehicle.final_error_m(),
                         status: vehicle.outcome.label().to_owned(),
                         lost_at_s: None,
+                        landed: vehicle.landed,
                         reason: match &vehicle.outcome {
                             VehicleOutcome::Aborted { reason }
                             | VehicleOutcome::Failed { reason }
@@ -597,6 +659,12 @@ impl FlightReport {
         self
     }
 
+    /// Adds the overload found in flight.
+    pub fn with_overload(mut self, overload: Option<OverloadSummary>) -> Self {
+        self.overload = overload;
+        self
+    }
+
     /// Whether the flight did all it set out to: the mission ran to its end and every
     /// vehicle arrived.
     pub fn succeeded(&self) -> bool {
@@ -659,6 +727,9 @@ impl FlightReport {
         }
         if let Some(missing) = &self.arrival_spread_missing {
             let _ = writeln!(out, "  no arrival spread: {missing}");
+        }
+        if let Some(o) = &self.overload {
+            let _ = writeln!(out, "  overload at t = {:.2} s: {} ({})", o.at_s, o.description, o.action);
         }
         if let Some(line) = self.link_line() {
             let _ = writeln!(out, "  {line}");

@@ -15,8 +15,9 @@ use crate::mission::flight::{
     Action, Ending, Event, Hold, Mission, MissionConfig, Phase, RecoordinationRecord, recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
+use crate::mission::overload::{OnOverload, Overload, OverloadMonitor};
 use crate::output::recording::{LiveViewer, Recorder};
-use crate::output::report::{HoldSummary, LossSummary, PlanSummary};
+use crate::output::report::{HoldSummary, LossSummary, OverloadSummary, PlanSummary};
 use crate::planning::limits::VehicleLimits;
 use crate::planning::plan::PlanRequest;
 use crate::planning::plan::Trajectory;
@@ -57,6 +58,9 @@ const RECEIVE_QUEUE_DATAGRAMS: usize = 4096;
 const MAX_AWAITING_EFFECT: usize = 1024;
 /// How often each CM's estimate is kept for the report and the recording (mission time). [s]
 const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
+/// How often the shell reads the kernel's drop count at its sockets while the team flies
+/// (wall): a read of /proc/net/udp, about a millisecond for hundreds of sockets.
+const DROPS_CHECK_PERIOD: Duration = Duration::from_secs(1);
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -73,6 +77,8 @@ pub struct FlyOptions {
     /// MAVLink 2 signing (docs/interop.md item 20): every link signs and refuses unsigned,
     /// wrongly signed and replayed frames; started vehicles get the same key file.
     pub signing: Option<SigningKeyFile>,
+    /// What to do once the ground no longer keeps up with the flight.
+    pub on_overload: OnOverload,
 }
 
 /// What a flight produced, whatever its ending.
@@ -99,6 +105,8 @@ pub struct FlyOutcome {
     pub holds: Vec<HoldSummary>,
     /// The vehicles lost in flight while the others flew on.
     pub losses: Vec<LossSummary>,
+    /// The first overload the ground found itself in while the team flew.
+    pub overload: Option<OverloadSummary>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -245,6 +253,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut child_check = every(CHILD_CHECK_PERIOD);
     let mut heartbeat = every(GCS_HEARTBEAT_PERIOD);
     let mut timesync = every(TIMESYNC_PERIOD);
+    let mut drops_check = every(DROPS_CHECK_PERIOD);
+    let mut overload = OverloadMonitor::new(peers.len(), options.mission.setpoint_rate_hz);
+    // Said on the progress line from the moment it is found.
+    let mut overload_note: Option<String> = None;
 
     while mission.phase() != &Phase::Done {
         tokio::select! {
@@ -317,18 +329,44 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     send(&links, peer, &link::timesync_request(peer.id, sent_ns)).await;
                 }
             }
-            _ = ticker.tick() => {
+            _ = drops_check.tick(), if overload.is_watching() => {
+                if let Some(total) = kernel_drops(&links) {
+                    overload.kernel_drops(total, clock_s(Instant::now()));
+                }
+            }
+            due = ticker.tick() => {
                 let now_s = clock_s(Instant::now());
+                overload.tick(clock_s(due), now_s);
                 for (index, peer) in peers.iter().enumerate() {
                     mission.set_setpoint_lead_s(index, peer.clock.uplink_delay_s().unwrap_or(0.0));
                 }
                 actions.extend(mission.update(now_s, &std::mem::take(&mut events)));
+                // Watched while the team flies its plans: from the common start to the landing
+                // (or an abort).
+                if matches!(mission.phase(), Phase::Flying { .. }) {
+                    if !overload.is_watching() {
+                        overload.start(now_s);
+                        if let Some(total) = kernel_drops(&links) {
+                            overload.kernel_drops(total, now_s);
+                        }
+                    }
+                } else if overload.is_watching() {
+                    overload.stop();
+                }
+                if let Some(found) = overload.check(now_s, |vehicle| mission.failure(vehicle).is_none()) {
+                    let text = describe_overload(&found, &peers, &mission, options.on_overload);
+                    tracing::warn!("{text}");
+                    overload_note = Some(text);
+                    if options.on_overload == OnOverload::Abort {
+                        events.push(Event::Overload { reason: found_reason(&found, &peers) });
+                    }
+                }
                 log_progress(&mission, &mut peers, recorder.as_mut());
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
                     record_new_samples(recorder, &mut peers, &mission, start_s);
                 }
                 if progress.due() {
-                    show_progress(&progress, &mission, now_s, &peers);
+                    show_progress(&progress, &mission, now_s, &peers, overload_note.as_deref());
                 }
             }
         }
@@ -370,6 +408,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     let time_boot_ms = (now_s * 1000.0) as u32;
                     send(&links, peer, &link::setpoint(peer.id, time_boot_ms, &setpoint)).await;
                     peer.link_log.setpoints_sent_s.push(now_s);
+                    overload.setpoint_sent(vehicle, now_s);
                     if peer.awaiting_effect.len() >= MAX_AWAITING_EFFECT {
                         peer.awaiting_effect.pop_front();
                     }
@@ -418,13 +457,25 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             Err(err) => tracing::warn!("Rerun recording: {err}"),
         }
     }
-    let ground_socket_drops = links.iter().map(|link| link.kernel_drops()).sum();
+    let ground_socket_drops = kernel_drops(&links);
     let ground_cpu = super::vehicles::own_cpu(command_started.elapsed().as_secs_f64());
     let log = flight_log(scenario, &team, &peers, &mission, &ending, start_s);
     let shift_s = if start_s.is_finite() { start_s } else { 0.0 };
     let links = peers.iter().map(|peer| link_log_on_mission_clock(&peer.link_log, shift_s)).collect();
     let flying_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
+    let overload = overload.overload().map(|found| OverloadSummary {
+        measure: found.measure.label(),
+        value: found.value,
+        threshold: found.threshold,
+        unit: found.measure.unit(),
+        for_s: found.for_s,
+        at_s: found.at_s - shift_s,
+        vehicle_id: found.vehicle.map(|vehicle| peers[vehicle].id),
+        action: options.on_overload.label(),
+        description: found_reason(found, &peers),
+    });
     Ok(FlyOutcome {
+        overload,
         log,
         ending,
         team,
@@ -454,6 +505,30 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             })
             .collect(),
     })
+}
+
+/// Datagrams the kernel dropped at the ground's sockets so far, where the system tells.
+fn kernel_drops(links: &[Arc<MavLink>]) -> Option<u64> {
+    links.iter().map(|link| link.kernel_drops()).sum()
+}
+
+/// The overload as the mission's reason names it: the measure, with the vehicle whose
+/// setpoints fell behind.
+fn found_reason(found: &Overload, peers: &[Peer]) -> String {
+    match found.vehicle.and_then(|vehicle| peers.get(vehicle)) {
+        Some(peer) => format!("{} (vehicle {})", found.describe(), peer.id),
+        None => found.describe(),
+    }
+}
+
+/// The overload for people, with the mission time and what the ground does about it.
+fn describe_overload(found: &Overload, peers: &[Peer], mission: &Mission, on_overload: OnOverload) -> String {
+    let at = mission.mission_time_s(found.at_s).map_or(String::new(), |t_s| format!(" at t = {t_s:.2} s"));
+    let doing = match on_overload {
+        OnOverload::Abort => "holding and landing everyone (--on-overload abort)",
+        OnOverload::Warn => "flying on (--on-overload warn)",
+    };
+    format!("OVERLOAD{at}: {}: {doing}", found_reason(found, peers))
 }
 
 /// A link log with its times moved from the ground clock to the mission clock.
@@ -718,7 +793,7 @@ fn log_progress(mission: &Mission, peers: &mut [Peer], mut recorder: Option<&mut
 }
 
 /// Shows the mission time and each vehicle's tracking error now on the progress line.
-fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Peer]) {
+fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Peer], note: Option<&str>) {
     let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
     let end_s = (0..peers.len())
         .filter_map(|index| mission.plan(index))
@@ -735,7 +810,7 @@ fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Pe
             vehicles.push(VehicleProgress { id: peer.id, error_m, lag_s });
         }
     }
-    progress.show(t, end_s, &vehicles);
+    progress.show(t, end_s, &vehicles, note);
 }
 
 /// Sends every sample recorded since the last call to the Rerun recording, on the mission
@@ -793,6 +868,7 @@ fn flight_log(
             (None, Ending::Completed) => vehicle.flown_to_the_end(scenario.arrival_radius_m),
             (None, Ending::Aborted { reason, .. }) => VehicleOutcome::Aborted { reason: reason.clone() },
         };
+        vehicle.landed = mission.landed(index);
         vehicle.progress = peer.progress_log.clone();
     }
     log

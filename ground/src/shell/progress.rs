@@ -49,9 +49,14 @@ impl Progress {
         true
     }
 
-    /// Mission time `t_s` of `end_s`, and each vehicle's error and lag now.
-    pub fn show(&self, t_s: f64, end_s: f64, vehicles: &[VehicleProgress]) {
-        let errors = progress_errors(vehicles);
+    /// Mission time `t_s` of `end_s`, and each vehicle's error and lag now; `note` (an
+    /// overload) after them.
+    pub fn show(&self, t_s: f64, end_s: f64, vehicles: &[VehicleProgress], note: Option<&str>) {
+        let mut errors = progress_errors(vehicles);
+        if let Some(note) = note {
+            errors.push_str(" | ");
+            errors.push_str(note);
+        }
         let clock = format!("t = {t_s:6.2} / {end_s:.2} s");
         match &self.bar {
             Some(bar) => {

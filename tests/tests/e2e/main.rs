@@ -16,6 +16,8 @@
 //! - [`interop_mavsdk`]: MAVSDK's native and gRPC bindings fly vehicles.
 //! - [`interop_pymavlink`]: every observable docs/interop.md item checked with pymavlink, and a
 //!   user's own pymavlink ground.
+//! - [`overload`]: an overloaded ground (setpoints it cannot stream) holds and lands
+//!   everyone and names the measure; five vehicles at real time report none.
 //! - [`process_faults`]: the ground killed mid-flight (failsafes, `ground land`), a vehicle
 //!   that does not answer, a vehicle restarted.
 //! - [`signing`]: MAVLink 2 signing against pymavlink's attacks, SETUP_SIGNING, MAVProxy's
@@ -40,6 +42,7 @@ mod hosts;
 mod interop_mavproxy;
 mod interop_mavsdk;
 mod interop_pymavlink;
+mod overload;
 mod process_faults;
 mod signing;
 mod swarm;
