@@ -30,6 +30,11 @@ pub(crate) fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) ->
         .arg(dir.join("flight.rrd"))
         .args(extra)
         .stdin(Stdio::null());
+    // The machine is shared: a flight testing something else only warns when a busy
+    // neighbour starves its ground (the report still says so); the overload tests choose.
+    if !extra.contains(&"--on-overload") {
+        command.args(["--on-overload", "warn"]);
+    }
     command
 }
 

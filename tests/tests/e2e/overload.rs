@@ -23,7 +23,10 @@ fn an_overloaded_ground_holds_and_lands_everyone_and_names_the_measure() {
     let path = dir.join("paper-1khz.json");
     std::fs::write(&path, scenario.to_string()).unwrap();
 
-    let mut ground = ground_fly(&dir, Some(&path), &["--speed", "2"]).stdout(Stdio::null()).spawn().unwrap();
+    let mut ground = ground_fly(&dir, Some(&path), &["--speed", "2", "--on-overload", "abort"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
     let status = wait_within(&mut ground, Duration::from_secs(120), "the overloaded ground");
     assert_eq!(status.code(), Some(1), "an overloaded flight fails");
 
@@ -59,14 +62,16 @@ fn an_overloaded_ground_holds_and_lands_everyone_and_names_the_measure() {
     assert!(processes_of(&dir.join("vehicle-under-test")).is_empty(), "vehicles left running");
 }
 
-/// Five vehicles at real time, the ground at ease: no overload, everyone lands.
+/// Five vehicles at real time, the ground at ease: no overload, everyone lands. Alone on
+/// the machine (`load::heavy`): beside another flight and a build, a starved ground was
+/// measured streaming 30 Hz of 50 to two vehicles, which is an overload.
 #[test]
 fn a_small_flight_reports_no_overload() {
-    let _light = load::light();
+    let _heavy = load::heavy();
     let dir = scratch_dir("overload", "none");
-    let output = ground_fly(&dir, Some(&repo_file("scenarios/five-vehicles.json")), &["--hold-s", "1"])
-        .output()
-        .unwrap();
+    let scenario = repo_file("scenarios/five-vehicles.json");
+    let output =
+        ground_fly(&dir, Some(&scenario), &["--hold-s", "1", "--on-overload", "abort"]).output().unwrap();
     crate::ground_fly::assert_ran(&output);
     let report = read_report(&dir);
     assert_eq!(report["ending"], "completed");

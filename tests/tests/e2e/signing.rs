@@ -245,6 +245,8 @@ fn the_signed_ground_flies_the_papers_scenario() {
     let mut ground = Command::new(binary("ground"));
     ground
         .args(["fly", "--free-ports", "--gcs-target", "none", "--speed", "2", "--hold-s", "1"])
+        // Beside other tests: a starved ground only warns (see `ground_fly::ground_fly`).
+        .args(["--on-overload", "warn"])
         .arg("--vehicle-bin")
         .arg(binary("vehicle"))
         .arg("--signing-key")

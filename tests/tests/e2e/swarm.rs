@@ -28,6 +28,8 @@ fn ten_vehicles_at_real_time_arrive_as_planned_with_every_stream_at_its_rate() {
         .arg(&vehicle);
     let report = fly_and_report(ground, &dir);
     assert_eq!(report["ending"], "completed");
+    // Alone on the machine, ten vehicles are well within the ground's means.
+    assert!(report["overload"].is_null(), "{}", report["overload"]);
     let vehicles = report["vehicles"].as_array().unwrap();
     assert_eq!(vehicles.len(), VEHICLES);
     // The generated ring's paths are rotations of one another, so their plans enter the
