@@ -983,14 +983,11 @@ impl Mission {
             .fold(0.0, f64::max);
     }
 
-    /// Whether `vehicle` was told to land and has since been heard disarmed.
+    /// Whether `vehicle` is down: the flight ended by landing and its latest HEARTBEAT says
+    /// disarmed (told to land, or down already when the landing began, by its own failsafe).
     pub fn landed(&self, vehicle: usize) -> bool {
         let Some(v) = self.vehicles.get(vehicle) else { return false };
-        let heard_since_landing = match (self.landing_start_s, v.last_heartbeat_s) {
-            (Some(landing_s), Some(heartbeat_s)) => heartbeat_s >= landing_s,
-            _ => false,
-        };
-        self.config.land && heard_since_landing && !v.armed
+        self.config.land && self.landing_start_s.is_some() && v.last_heartbeat_s.is_some() && !v.armed
     }
 
     /// Why each vehicle failed, if it did.
@@ -1832,6 +1829,7 @@ mod tests {
         while !matches!(team.mission.phase(), Phase::Flying { .. }) {
             team.step(Vec::new());
         }
+        assert!(!team.mission.landed(0), "armed and flying");
         let reason = "setpoint rate 17.7 Hz below 45.0 Hz for 1.01 s".to_owned();
         team.step(vec![Event::Overload { reason: reason.clone() }]);
         let overloaded_s = team.now_s;
@@ -1844,7 +1842,7 @@ mod tests {
             team.mission.ending(),
             Some(Ending::Aborted { reason: format!("overload: {reason}"), failed: vec![] })
         );
-        assert!(team.mission.landed(0) && team.mission.landed(1), "both heard disarmed after LAND");
+        assert!(team.mission.landed(0) && team.mission.landed(1), "both disarmed after LAND");
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub struct VehicleLog {
     /// descent) but arrival and final error are measured before it. [s]
     pub measured_until_s: f64,
     pub outcome: VehicleOutcome,
-    /// Told to land, and heard disarmed since.
+    /// Down at the end: the flight ended by landing and its latest HEARTBEAT said disarmed.
     pub landed: bool,
     /// What its CM estimated in flight (progress, lag, ETA), a few times a second.
     pub progress: Vec<ProgressEstimate>,

@@ -483,7 +483,7 @@ pub struct VehicleFlightSummary {
     pub status: String,
     /// Mission time it was lost at, when the others flew on without it. [s]
     pub lost_at_s: Option<f64>,
-    /// Told to land, and heard disarmed since.
+    /// Down at the end: the flight ended by landing and its latest HEARTBEAT said disarmed.
     pub landed: bool,
     /// Why it did not complete.
     pub reason: Option<String>,

@@ -56,7 +56,7 @@ fn an_overloaded_ground_holds_and_lands_everyone_and_names_the_measure() {
     for vehicle in report["vehicles"].as_array().unwrap() {
         assert_eq!(vehicle["status"], "aborted", "{vehicle}");
         assert_eq!(vehicle["reason"], reason);
-        // Told to land, and heard disarmed on the ground since.
+        // Landed: disarmed at the end, as its last HEARTBEAT said.
         assert_eq!(vehicle["landed"], true, "{vehicle}");
     }
     assert!(processes_of(&dir.join("vehicle-under-test")).is_empty(), "vehicles left running");
