@@ -201,8 +201,10 @@ impl OverloadMonitor {
             self.late_since_s = None;
             return;
         }
-        // Late from the moment the tick was due plus the lag allowed.
-        let late_since_s = *self.late_since_s.get_or_insert(due_s + max_lag_s);
+        // Late from the moment the tick was due plus the lag allowed, or from the start of
+        // the watch: what happened before it does not count.
+        let watching_since_s = self.watching_since_s.unwrap_or(now_s);
+        let late_since_s = *self.late_since_s.get_or_insert((due_s + max_lag_s).max(watching_since_s));
         if now_s - late_since_s > SUSTAINED_S {
             self.first = Some(Overload {
                 measure: OverloadMeasure::EventLoopLag,
@@ -376,6 +378,16 @@ mod tests {
         assert!((overload.value - 1.5).abs() < 1e-12 && (overload.threshold - 0.04).abs() < 1e-12);
         assert!((overload.for_s - 1.46).abs() < 1e-9, "{overload:?}");
         assert_eq!(monitor.check(13.6, |_| true), None, "reported once");
+
+        // A stall that began before take-off counts from take-off: 0.5 s of it, none.
+        let mut monitor = OverloadMonitor::new(1, RATE_HZ);
+        monitor.start(10.0);
+        monitor.tick(9.0, 10.5);
+        assert_eq!(monitor.check(10.5, |_| true), None);
+        // Still late 1.2 s after take-off: an overload, late for 1.2 s.
+        monitor.tick(10.502, 11.2);
+        let overload = monitor.check(11.2, |_| true).unwrap();
+        assert!((overload.for_s - 1.2).abs() < 1e-9, "{overload:?}");
 
         // Every tick 60 ms late, every 10 ms: late since the first tick's due time + 40 ms.
         let mut monitor = OverloadMonitor::new(1, RATE_HZ);
