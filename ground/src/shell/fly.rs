@@ -61,6 +61,11 @@ const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
 /// How often the shell reads the kernel's drop count at its sockets while the team flies
 /// (wall): a read of /proc/net/udp, about a millisecond for hundreds of sockets.
 const DROPS_CHECK_PERIOD: Duration = Duration::from_secs(1);
+/// Samples sent to the recording per executor tick, at most. The countdown's first tick
+/// finds every sample since the vehicles connected (some 120 000 for 200 vehicles), which
+/// in one go stalled the event loop for over a second, past the vehicles' offboard-loss
+/// timeout; 1000 a tick is fifty times what 200 vehicles add.
+const MAX_RECORDED_PER_TICK: usize = 1000;
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -363,7 +368,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 }
                 log_progress(&mission, &mut peers, recorder.as_mut());
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
-                    record_new_samples(recorder, &mut peers, &mission, start_s);
+                    record_new_samples(recorder, &mut peers, &mission, start_s, MAX_RECORDED_PER_TICK);
                 }
                 if progress.due() {
                     show_progress(&progress, &mission, now_s, &peers, overload_note.as_deref());
@@ -438,6 +443,9 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     }
 
     progress.finish();
+    if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
+        record_new_samples(recorder, &mut peers, &mission, start_s, usize::MAX);
+    }
     warn_of_refused_frames(&links, &peers);
     drop(receivers);
     let ending = mission.ending().unwrap_or(Ending::Aborted { reason: "unknown".into(), failed: Vec::new() });
@@ -813,12 +821,23 @@ fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Pe
     progress.show(t, end_s, &vehicles, note);
 }
 
-/// Sends every sample recorded since the last call to the Rerun recording, on the mission
-/// clock as the vehicles' clock offsets are known now.
-fn record_new_samples(recorder: &mut Recorder, peers: &mut [Peer], mission: &Mission, start_s: f64) {
+/// Sends up to `budget` of the samples recorded since the last call to the Rerun
+/// recording, on the mission clock as the vehicles' clock offsets are known now; the rest
+/// on later calls.
+fn record_new_samples(
+    recorder: &mut Recorder,
+    peers: &mut [Peer],
+    mission: &Mission,
+    start_s: f64,
+    mut budget: usize,
+) {
     for (index, peer) in peers.iter_mut().enumerate() {
+        if budget == 0 {
+            break;
+        }
         let (Some(plan), Some(offset_s)) = (mission.plan(index), peer.clock.offset_s()) else { continue };
-        for raw in &peer.raw[peer.recorded..] {
+        let end = peer.raw.len().min(peer.recorded.saturating_add(budget));
+        for raw in &peer.raw[peer.recorded..end] {
             let sample = raw.on_mission_clock(offset_s, start_s);
             if let Err(err) =
                 recorder.log_sample(peer.id, &sample, &plan.eval(sample.mission_time_s.max(0.0)))
@@ -827,7 +846,8 @@ fn record_new_samples(recorder: &mut Recorder, peers: &mut [Peer], mission: &Mis
                 break;
             }
         }
-        peer.recorded = peer.raw.len();
+        budget -= end - peer.recorded;
+        peer.recorded = end;
     }
 }
 
