@@ -63,7 +63,7 @@ const PROGRESS_LOG_PERIOD_S: f64 = 0.2;
 const DROPS_CHECK_PERIOD: Duration = Duration::from_secs(1);
 /// Samples sent to the recording per executor tick, at most. The countdown's first tick
 /// finds every sample since the vehicles connected: 41 000 for 200 vehicles, which took
-/// 0.68 s in one go (release build, 16 µs a sample) and left the event loop 1.5 s late.
+/// 0.68 s in one go (release build, 16 µs a sample), the event loop standing still.
 /// 1000 a tick took 23 to 32 ms, more than a setpoint period; 200 a tick is about 5 ms,
 /// and ten times what 200 vehicles add at 50 Hz.
 const MAX_RECORDED_PER_TICK: usize = 200;
