@@ -107,6 +107,8 @@ fn fly(dir: &Path, vehicle: &Path, scenario: Option<&Path>, extra: &[&str]) -> (
     }
     command
         .args(["--free-ports", "--gcs-target", "none", "--hold-s", "1"])
+        // Measured as flown, overloaded or not (the report's `overload` says when).
+        .args(["--on-overload", "warn"])
         .arg("--vehicle-bin")
         .arg(vehicle)
         .arg("--report")
