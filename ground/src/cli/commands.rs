@@ -1,13 +1,16 @@
 //! Each command of `ground`, run: where files go by default, how long to wait for the
 //! vehicles, and which exit status an ending gives.
 
-use super::{AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, RingArgs, StopArgs};
+use super::{
+    AttachAddresses, Cli, Command, FlyArgs, GenerateKind, LandArgs, OnOverloadArg, RingArgs, StopArgs,
+};
 use anyhow::Context as _;
 use rendezvous_common::px4::{API_BIND_BASE_PORT, API_TARGET_BASE_PORT, port_of};
 use rendezvous_common::signing::SharedSigning;
 use rendezvous_ground::mission::flight::{InFlightCoordination, MissionConfig, OnVehicleLoss};
 use rendezvous_ground::mission::flight_log::FlightLog;
 use rendezvous_ground::mission::landing::{Down, LandConfig};
+use rendezvous_ground::mission::overload::OnOverload;
 use rendezvous_ground::output::recording::{LiveViewer, ViewerSpawn};
 use rendezvous_ground::output::report::PlanSummary;
 use rendezvous_ground::output::run_file::RunFile;
@@ -111,7 +114,15 @@ fn fly_command(args: FlyArgs) -> anyhow::Result<ExitCode> {
     };
     let arrival_radius_m = scenario.arrival_radius_m;
     let scenario_name = scenario.name.clone();
+    // The ground's own vehicles are its to keep safe; attached ones may be flown by others.
+    let on_overload = match (args.on_overload, &source) {
+        (Some(OnOverloadArg::Abort), _) => OnOverload::Abort,
+        (Some(OnOverloadArg::Warn), _) => OnOverload::Warn,
+        (None, VehicleSource::Spawn { .. }) => OnOverload::Abort,
+        (None, VehicleSource::Attach { .. }) => OnOverload::Warn,
+    };
     let options = FlyOptions {
+        on_overload,
         scenario,
         source,
         speed: args.speed,

@@ -195,6 +195,11 @@ pub enum Event {
     },
     /// The user asked to stop (Ctrl-C).
     Interrupt,
+    /// The ground is overloaded ([`crate::mission::overload`]) and is not to fly on: `reason`
+    /// names the measure.
+    Overload {
+        reason: String,
+    },
     /// PARAM_VALUE: a parameter's value, decoded by its type (`integer`: INT32).
     Param {
         vehicle: usize,
@@ -998,6 +1003,13 @@ impl Mission {
             .fold(0.0, f64::max);
     }
 
+    /// Whether `vehicle` is down: the flight ended by landing and its latest HEARTBEAT says
+    /// disarmed (told to land, or down already when the landing began, by its own failsafe).
+    pub fn landed(&self, vehicle: usize) -> bool {
+        let Some(v) = self.vehicles.get(vehicle) else { return false };
+        self.config.land && self.landing_start_s.is_some() && v.last_heartbeat_s.is_some() && !v.armed
+    }
+
     /// Why each vehicle failed, if it did.
     pub fn failure(&self, vehicle: usize) -> Option<&str> {
         self.vehicles.get(vehicle).and_then(|v| v.failure.as_deref())
@@ -1131,6 +1143,7 @@ impl Mission {
                 }
             }
             Event::Interrupt => self.abort("interrupted".into(), now_s, actions),
+            Event::Overload { ref reason } => self.abort(format!("overload: {reason}"), now_s, actions),
             Event::Param { vehicle, ref name, value, integer } => {
                 self.params.on_param(vehicle, name, value, integer);
             }
@@ -1298,12 +1311,17 @@ impl Mission {
                         .filter(|v| v.armed && v.failure.is_none())
                         .map(|v| v.name.as_str())
                         .collect();
-                    let reason = format!(
+                    let still_armed = format!(
                         "{} still armed {:.0} s after LAND",
                         still.join(", "),
                         self.config.land_timeout_s
                     );
-                    self.abort_reason.get_or_insert(reason);
+                    // After an abort too: the reason must not read as if all had landed.
+                    let reason = match self.abort_reason.take() {
+                        Some(first) => format!("{first}; {still_armed}"),
+                        None => still_armed,
+                    };
+                    self.abort_reason = Some(reason);
                     self.phase = Phase::Done;
                 }
             }
@@ -1823,6 +1841,28 @@ mod tests {
             team.mission.ending(),
             Some(Ending::Aborted { reason: "interrupted".into(), failed: vec![] })
         );
+    }
+
+    #[test]
+    fn an_overload_in_flight_holds_then_lands_everyone_naming_the_measure() {
+        let mut team = Team::new(2);
+        while !matches!(team.mission.phase(), Phase::Flying { .. }) {
+            team.step(Vec::new());
+        }
+        assert!(!team.mission.landed(0), "armed and flying");
+        let reason = "setpoint rate 17.7 Hz below 45.0 Hz for 1.01 s".to_owned();
+        team.step(vec![Event::Overload { reason: reason.clone() }]);
+        let overloaded_s = team.now_s;
+        assert!(matches!(team.mission.phase(), Phase::Aborting { .. }));
+        team.run_until_done(60.0);
+        let lands: Vec<_> = team.commands.iter().filter(|c| c.2 == CMD_LAND).collect();
+        assert_eq!(lands.len(), 2, "both are told to land");
+        assert!(lands[0].0 - overloaded_s >= 1.0 - 1e-9, "held for the abort hold first");
+        assert_eq!(
+            team.mission.ending(),
+            Some(Ending::Aborted { reason: format!("overload: {reason}"), failed: vec![] })
+        );
+        assert!(team.mission.landed(0) && team.mission.landed(1), "both disarmed after LAND");
     }
 
     #[test]

@@ -17,8 +17,9 @@ use crate::mission::flight::{
     recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
+use crate::mission::overload::{OnOverload, Overload, OverloadMonitor};
 use crate::output::recording::{LiveViewer, Recorder};
-use crate::output::report::{FlightReport, HoldSummary, LossSummary, PlanSummary};
+use crate::output::report::{FlightReport, HoldSummary, LossSummary, OverloadSummary, PlanSummary};
 use crate::output::run_file::{ApiLink, GcsLink, RUN_FILE_FORMAT, RunFile, RunVehicle, SigningState};
 use crate::planning::limits::VehicleLimits;
 use crate::planning::plan::PlanRequest;
@@ -70,6 +71,15 @@ const SNAPSHOT_PERIOD: Duration = Duration::from_millis(500);
 /// a release build), so copies start at least this many times that apart, keeping them to
 /// a fifth of a core.
 const SNAPSHOT_COST_SPACING: u32 = 5;
+/// How often the shell reads the kernel's drop count at its sockets while the team flies
+/// (wall): a read of /proc/net/udp, about a millisecond for hundreds of sockets.
+const DROPS_CHECK_PERIOD: Duration = Duration::from_secs(1);
+/// Samples sent to the recording per executor tick, at most. The countdown's first tick
+/// finds every sample since the vehicles connected: 41 000 for 200 vehicles, which took
+/// 0.68 s in one go (release build, 16 µs a sample), the event loop standing still.
+/// 1000 a tick took 23 to 32 ms, more than a setpoint period; 200 a tick is about 5 ms,
+/// and ten times what 200 vehicles add at 50 Hz.
+const MAX_RECORDED_PER_TICK: usize = 200;
 
 #[derive(Debug, Clone)]
 pub struct FlyOptions {
@@ -86,6 +96,8 @@ pub struct FlyOptions {
     /// MAVLink 2 signing (docs/interop.md item 20): every link signs and refuses unsigned,
     /// wrongly signed and replayed frames; started vehicles get the same key file.
     pub signing: Option<SigningKeyFile>,
+    /// What to do once the ground no longer keeps up with the flight.
+    pub on_overload: OnOverload,
     /// The files kept up to date while the flight runs; `None` writes neither.
     pub files: Option<RunFiles>,
 }
@@ -132,6 +144,8 @@ pub struct FlyOutcome {
     pub holds: Vec<HoldSummary>,
     /// The vehicles lost in flight while the others flew on.
     pub losses: Vec<LossSummary>,
+    /// The first overload the ground found itself in while the team flew.
+    pub overload: Option<OverloadSummary>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -288,6 +302,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     // How many vehicle addresses the run file holds (`None`: not written yet).
     let mut run_file_addresses: Option<usize> = None;
     update_run_file(&options, &links, &peers, &mut run_file_addresses);
+    let mut drops_check = every(DROPS_CHECK_PERIOD);
+    let mut overload = OverloadMonitor::new(peers.len(), options.mission.setpoint_rate_hz);
+    // Said on the progress line from the moment it is found.
+    let mut overload_note: Option<String> = None;
 
     while mission.phase() != &Phase::Done {
         tokio::select! {
@@ -368,19 +386,45 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 }
                 snapshot_due = options.files.is_some();
             }
-            _ = ticker.tick() => {
+            _ = drops_check.tick(), if overload.is_watching() => {
+                if let Some(total) = kernel_drops(&links) {
+                    overload.kernel_drops(total, clock_s(Instant::now()));
+                }
+            }
+            due = ticker.tick() => {
                 let now_s = clock_s(Instant::now());
+                overload.tick(clock_s(due), now_s);
                 update_run_file(&options, &links, &peers, &mut run_file_addresses);
                 for (index, peer) in peers.iter().enumerate() {
                     mission.set_setpoint_lead_s(index, peer.clock.uplink_delay_s().unwrap_or(0.0));
                 }
                 actions.extend(mission.update(now_s, &std::mem::take(&mut events)));
+                // Watched while the team flies its plans: from the common start to the landing
+                // (or an abort).
+                if matches!(mission.phase(), Phase::Flying { .. }) {
+                    if !overload.is_watching() {
+                        overload.start(now_s);
+                        if let Some(total) = kernel_drops(&links) {
+                            overload.kernel_drops(total, now_s);
+                        }
+                    }
+                } else if overload.is_watching() {
+                    overload.stop();
+                }
+                if let Some(found) = overload.check(now_s, |vehicle| mission.failure(vehicle).is_none()) {
+                    let text = describe_overload(&found, &peers, &mission, options.on_overload);
+                    tracing::warn!("{text}");
+                    overload_note = Some(text);
+                    if options.on_overload == OnOverload::Abort {
+                        events.push(Event::Overload { reason: found_reason(&found, &peers) });
+                    }
+                }
                 log_progress(&mission, &mut peers, recorder.as_mut());
                 if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
-                    record_new_samples(recorder, &mut peers, &mission, start_s);
+                    record_new_samples(recorder, &mut peers, &mission, start_s, MAX_RECORDED_PER_TICK);
                 }
                 if progress.due() {
-                    show_progress(&progress, &mission, now_s, &peers);
+                    show_progress(&progress, &mission, now_s, &peers, overload_note.as_deref());
                 }
             }
         }
@@ -414,6 +458,8 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                 links: &links,
                 time_to_first_setpoint_s: first_setpoint,
                 command_started,
+                overload: &overload,
+                on_overload: options.on_overload,
             };
             let mut outcome = measured.outcome_without_samples(clock_s(Instant::now()));
             let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
@@ -472,6 +518,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     let time_boot_ms = (now_s * 1000.0) as u32;
                     send(&links, peer, &link::setpoint(peer.id, time_boot_ms, &setpoint)).await;
                     peer.link_log.setpoints_sent_s.push(now_s);
+                    overload.setpoint_sent(vehicle, now_s);
                     if peer.awaiting_effect.len() >= MAX_AWAITING_EFFECT {
                         peer.awaiting_effect.pop_front();
                     }
@@ -501,6 +548,9 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     }
 
     progress.finish();
+    if let (Some(recorder), Some(start_s)) = (recorder.as_mut(), mission.flight_start_s()) {
+        record_new_samples(recorder, &mut peers, &mission, start_s, usize::MAX);
+    }
     warn_of_refused_frames(&links, &peers);
     drop(receivers);
     // A late copy must not replace the final report, which the caller writes.
@@ -530,6 +580,8 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         links: &links,
         time_to_first_setpoint_s: first_setpoint,
         command_started,
+        overload: &overload,
+        on_overload: options.on_overload,
     };
     Ok(measured.outcome(Some(ending), clock_s(Instant::now())))
 }
@@ -554,6 +606,7 @@ pub fn flight_report(
     .with_links(&outcome.links, outcome.flying_until_s, outcome.ground_cpu, outcome.ground_socket_drops)
     .with_recoordinations(outcome.recoordinations.clone())
     .with_holds_and_losses(outcome.holds.clone(), outcome.losses.clone())
+    .with_overload(outcome.overload.clone())
     .with_plan(outcome.team.as_ref().map(|team| PlanSummary::of(scenario_name, team)))
 }
 
@@ -566,6 +619,8 @@ struct Measured<'a> {
     links: &'a [Arc<MavLink>],
     time_to_first_setpoint_s: Option<f64>,
     command_started: Instant,
+    overload: &'a OverloadMonitor,
+    on_overload: OnOverload,
 }
 
 impl Measured<'_> {
@@ -585,14 +640,26 @@ impl Measured<'_> {
         let (mission, peers) = (self.mission, self.peers);
         // Without a start there is no mission time: no samples are kept.
         let start_s = mission.flight_start_s().unwrap_or(f64::NAN);
-        let ground_socket_drops = self.links.iter().map(|link| link.kernel_drops()).sum();
+        let ground_socket_drops = kernel_drops(self.links);
         let ground_cpu = super::vehicles::own_cpu(self.command_started.elapsed().as_secs_f64());
         let log =
             flight_log(self.scenario, self.team, peers, mission, ending.as_ref(), start_s, with_samples);
         let shift_s = if start_s.is_finite() { start_s } else { 0.0 };
         let links = peers.iter().map(|peer| link_log_on_mission_clock(&peer.link_log, shift_s)).collect();
         let flying_until_s = mission.landing_start_s().map_or(f64::INFINITY, |landing_s| landing_s - start_s);
+        let overload = self.overload.overload().map(|found| OverloadSummary {
+            measure: found.measure.label(),
+            value: found.value,
+            threshold: found.threshold,
+            unit: found.measure.unit(),
+            for_s: found.for_s,
+            at_s: found.at_s - shift_s,
+            vehicle_id: found.vehicle.map(|vehicle| peers[vehicle].id),
+            action: self.on_overload.label(),
+            description: found_reason(found, peers),
+        });
         FlyOutcome {
+            overload,
             log,
             ending,
             phase: mission.phase().label(),
@@ -728,6 +795,30 @@ fn run_file(options: &FlyOptions, files: &RunFiles, links: &[Arc<MavLink>], peer
         },
         vehicles,
     }
+}
+
+/// Datagrams the kernel dropped at the ground's sockets so far, where the system tells.
+fn kernel_drops(links: &[Arc<MavLink>]) -> Option<u64> {
+    links.iter().map(|link| link.kernel_drops()).sum()
+}
+
+/// The overload as the mission's reason names it: the measure, with the vehicle whose
+/// setpoints fell behind.
+fn found_reason(found: &Overload, peers: &[Peer]) -> String {
+    match found.vehicle.and_then(|vehicle| peers.get(vehicle)) {
+        Some(peer) => format!("{} (vehicle {})", found.describe(), peer.id),
+        None => found.describe(),
+    }
+}
+
+/// The overload for people, with the mission time and what the ground does about it.
+fn describe_overload(found: &Overload, peers: &[Peer], mission: &Mission, on_overload: OnOverload) -> String {
+    let at = mission.mission_time_s(found.at_s).map_or(String::new(), |t_s| format!(" at t = {t_s:.2} s"));
+    let doing = match on_overload {
+        OnOverload::Abort => "holding and landing everyone (--on-overload abort)",
+        OnOverload::Warn => "flying on (--on-overload warn)",
+    };
+    format!("OVERLOAD{at}: {}: {doing}", found_reason(found, peers))
 }
 
 /// A link log with its times moved from the ground clock to the mission clock.
@@ -992,7 +1083,7 @@ fn log_progress(mission: &Mission, peers: &mut [Peer], mut recorder: Option<&mut
 }
 
 /// Shows the mission time and each vehicle's tracking error now on the progress line.
-fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Peer]) {
+fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Peer], note: Option<&str>) {
     let Some(t) = mission.mission_time_s(now_s).filter(|t| *t >= 0.0) else { return };
     let end_s = (0..peers.len())
         .filter_map(|index| mission.plan(index))
@@ -1009,15 +1100,26 @@ fn show_progress(progress: &Progress, mission: &Mission, now_s: f64, peers: &[Pe
             vehicles.push(VehicleProgress { id: peer.id, error_m, lag_s });
         }
     }
-    progress.show(t, end_s, &vehicles);
+    progress.show(t, end_s, &vehicles, note);
 }
 
-/// Sends every sample recorded since the last call to the Rerun recording, on the mission
-/// clock as the vehicles' clock offsets are known now.
-fn record_new_samples(recorder: &mut Recorder, peers: &mut [Peer], mission: &Mission, start_s: f64) {
+/// Sends up to `budget` of the samples recorded since the last call to the Rerun
+/// recording, on the mission clock as the vehicles' clock offsets are known now; the rest
+/// on later calls.
+fn record_new_samples(
+    recorder: &mut Recorder,
+    peers: &mut [Peer],
+    mission: &Mission,
+    start_s: f64,
+    mut budget: usize,
+) {
     for (index, peer) in peers.iter_mut().enumerate() {
+        if budget == 0 {
+            break;
+        }
         let (Some(plan), Some(offset_s)) = (mission.plan(index), peer.clock.offset_s()) else { continue };
-        for raw in &peer.raw[peer.recorded..] {
+        let end = peer.raw.len().min(peer.recorded.saturating_add(budget));
+        for raw in &peer.raw[peer.recorded..end] {
             let sample = raw.on_mission_clock(offset_s, start_s);
             if let Err(err) =
                 recorder.log_sample(peer.id, &sample, &plan.eval(sample.mission_time_s.max(0.0)))
@@ -1026,7 +1128,8 @@ fn record_new_samples(recorder: &mut Recorder, peers: &mut [Peer], mission: &Mis
                 break;
             }
         }
-        peer.recorded = peer.raw.len();
+        budget -= end - peer.recorded;
+        peer.recorded = end;
     }
 }
 
@@ -1073,6 +1176,7 @@ fn flight_log(
                 VehicleOutcome::Aborted { reason: reason.clone() }
             }
         };
+        vehicle.landed = mission.landed(index);
         vehicle.progress = peer.progress_log.clone();
     }
     log

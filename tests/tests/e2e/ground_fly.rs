@@ -31,6 +31,11 @@ pub(crate) fn ground_fly(dir: &Path, scenario: Option<&Path>, extra: &[&str]) ->
         .arg(dir.join("flight.rrd"))
         .args(extra)
         .stdin(Stdio::null());
+    // The machine is shared: a flight testing something else only warns when a busy
+    // neighbour starves its ground (the report still says so); the overload tests choose.
+    if !extra.contains(&"--on-overload") {
+        command.args(["--on-overload", "warn"]);
+    }
     command
 }
 
@@ -124,6 +129,20 @@ fn a_bad_scenario_exits_2_and_starts_no_vehicle() {
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("bad.json") && stderr.contains("time_allocation"), "{stderr}");
+    assert!(processes_of(&dir.join("vehicle-under-test")).is_empty());
+
+    // An id the vehicles would refuse (PX4's MAV_SYS_ID stops at 250) is refused first.
+    let scenario = dir.join("id-251.json");
+    std::fs::write(
+        &scenario,
+        r#"{"name": "id", "time_allocation": {"method": "uniform", "v_pre_mps": 0.5},
+            "vehicles": [{"id": 251, "waypoints_m": [[0,0,0],[0,0,1]]}]}"#,
+    )
+    .unwrap();
+    let output = ground_fly(&dir, Some(&scenario), &[]).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("id-251.json: vehicles[0].id: 251 is outside"), "{stderr}");
     assert!(processes_of(&dir.join("vehicle-under-test")).is_empty());
 }
 

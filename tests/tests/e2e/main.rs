@@ -18,6 +18,8 @@
 //!   user's own pymavlink ground.
 //! - [`killed_ground`]: `ground fly` SIGKILLed before arming, in flight and while landing:
 //!   what its report and recording keep, `ground land --run` and `ground stop --run`.
+//! - [`overload`]: an overloaded ground (setpoints it cannot stream) holds and lands
+//!   everyone and names the measure; five vehicles at real time report none.
 //! - [`process_faults`]: the ground killed mid-flight (failsafes, `ground land`), a vehicle
 //!   that does not answer, a vehicle restarted.
 //! - [`recording`]: the Rerun recording of the paper's flight read back by the Rerun CLI.
@@ -44,6 +46,7 @@ mod interop_mavproxy;
 mod interop_mavsdk;
 mod interop_pymavlink;
 mod killed_ground;
+mod overload;
 mod process_faults;
 mod recording;
 mod signing;
