@@ -944,14 +944,19 @@ mod tests {
         assert_eq!(datagrams, 3);
     }
 
-    #[test]
-    fn socket_drops_are_read_from_the_kernels_table_by_address_and_port() {
+    /// Two sockets of /proc/net/udp as this machine prints them: 127.0.0.1:12345 (inode 4242,
+    /// 17 drops) and 0.0.0.0:12346 (inode 4243, 5 drops).
+    fn udp_table() -> String {
         let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops\n\
             \x20 101: 0100007F:3039 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4242 2 0000000000000000 17\n\
             \x20 102: 00000000:303A 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4243 2 0000000000000000 5\n";
-        let ne = |ip: [u8; 4]| format!("{:08X}", u32::from_ne_bytes(ip));
-        // The sample table is written as a little-endian machine prints it.
-        let table = table.replace("0100007F", &ne([127, 0, 0, 1]));
+        // The sample is written as a little-endian machine prints it.
+        table.replace("0100007F", &format!("{:08X}", u32::from_ne_bytes([127, 0, 0, 1])))
+    }
+
+    #[test]
+    fn socket_drops_are_read_from_the_kernels_table_by_address_and_port() {
+        let table = udp_table();
         assert_eq!(socket_drops(&table, "127.0.0.1:12345".parse().unwrap()), Some(17));
         assert_eq!(socket_drops(&table, "127.0.0.1:12346".parse().unwrap()), Some(5), "bound to 0.0.0.0");
         assert_eq!(socket_drops(&table, "127.0.0.2:12345".parse().unwrap()), None);
@@ -960,11 +965,7 @@ mod tests {
 
     #[test]
     fn a_processs_udp_sockets_are_found_by_inode() {
-        let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops\n\
-            \x20 101: 0100007F:3039 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4242 2 0000000000000000 17\n\
-            \x20 102: 00000000:303A 00000000:0000 07 00000000:00000000 00:00000000 00000000  1000        0 4243 2 0000000000000000 5\n";
-        let ne = |ip: [u8; 4]| format!("{:08X}", u32::from_ne_bytes(ip));
-        let table = table.replace("0100007F", &ne([127, 0, 0, 1]));
+        let table = udp_table();
         assert_eq!(
             udp_table_sockets(&table),
             [("127.0.0.1:12345".parse().unwrap(), 4242), ("0.0.0.0:12346".parse().unwrap(), 4243)]

@@ -14,13 +14,22 @@ use std::time::Duration;
 /// How long a vehicle may take to bind its links and say so.
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 
+/// The build's profile folder (`target/<profile>`), found from the test executable
+/// (`target/<profile>/deps/<test>`).
+pub fn profile_dir() -> PathBuf {
+    let test_exe = std::env::current_exe().expect("the test knows its own path");
+    test_exe.parent().and_then(|deps| deps.parent()).expect("a cargo target layout").to_owned()
+}
+
+/// The build's target folder, beside the profile folders.
+pub fn target_dir() -> PathBuf {
+    profile_dir().parent().expect("a cargo target layout").to_owned()
+}
+
 /// The path of one of the workspace's binaries, built first if this test run did not build
 /// it (running one test crate alone builds no binaries of other packages).
 pub fn binary(name: &str) -> PathBuf {
-    let test_exe = std::env::current_exe().expect("the test knows its own path");
-    // target/<profile>/deps/<test> → target/<profile>/<name>
-    let profile_dir =
-        test_exe.parent().and_then(|deps| deps.parent()).expect("a cargo target layout").to_owned();
+    let profile_dir = profile_dir();
     let path = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
     if !path.exists() {
         let package = format!("rendezvous-{name}");

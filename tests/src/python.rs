@@ -98,13 +98,7 @@ pub fn venv_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("RENDEZVOUS_INTEROP_VENV") {
         return PathBuf::from(dir);
     }
-    let test_exe = std::env::current_exe().expect("the test knows its own path");
-    let target = test_exe
-        .parent()
-        .and_then(|deps| deps.parent())
-        .and_then(|profile| profile.parent())
-        .expect("a cargo target layout");
-    target.join("interop-venv")
+    crate::process::target_dir().join("interop-venv")
 }
 
 impl PythonEnv {

@@ -71,14 +71,7 @@ pub fn text(bytes: &[u8]) -> String {
 pub fn rerun_cli() -> PathBuf {
     let version = rerun_crate_version();
     let version = version.as_str();
-    let test_exe = std::env::current_exe().expect("the test knows its own path");
-    // target/<profile>/deps/<test> → target/py
-    let target = test_exe
-        .parent()
-        .and_then(|deps| deps.parent())
-        .and_then(|profile| profile.parent())
-        .expect("a cargo target layout");
-    let py = target.join("py");
+    let py = crate::process::target_dir().join("py");
     std::fs::create_dir_all(&py).unwrap();
     let venv = py.join(format!("rerun-sdk-{version}"));
     let cli = venv.join("bin").join("rerun");

@@ -307,6 +307,24 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     // Said on the progress line from the moment it is found.
     let mut overload_note: Option<String> = None;
 
+    // What a report is made of, borrowed from the loop's state (for the copies in flight
+    // and the outcome at the end).
+    macro_rules! measured {
+        () => {
+            Measured {
+                scenario,
+                team: &team,
+                peers: &peers,
+                mission: &mission,
+                links: &links,
+                time_to_first_setpoint_s: first_setpoint,
+                command_started,
+                overload: &overload,
+                on_overload: options.on_overload,
+            }
+        };
+    }
+
     while mission.phase() != &Phase::Done {
         tokio::select! {
             biased;
@@ -450,17 +468,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
         {
             snapshot_due = false;
             mirror.catch_up(&peers, mission.flight_start_s());
-            let measured = Measured {
-                scenario,
-                team: &team,
-                peers: &peers,
-                mission: &mission,
-                links: &links,
-                time_to_first_setpoint_s: first_setpoint,
-                command_started,
-                overload: &overload,
-                on_overload: options.on_overload,
-            };
+            let measured = measured!();
             let mut outcome = measured.outcome_without_samples(clock_s(Instant::now()));
             let (path, name, speed) = (files.report.clone(), scenario.name.clone(), options.speed);
             let arrival_radius_m = scenario.arrival_radius_m;
@@ -572,17 +580,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             Err(err) => tracing::warn!("Rerun recording: {err}"),
         }
     }
-    let measured = Measured {
-        scenario,
-        team: &team,
-        peers: &peers,
-        mission: &mission,
-        links: &links,
-        time_to_first_setpoint_s: first_setpoint,
-        command_started,
-        overload: &overload,
-        on_overload: options.on_overload,
-    };
+    let measured = measured!();
     Ok(measured.outcome(Some(ending), clock_s(Instant::now())))
 }
 
