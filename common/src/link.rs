@@ -1029,11 +1029,15 @@ mod tests {
     async fn peer_set_stays_bounded_under_many_senders() {
         let link = link(|c| c.max_peers(8)).await;
         let mut senders = Vec::new();
+        // Every client kept open: a dropped one frees its port for the next, which would
+        // then be the same peer again.
+        let mut clients = Vec::new();
         for _ in 0..20 {
             let s = client().await;
             s.send_to(&heartbeat_bytes(false), link.local_addr()).await.unwrap();
             recv_within(&link).await;
             senders.push(s.local_addr().unwrap());
+            clients.push(s);
         }
         let peers = link.peers();
         assert_eq!(peers.len(), 8);
