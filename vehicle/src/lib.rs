@@ -13,6 +13,7 @@
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
+//! - [`streams`]: the further PX4 streams and PROTOCOL_VERSION; [`set_mode`]: SET_MODE.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
 //! - [`fuzzing`]: the hostile-input harness the fuzz targets and the tests share.
 //!
@@ -25,8 +26,10 @@ pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
 pub mod params;
+pub mod set_mode;
 pub mod shell;
 pub mod sim;
+pub mod streams;
 pub mod telemetry;
 pub mod wind;
 

@@ -59,6 +59,7 @@ use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
 use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams, ids};
 use crate::wind::{Wind, WindError, WindModel};
+use crate::{set_mode, streams};
 
 /// MAV_COMP_ID_AUTOPILOT1.
 pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
@@ -84,6 +85,7 @@ pub mod cmd {
     pub const GET_MESSAGE_INTERVAL: u16 = 510;
     pub const SET_MESSAGE_INTERVAL: u16 = 511;
     pub const REQUEST_MESSAGE: u16 = 512;
+    pub const REQUEST_PROTOCOL_VERSION: u16 = 519;
     pub const REQUEST_AUTOPILOT_CAPABILITIES: u16 = 520;
 }
 
@@ -266,7 +268,13 @@ fn params_bits(c: &Command) -> [u32; 7] {
 /// Commands that only ask for data: a resend does them again (the reply may be what got
 /// lost), where a resend of anything else is only acknowledged.
 fn is_read_only(command: u16) -> bool {
-    matches!(command, cmd::GET_MESSAGE_INTERVAL | cmd::REQUEST_MESSAGE | cmd::REQUEST_AUTOPILOT_CAPABILITIES)
+    matches!(
+        command,
+        cmd::GET_MESSAGE_INTERVAL
+            | cmd::REQUEST_MESSAGE
+            | cmd::REQUEST_PROTOCOL_VERSION
+            | cmd::REQUEST_AUTOPILOT_CAPABILITIES
+    )
 }
 
 /// A whole, non-negative number from a float command parameter.
@@ -718,6 +726,23 @@ impl Sim {
                 }
             }
             MavMessage::SETUP_SIGNING(setup) => self.setup_signing(f, setup),
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(m) => {
+                // As PX4: a DO_SET_MODE from the message's fields, acknowledged as one.
+                let (p1, p2, p3) = set_mode::as_do_set_mode(m);
+                let command = Command::Long(rendezvous_common::proto::CommandLong {
+                    target_system: m.target_system,
+                    target_component: 0,
+                    command: cmd::DO_SET_MODE,
+                    confirmation: 0,
+                    params: [p1, p2, p3, 0.0, 0.0, 0.0, 0.0],
+                });
+                let result = self.execute(&command, &mut Vec::new());
+                out.push(Outbound {
+                    to: to_sender(),
+                    message: OutMessage::Ack(CommandAck::reply(f, &command, result)),
+                });
+            }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
@@ -957,6 +982,10 @@ impl Sim {
                 replies.push(telemetry::autopilot_version(self.address.system_id));
                 MAV_RESULT_ACCEPTED
             }
+            cmd::REQUEST_PROTOCOL_VERSION => {
+                replies.push(streams::protocol_version());
+                MAV_RESULT_ACCEPTED
+            }
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -964,6 +993,7 @@ impl Sim {
     fn requested_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
         match id {
             ids::AUTOPILOT_VERSION => Some(telemetry::autopilot_version(self.address.system_id)),
+            streams::ids::PROTOCOL_VERSION => Some(streams::protocol_version()),
             _ => self.telemetry_message(id, obs),
         }
     }

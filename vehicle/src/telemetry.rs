@@ -267,9 +267,11 @@ pub fn sensors_present() -> MavSysStatusSensor {
         | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK
 }
 
-/// The capabilities AUTOPILOT_VERSION reports (docs/interop.md items 9 and 19: no FTP).
+/// The capabilities AUTOPILOT_VERSION reports (docs/interop.md items 9, 19 (no FTP) and 29).
+#[allow(deprecated)] // PARAM_FLOAT: deprecated upstream, still set by PX4
 pub fn capabilities() -> MavProtocolCapability {
     MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE

@@ -752,3 +752,64 @@ proptest! {
         }
     }
 }
+
+#[test]
+#[allow(deprecated)] // PROTOCOL_VERSION: deprecated upstream in 2025, answered by PX4
+fn protocol_version_is_answered_by_command_and_by_request_message() {
+    let mut h = Harness::default_vehicle();
+    // MAVLink guide: version = active version · 100; PX4 supports 1.0 to 2.0.
+    let want = mavlink::dialects::common::PROTOCOL_VERSION_DATA {
+        version: 200,
+        min_version: 100,
+        max_version: 200,
+        spec_version_hash: [0; 8],
+        library_version_hash: [0; 8],
+    };
+    let request_protocol_version =
+        command(cmd::REQUEST_PROTOCOL_VERSION, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+    let protocol_version_id = 300.0;
+    let request_message =
+        command(cmd::REQUEST_MESSAGE, [protocol_version_id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+    for (request, command_number) in
+        [(request_protocol_version, cmd::REQUEST_PROTOCOL_VERSION), (request_message, cmd::REQUEST_MESSAGE)]
+    {
+        let out = h.send(request);
+        let a = acks(&out);
+        assert_eq!((a.len(), a[0].command, a[0].result), (1, command_number, result::ACCEPTED));
+        let v = of_id(&out, 300);
+        assert_eq!(v, [(Destination::Peer(GCS), MavMessage::PROTOCOL_VERSION(want.clone()))]);
+    }
+}
+
+#[test]
+#[allow(deprecated)] // SET_MODE: superseded upstream, still sent by tools
+fn set_mode_message_acts_as_do_set_mode_and_is_acknowledged_as_one() {
+    use mavlink::dialects::common::{MavModeFlag, SET_MODE_DATA};
+    let mut h = Harness::default_vehicle();
+    let set_mode = |target_system: u8, base_mode: u8, custom_mode: u32| {
+        msg(&MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode,
+            target_system,
+            base_mode: MavModeFlag::from_bits_retain(base_mode),
+        }))
+    };
+    // AUTO.LOITER = 4 << 16 | 3 << 24, with the armed flag, which PX4 ignores here.
+    let ack = h.ack_of(set_mode(1, 129, 50_593_792));
+    assert_eq!((ack.command, ack.result), (cmd::DO_SET_MODE, result::ACCEPTED));
+    assert_eq!((ack.target_system, ack.target_component), (GCS_SYS, GCS_COMP));
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLoiter);
+    assert!(!h.sim.armed(), "SAFETY_ARMED in base_mode does not arm");
+    // POSCTL = 3 << 16, broadcast to system 0.
+    assert_eq!(h.ack_of(set_mode(0, 1, 196_608)).result, result::ACCEPTED);
+    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+    // OFFBOARD without setpoints: refused as the command is.
+    assert_eq!(h.ack_of(set_mode(1, 1, 393_216)).result, result::TEMPORARILY_REJECTED);
+    // No CUSTOM_MODE_ENABLED flag, or an unknown main mode: DENIED, mode unchanged.
+    assert_eq!(h.ack_of(set_mode(1, 0, 50_593_792)).result, result::DENIED);
+    assert_eq!(h.ack_of(set_mode(1, 1, 9 << 16)).result, result::DENIED);
+    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+    // Another system's: ignored, no ack.
+    let out = h.send(set_mode(2, 1, 50_593_792));
+    assert!(acks(&out).is_empty());
+    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+}
