@@ -293,6 +293,8 @@ impl RunningLinks {
         for (index, link) in self.links.iter().enumerate() {
             let on_this_link = outbox.iter().filter_map(|outbound| match outbound.to {
                 Destination::All => Some((Recipient::All, &outbound.message)),
+                Destination::Link(link) if link == index => Some((Recipient::All, &outbound.message)),
+                Destination::Link(_) => None,
                 Destination::Peer((link, addr)) if link == index => {
                     Some((Recipient::One(addr), &outbound.message))
                 }

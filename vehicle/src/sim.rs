@@ -7,9 +7,10 @@
 //! `rendezvous_common::proto::decode_datagram`, wraps each frame in an [`Incoming`] with an
 //! opaque peer handle `P` (a `SocketAddr`, or a link and an address), calls [`Sim::tick`]
 //! at the physics rate (paced against the wall clock), and sends each [`Outbound`] to every
-//! peer ([`Destination::All`]: telemetry, STATUSTEXT, parameter changes) or to the one that
-//! asked ([`Destination::Peer`]: COMMAND_ACK, parameter and mission replies, PING), framed
-//! with a `proto::Encoder` for [`Sim::address`].
+//! peer ([`Destination::All`]: STATUSTEXT, parameter changes), to every peer of one link
+//! ([`Destination::Link`]: that link's telemetry streams) or to the one that asked
+//! ([`Destination::Peer`]: COMMAND_ACK, parameter and mission replies, PING), framed with a
+//! `proto::Encoder` for [`Sim::address`].
 //!
 //! ```
 //! use rendezvous_common::proto::Encoder;
@@ -24,6 +25,7 @@
 //!     let bytes = encoder.encode(0 /* the receiving peer's sequence */, &out.message).unwrap();
 //!     match out.to {
 //!         Destination::All => { /* every peer of every link */ }
+//!         Destination::Link(_index) => { /* every peer of that link */ }
 //!         Destination::Peer(_addr) => { /* only the one that asked */ }
 //!     }
 //!     assert_eq!(bytes[0], 0xFD);
@@ -57,7 +59,8 @@ use crate::control::{ConfigError, Controller, ControllerConfig};
 use crate::dynamics::{Quadrotor, State};
 use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
-use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams, ids};
+use crate::streams::{LinkMode, PeerLink, StreamInputs};
+use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams};
 use crate::wind::{Wind, WindError, WindModel};
 use crate::{set_mode, streams};
 
@@ -115,6 +118,8 @@ pub struct SimConfig {
     /// Whether the links start with a signing key (`--signing-key`): then only a signed
     /// SETUP_SIGNING may change it.
     pub signing: bool,
+    /// Each link's mode, in the shell's link order: its streams and their default rates.
+    pub links: Vec<LinkMode>,
 }
 
 impl SimConfig {
@@ -133,6 +138,7 @@ impl SimConfig {
             wind: WindModel::calm(),
             seed: 0,
             signing: false,
+            links: LinkMode::PX4_SITL.to_vec(),
         }
     }
 }
@@ -194,6 +200,8 @@ impl<P> Incoming<P> {
 pub enum Destination<P> {
     /// Every peer and push target of every link.
     All,
+    /// Every peer and push target of one link (by index, in the shell's order): its streams.
+    Link(usize),
     /// Only the peer a request came from.
     Peer(P),
 }
@@ -307,7 +315,10 @@ pub struct Sim {
     params_revision: u64,
     settings: Settings,
     autopilot: Autopilot,
-    streams: Streams,
+    /// One schedule per link ([`SimConfig::links`]).
+    streams: Vec<Streams>,
+    /// The link of the frame being handled: commands that set rates act on it.
+    current_link: usize,
     recent_commands: VecDeque<RecentCommand>,
     /// Mode and armed state of the last step, to reset the controller on a change.
     last_mode: (Px4Mode, bool),
@@ -402,7 +413,8 @@ impl Sim {
             params_revision: params.revision(),
             settings: params.settings(),
             params,
-            streams: Streams::new(),
+            streams: config.links.iter().map(|mode| mode.schedule()).collect(),
+            current_link: 0,
             recent_commands: VecDeque::new(),
             last_mode: (Px4Mode::Posctl, false),
             idle_radps,
@@ -466,8 +478,9 @@ impl Sim {
         &self.settings
     }
 
-    pub fn streams(&self) -> &Streams {
-        &self.streams
+    /// The stream schedule of link `link` (index in [`SimConfig::links`]).
+    pub fn link_streams(&self, link: usize) -> Option<&Streams> {
+        self.streams.get(link)
     }
 
     pub fn origin(&self) -> &GeoOrigin {
@@ -534,7 +547,7 @@ impl Sim {
     }
 
     /// One physics step: handle `inbox`, fly, and return what to send.
-    pub fn tick<P: Clone>(&mut self, inbox: &[Incoming<P>]) -> Vec<Outbound<P>> {
+    pub fn tick<P: Clone + PeerLink>(&mut self, inbox: &[Incoming<P>]) -> Vec<Outbound<P>> {
         let mut out = Vec::new();
         for incoming in inbox {
             self.handle(incoming, &mut out);
@@ -576,12 +589,15 @@ impl Sim {
                 message: OutMessage::Mav(statustext(severity, &text)),
             });
         }
-        let due = self.streams.due(self.now);
-        if !due.is_empty() {
+        let now = self.now;
+        let due: Vec<Vec<u32>> = self.streams.iter_mut().map(|link| link.due(now)).collect();
+        if due.iter().any(|ids| !ids.is_empty()) {
             let obs = self.observation();
-            for id in due {
-                if let Some(m) = self.telemetry_message(id, &obs) {
-                    out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
+            for (link, ids) in due.into_iter().enumerate() {
+                for id in ids {
+                    if let Some(m) = self.telemetry_message(id, &obs) {
+                        out.push(Outbound { to: Destination::Link(link), message: OutMessage::Mav(m) });
+                    }
                 }
             }
         }
@@ -630,11 +646,20 @@ impl Sim {
     }
 
     fn telemetry_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
-        telemetry::build(id, &self.snapshot(obs))
+        let snap = self.snapshot(obs);
+        telemetry::build(id, &snap).or_else(|| {
+            let inputs = StreamInputs {
+                system_id: self.address.system_id,
+                acceleration_enu_mps2: self.quad.acceleration_mps2(),
+                ground_height_m: self.quad.ground_height_m(),
+            };
+            streams::build(id, &snap, &inputs)
+        })
     }
 
-    fn handle<P: Clone>(&mut self, incoming: &Incoming<P>, out: &mut Vec<Outbound<P>>) {
+    fn handle<P: Clone + PeerLink>(&mut self, incoming: &Incoming<P>, out: &mut Vec<Outbound<P>>) {
         let f = &incoming.frame;
+        self.current_link = incoming.from.link_index();
         // Our own frames looped back (or another vehicle misconfigured with our address).
         if f.system_id == self.address.system_id && f.component_id == self.address.component_id {
             return;
@@ -951,7 +976,8 @@ impl Sim {
             cmd::DO_SET_HOME => self.set_home(c, &obs),
             cmd::SET_MESSAGE_INTERVAL => {
                 let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };
-                match self.streams.set_interval(id, p2, self.now) {
+                let Some(link) = self.streams.get_mut(self.current_link) else { return MAV_RESULT_DENIED };
+                match link.set_interval(id, p2, self.now) {
                     Ok(()) => MAV_RESULT_ACCEPTED,
                     Err(IntervalError::UnknownMessage) => MAV_RESULT_UNSUPPORTED,
                     Err(IntervalError::BadInterval) => MAV_RESULT_DENIED,
@@ -962,7 +988,11 @@ impl Sim {
                     return MAV_RESULT_DENIED;
                 };
                 replies.push(MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                    interval_us: self.streams.interval_us(id).unwrap_or(0),
+                    interval_us: self
+                        .streams
+                        .get(self.current_link)
+                        .and_then(|link| link.interval_us(id))
+                        .unwrap_or(0),
                     message_id: id as u16,
                 }));
                 MAV_RESULT_ACCEPTED
@@ -991,11 +1021,7 @@ impl Sim {
     }
 
     fn requested_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
-        match id {
-            ids::AUTOPILOT_VERSION => Some(telemetry::autopilot_version(self.address.system_id)),
-            streams::ids::PROTOCOL_VERSION => Some(streams::protocol_version()),
-            _ => self.telemetry_message(id, obs),
-        }
+        self.telemetry_message(id, obs)
     }
 
     /// MAV_CMD_DO_SET_HOME: param1 = 1 uses the current position, otherwise latitude,

@@ -114,7 +114,8 @@ pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Stream {
     id: u32,
-    default: SimDuration,
+    /// `None`: off unless asked for.
+    default: Option<SimDuration>,
     /// `None`: disabled.
     interval: Option<SimDuration>,
     next_due: SimTime,
@@ -148,12 +149,21 @@ impl Default for Streams {
 impl Streams {
     /// Every stream at its default rate, all due at boot (so HEARTBEAT goes out at once).
     pub fn new() -> Self {
+        let ids: Vec<u32> = DEFAULT_RATES_HZ.iter().map(|&(id, _)| id).collect();
+        Self::with_rates(&ids, &DEFAULT_RATES_HZ)
+    }
+
+    /// Every id of `streamable`, at its rate [Hz] in `rates_hz` or off if it has none.
+    pub fn with_rates(streamable: &[u32], rates_hz: &[(u32, f64)]) -> Self {
         Streams {
-            streams: DEFAULT_RATES_HZ
+            streams: streamable
                 .iter()
-                .map(|&(id, hz)| {
-                    let d = SimDuration::from_secs_f64(1.0 / hz);
-                    Stream { id, default: d, interval: Some(d), next_due: SimTime::ZERO }
+                .map(|&id| {
+                    let default = rates_hz
+                        .iter()
+                        .find(|&&(rated, _)| rated == id)
+                        .map(|&(_, hz)| SimDuration::from_secs_f64(1.0 / hz));
+                    Stream { id, default, interval: default, next_due: SimTime::ZERO }
                 })
                 .collect(),
         }
@@ -188,7 +198,7 @@ impl Streams {
         s.interval = if interval_us == -1.0 {
             None
         } else if interval_us == 0.0 {
-            Some(s.default)
+            s.default
         } else if interval_us.is_finite() && interval_us > 0.0 && f64::from(interval_us) <= MAX_INTERVAL_US {
             Some(SimDuration::from_nanos((f64::from(interval_us) * 1e3).round().max(1.0) as u64))
         } else {

@@ -64,7 +64,7 @@ fn a_huge_message_interval_is_denied_and_changes_nothing() {
         ));
         assert_eq!(ack.result, result::DENIED, "{interval_us}");
     }
-    assert_eq!(h.sim.streams().interval_us(ids::ATTITUDE), Some(20_000), "still 50 Hz");
+    assert_eq!(h.sim.link_streams(0).unwrap().interval_us(ids::ATTITUDE), Some(20_000), "still 50 Hz");
     // A tiny interval is honoured as "as fast as the physics": at most once per tick.
     assert_eq!(
         h.ack_of(command(

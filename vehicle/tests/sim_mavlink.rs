@@ -325,7 +325,10 @@ fn missions_are_empty_per_type() {
             mission_type: t,
             opaque_id: 0,
         })));
-        assert!(only_mav(&out).iter().all(|(to, _)| *to == Destination::All), "no reply to MISSION_ACK");
+        assert!(
+            only_mav(&out).iter().all(|(to, _)| !matches!(to, Destination::Peer(_))),
+            "no reply to MISSION_ACK"
+        );
         let out = h.send(msg(&MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
             target_system: 1,
             target_component: 1,
@@ -418,7 +421,10 @@ fn requested_messages() {
         let out = h.send(command(cmd::REQUEST_MESSAGE, [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
         let a = acks(&out);
         assert_eq!((a.len(), a[0].result), (1, result::UNSUPPORTED), "{id}");
-        assert!(only_mav(&out).iter().all(|(to, _)| *to == Destination::All), "{id}: no reply message");
+        assert!(
+            only_mav(&out).iter().all(|(to, _)| !matches!(to, Destination::Peer(_))),
+            "{id}: no reply message"
+        );
     }
     assert_eq!(
         h.ack_of(command(cmd::REQUEST_MESSAGE, [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0)).result,
@@ -447,7 +453,10 @@ fn default_rates_hold_over_ten_seconds_within_one_percent() {
         // The boot message is one extra for the 1 Hz streams over exactly 10 s.
         assert!((n - want).abs() <= (want * 0.01).max(1.0), "{id}: {n} in 10 s, want {want}");
         assert!(
-            h.log.iter().filter(|(_, o)| o.message.message_id() == id).all(|(_, o)| o.to == Destination::All)
+            h.log
+                .iter()
+                .filter(|(_, o)| o.message.message_id() == id)
+                .all(|(_, o)| matches!(o.to, Destination::Link(_)))
         );
     }
     // HEARTBEAT from the first second.
@@ -531,7 +540,7 @@ fn telemetry_is_consistent_and_in_sim_time() {
     let origin = *h.sim.origin();
     let mut local = None;
     let mut checked = 0;
-    for (t, o) in &h.log {
+    for (t, o) in h.log.iter().filter(|(_, o)| reaches_gcs(&o.to)) {
         let OutMessage::Mav(m) = &o.message else { continue };
         match m {
             MavMessage::LOCAL_POSITION_NED(l) => {

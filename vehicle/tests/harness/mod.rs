@@ -253,10 +253,16 @@ impl Harness {
         self.log.clear();
     }
 
-    /// Telemetry messages with `id` in the log.
+    /// Messages with `id` in the log that the test's ground station receives: its peer
+    /// handle is on the first (GCS) link, so not the other links' streams.
     pub fn count(&self, id: u32) -> usize {
-        self.log.iter().filter(|(_, o)| o.message.message_id() == id).count()
+        self.log.iter().filter(|(_, o)| o.message.message_id() == id && reaches_gcs(&o.to)).count()
     }
+}
+
+/// Whether a message sent to `to` reaches the test's ground station ([`GCS`], on link 0).
+pub fn reaches_gcs(to: &Destination<Peer>) -> bool {
+    matches!(to, Destination::All | Destination::Link(0) | Destination::Peer(GCS))
 }
 
 pub fn acks(out: &[Outbound<Peer>]) -> Vec<CommandAck> {
