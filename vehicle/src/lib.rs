@@ -13,7 +13,8 @@
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
-//! - [`streams`]: the further PX4 streams and PROTOCOL_VERSION; [`set_mode`]: SET_MODE.
+//! - [`streams`]: the further PX4 streams and PROTOCOL_VERSION; [`set_mode`]: SET_MODE;
+//!   [`setpoints`]: global offboard setpoints into the world frame.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
 //! - [`fuzzing`]: the hostile-input harness the fuzz targets and the tests share.
 //!
@@ -27,6 +28,7 @@ pub mod dynamics;
 pub mod fuzzing;
 pub mod params;
 pub mod set_mode;
+pub mod setpoints;
 pub mod shell;
 pub mod sim;
 pub mod streams;

@@ -45,7 +45,7 @@ use rendezvous_common::proto::build::statustext;
 use rendezvous_common::proto::encode::EncodeError;
 use rendezvous_common::proto::ftp;
 use rendezvous_common::proto::{
-    Address, Command, CommandAck, Frame, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
+    Address, Command, CommandAck, Frame, GlobalSetpoint, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
     decode_do_set_mode,
 };
 use rendezvous_common::px4::VEHICLE_SYSTEM_IDS;
@@ -59,6 +59,7 @@ use crate::control::{ConfigError, Controller, ControllerConfig};
 use crate::dynamics::{Quadrotor, State};
 use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
+use crate::setpoints::{self, AltitudeReferences};
 use crate::streams::{LinkMode, PeerLink, StreamInputs};
 use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams};
 use crate::wind::{Wind, WindError, WindModel};
@@ -768,7 +769,30 @@ impl Sim {
                     message: OutMessage::Ack(CommandAck::reply(f, &command, result)),
                 });
             }
-            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(sp) => {
+                let obs = self.observation();
+                match GlobalSetpoint::from_message(sp) {
+                    Ok(global) => {
+                        let heights = AltitudeReferences {
+                            home_amsl_m: self.origin.altitude_m + self.autopilot.home().position_m.z,
+                            terrain_amsl_m: self.origin.altitude_m + self.quad.ground_height_m(),
+                        };
+                        let enu = setpoints::enu_from_global(&global, &self.origin, &heights);
+                        let sender = (f.system_id, f.component_id);
+                        let _ = self.autopilot.on_enu_setpoint(
+                            &obs,
+                            &self.settings,
+                            enu,
+                            sender,
+                            sp.time_boot_ms,
+                        );
+                    }
+                    Err(e) => {
+                        self.autopilot.refuse_setpoint(format!("Setpoint refused: {e}"));
+                    }
+                }
+            }
+            MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
             }

@@ -3,6 +3,7 @@
 //! - [`mode`]: PX4 custom modes (`custom_mode = main << 16 | sub << 24`) and DO_SET_MODE.
 //! - [`mask`]: SET_POSITION_TARGET_LOCAL_NED type masks, classified into the supported
 //!   whole-group combinations, and frames LOCAL_NED / BODY_NED.
+//! - [`global_setpoint`]: SET_POSITION_TARGET_GLOBAL_INT, validated, altitude references.
 //! - [`wire`]: a UDP datagram → CRC-checked MAVLink 1/2 frames, total on any input.
 //! - [`command`]: COMMAND_LONG / COMMAND_INT / COMMAND_ACK as raw payloads, for command
 //!   numbers the mavlink crate's enum lacks.
@@ -16,6 +17,7 @@ pub mod build;
 pub mod command;
 pub mod encode;
 pub mod ftp;
+pub mod global_setpoint;
 pub mod mask;
 pub mod mode;
 pub mod target;
@@ -23,6 +25,7 @@ pub mod wire;
 
 pub use command::{Command, CommandAck, CommandInt, CommandLong};
 pub use encode::{EncodeError, Encoder, FrameSigner, Outgoing, RawMessage, Sequence};
+pub use global_setpoint::{AltitudeReference, GlobalPosition, GlobalSetpoint, GlobalSetpointError};
 pub use mask::{LocalSetpoint, SetpointFrame, SetpointUse, classify_mask};
 pub use mode::{Px4Mode, SetModeRequest, decode_do_set_mode};
 pub use target::Address;

@@ -471,6 +471,19 @@ impl Autopilot {
         sender_time_ms: u32,
     ) -> Result<(), String> {
         let enu = EnuSetpoint::from_local(sp, &obs.position_m, obs.yaw_rad);
+        self.on_enu_setpoint(obs, s, enu, sender, sender_time_ms)
+    }
+
+    /// A setpoint already in the world frame (from SET_POSITION_TARGET_LOCAL_NED or
+    /// _GLOBAL_INT): checked, then offered to the OFFBOARD stream as one of it.
+    pub fn on_enu_setpoint(
+        &mut self,
+        obs: &Observation,
+        s: &Settings,
+        enu: EnuSetpoint,
+        sender: SenderId,
+        sender_time_ms: u32,
+    ) -> Result<(), String> {
         if let Some(e) = enu.range_error() {
             return Err(self.refuse_setpoint(format!("Setpoint refused: {e}")));
         }
