@@ -441,3 +441,46 @@ fn bad_flags_are_refused_with_a_message() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+#[tokio::test]
+async fn a_message_interval_set_on_the_gcs_link_leaves_the_api_links_rate() {
+    // Rates over a window, which a busy machine changes: alone.
+    let _heavy = load::heavy();
+    let vehicle = VehicleProcess::spawn(&[]);
+    let (on_gcs, on_api) = (TestGcs::bind().await, TestGcs::bind().await);
+    on_gcs.hello(vehicle.gcs).await;
+    on_api.hello(vehicle.api).await;
+    const SET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
+    let local_position = LOCAL_POSITION_NED_DATA::ID as f32;
+    // 2 Hz on the GCS link only.
+    let ack = on_gcs
+        .command(
+            vehicle.gcs,
+            vehicle.system_id,
+            SET_MESSAGE_INTERVAL,
+            [local_position, 500_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await
+        .expect("acknowledged");
+    assert_eq!(ack.result, ACCEPTED);
+    let window = Duration::from_secs(3);
+    let (gcs_frames, api_frames) = tokio::join!(on_gcs.collect(window), on_api.collect(window));
+    let rate_hz =
+        |frames: &[(SocketAddr, rendezvous_common::proto::wire::Frame)], from: SocketAddr, id: u32| {
+            frames.iter().filter(|(sender, f)| *sender == from && f.message_id == id).count() as f64
+                / window.as_secs_f64()
+        };
+    let odometry = mavlink::dialects::common::ODOMETRY_DATA::ID;
+    let (gcs_hz, api_hz) = (
+        rate_hz(&gcs_frames, vehicle.gcs, LOCAL_POSITION_NED_DATA::ID),
+        rate_hz(&api_frames, vehicle.api, LOCAL_POSITION_NED_DATA::ID),
+    );
+    println!("LOCAL_POSITION_NED: GCS link {gcs_hz:.1} Hz, API link {api_hz:.1} Hz");
+    // 2 Hz is 6 in 3 s, give or take the one at each end of the window.
+    assert!((gcs_hz - 2.0).abs() <= 0.34, "GCS link: {gcs_hz} Hz");
+    // The API link keeps its 50 Hz (the same 10 % + 0.5 Hz as the default-rate test).
+    assert!((api_hz - 50.0).abs() <= 5.5, "API link: {api_hz} Hz");
+    // PX4's onboard mode streams ODOMETRY at 30 Hz; its normal mode does not.
+    assert!((rate_hz(&api_frames, vehicle.api, odometry) - 30.0).abs() <= 3.5);
+    assert_eq!(rate_hz(&gcs_frames, vehicle.gcs, odometry), 0.0);
+}
