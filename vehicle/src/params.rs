@@ -309,6 +309,8 @@ param_table! {
         "Upward acceleration (gravity excluded) the position controller may command";
     MPC_LAND_SPEED: "MPC_LAND_SPEED", Real32, 0.7, [0.1, 3.0], "m/s", [],
         "Descent speed in AUTO.LAND";
+    MPC_THR_HOVER: "MPC_THR_HOVER", Real32, 0.5, [0.1, 0.8], "norm", [],
+        "Normalised thrust that hovers: SET_ATTITUDE_TARGET thrust is this fraction of the weight per unit";
     MPC_TILTMAX_AIR: "MPC_TILTMAX_AIR", Real32, 40.0, [5.0, 89.0], "deg", [],
         "Largest tilt the position controller may command";
     MPC_TKO_SPEED: "MPC_TKO_SPEED", Real32, 1.5, [0.2, 5.0], "m/s", [],

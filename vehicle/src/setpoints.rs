@@ -1,12 +1,14 @@
 //! Offboard setpoints beyond SET_POSITION_TARGET_LOCAL_NED, brought into the world frame at
 //! the MAVLink boundary (docs/interop.md item 27): SET_POSITION_TARGET_GLOBAL_INT through
-//! the vehicle's geodetic origin.
+//! the vehicle's geodetic origin, SET_ATTITUDE_TARGET from NED/FRD to ENU/FLU and its
+//! normalised thrust to newtons.
 
-use nalgebra::Vector3;
-use rendezvous_common::frames::{ned_to_enu, yaw_ned_to_enu};
-use rendezvous_common::proto::{AltitudeReference, GlobalSetpoint};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rendezvous_common::frames::{attitude_ned_frd_to_enu_flu, frd_to_flu, ned_to_enu, yaw_ned_to_enu};
+use rendezvous_common::proto::{AltitudeReference, AttitudeCommand, AttitudeTargetSetpoint, GlobalSetpoint};
 
-use crate::autopilot::offboard::EnuSetpoint;
+use crate::autopilot::offboard::{AttitudeSetpoint, EnuSetpoint};
+use crate::control::attitude::AttitudeTarget;
 use crate::telemetry::GeoOrigin;
 
 /// [m] AMSL heights a global altitude can be measured from.
@@ -39,6 +41,46 @@ pub fn enu_from_global(sp: &GlobalSetpoint, origin: &GeoOrigin, heights: &Altitu
         yaw_rad: sp.yaw_rad.map(|y| yaw_ned_to_enu(f64::from(y))),
         // A heading rate is the z part of an angular velocity: NED down is ENU −up.
         yaw_rate_radps: sp.yaw_rate_rad_s.map(|r| ned_to_enu(&Vector3::new(0.0, 0.0, f64::from(r))).z),
+    }
+}
+
+/// A validated SET_ATTITUDE_TARGET in the world frame: the NED → FRD attitude as body FLU →
+/// ENU, FRD body rates as FLU (`common::frames`).
+pub fn attitude_from_target(sp: &AttitudeTargetSetpoint) -> AttitudeSetpoint {
+    match sp.command {
+        AttitudeCommand::Attitude { q_ned_frd: [w, x, y, z], yaw_rate_rad_s } => {
+            let q = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+            AttitudeSetpoint {
+                attitude: Some(attitude_ned_frd_to_enu_flu(&q)),
+                body_rates_radps: frd_to_flu(&Vector3::new(0.0, 0.0, yaw_rate_rad_s.unwrap_or(0.0))),
+                thrust: sp.thrust,
+            }
+        }
+        AttitudeCommand::BodyRates { roll_rad_s, pitch_rad_s, yaw_rad_s } => AttitudeSetpoint {
+            attitude: None,
+            body_rates_radps: frd_to_flu(&Vector3::new(roll_rad_s, pitch_rad_s, yaw_rad_s)),
+            thrust: sp.thrust,
+        },
+    }
+}
+
+/// What the attitude controller flies for `sp` from `attitude` (the vehicle's, body FLU →
+/// ENU). Thrust as PX4 reads it: normalised thrust `hover_thrust` (MPC_THR_HOVER) holds the
+/// weight `weight_n` [N], and thrust scales linearly (PX4's hover-thrust model), up to
+/// `max_thrust_n` [N]. Body rates alone keep the present attitude as the target, so only
+/// the rate loop acts.
+pub fn attitude_target(
+    sp: &AttitudeSetpoint,
+    attitude: &UnitQuaternion<f64>,
+    hover_thrust: f64,
+    weight_n: f64,
+    max_thrust_n: f64,
+) -> AttitudeTarget {
+    let collective_thrust_n = (sp.thrust / hover_thrust * weight_n).clamp(0.0, max_thrust_n);
+    AttitudeTarget {
+        attitude: sp.attitude.unwrap_or(*attitude),
+        body_rates_radps: sp.body_rates_radps,
+        collective_thrust_n,
     }
 }
 
@@ -95,5 +137,37 @@ mod tests {
         );
         assert!((terrain.position_m.unwrap().z - (485.0 + 10.0 - origin.altitude_m)).abs() < 1e-9);
         assert!(terrain.position_m.unwrap().xy().norm() < 1e-9, "the origin itself");
+    }
+
+    #[test]
+    fn an_attitude_target_turns_into_the_world_frame_and_thrust_into_newtons() {
+        use rendezvous_common::proto::AttitudeTargetSetpoint;
+        // NED → FRD: yaw 90° (facing east) is a rotation of π/2 about down: (cos π/4, 0, 0, sin π/4).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let sp = AttitudeTargetSetpoint {
+            command: AttitudeCommand::Attitude { q_ned_frd: [h, 0.0, 0.0, h], yaw_rate_rad_s: Some(0.2) },
+            thrust: 0.75,
+        };
+        let a = attitude_from_target(&sp);
+        // Facing east in ENU is the identity rotation FLU → ENU.
+        assert!(a.attitude.unwrap().angle() < 1e-12, "{:?}", a.attitude);
+        // A clockwise (FRD z down) rate is counter-clockwise negative about FLU z.
+        assert_eq!(a.body_rates_radps, Vector3::new(0.0, 0.0, -0.2));
+        // 0.75 with a hover thrust of 0.5 is 1.5 weights, capped at the maximum.
+        let t = attitude_target(&a, &UnitQuaternion::identity(), 0.5, 10.0, 40.0);
+        assert!((t.collective_thrust_n - 15.0).abs() < 1e-12);
+        assert_eq!(
+            attitude_target(&a, &UnitQuaternion::identity(), 0.5, 10.0, 12.0).collective_thrust_n,
+            12.0
+        );
+        // Rates alone keep the present attitude as the target.
+        let rates = AttitudeTargetSetpoint {
+            command: AttitudeCommand::BodyRates { roll_rad_s: 0.1, pitch_rad_s: 0.2, yaw_rad_s: 0.3 },
+            thrust: 0.5,
+        };
+        let r = attitude_from_target(&rates);
+        assert_eq!((r.attitude, r.body_rates_radps), (None, Vector3::new(0.1, -0.2, -0.3)));
+        let now = UnitQuaternion::from_euler_angles(0.1, 0.0, 1.0);
+        assert_eq!(attitude_target(&r, &now, 0.5, 10.0, 40.0).attitude, now);
     }
 }

@@ -45,8 +45,8 @@ use rendezvous_common::proto::build::statustext;
 use rendezvous_common::proto::encode::EncodeError;
 use rendezvous_common::proto::ftp;
 use rendezvous_common::proto::{
-    Address, Command, CommandAck, Frame, GlobalSetpoint, LocalSetpoint, Outgoing, Px4Mode, decode_datagram,
-    decode_do_set_mode,
+    Address, AttitudeTargetSetpoint, Command, CommandAck, Frame, GlobalSetpoint, LocalSetpoint, Outgoing,
+    Px4Mode, decode_datagram, decode_do_set_mode,
 };
 use rendezvous_common::px4::VEHICLE_SYSTEM_IDS;
 use rendezvous_common::signing::SigningKey;
@@ -573,6 +573,17 @@ impl Sim {
                 [self.idle_radps; 4]
             }
             Demand::Track(sp) => self.controller.update(self.quad.state(), &sp, dt_s),
+            Demand::Attitude(sp) => {
+                let model = self.quad.model();
+                let target = setpoints::attitude_target(
+                    &sp,
+                    &self.quad.state().attitude,
+                    self.params.f64(Param::MPC_THR_HOVER),
+                    model.weight_n(),
+                    model.max_thrust_n(),
+                );
+                self.controller.update_attitude(self.quad.state(), &target)
+            }
         };
         let wind = self.wind.advance(dt_s);
         let before = self.quad.state().clone();
@@ -792,10 +803,21 @@ impl Sim {
                     }
                 }
             }
-            MavMessage::SET_ATTITUDE_TARGET(_) => {
-                self.autopilot
-                    .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
-            }
+            MavMessage::SET_ATTITUDE_TARGET(sp) => match AttitudeTargetSetpoint::from_message(sp) {
+                Ok(target) => {
+                    let obs = self.observation();
+                    let attitude = setpoints::attitude_from_target(&target);
+                    self.autopilot.on_attitude_setpoint(
+                        &obs,
+                        attitude,
+                        (f.system_id, f.component_id),
+                        sp.time_boot_ms,
+                    );
+                }
+                Err(e) => {
+                    self.autopilot.refuse_setpoint(format!("Setpoint refused: {e}"));
+                }
+            },
             // TIMESYNC, as PX4 answers it: a request (tc1 = 0) gets our clock [ns] in tc1 and
             // its ts1 back, addressed to the sender. A reply (tc1 ≠ 0) is never answered: two
             // stations answering each other's replies would echo forever.

@@ -3,6 +3,7 @@
 //! - [`mode`]: PX4 custom modes (`custom_mode = main << 16 | sub << 24`) and DO_SET_MODE.
 //! - [`mask`]: SET_POSITION_TARGET_LOCAL_NED type masks, classified into the supported
 //!   whole-group combinations, and frames LOCAL_NED / BODY_NED.
+//! - [`attitude_target`]: SET_ATTITUDE_TARGET, validated (attitude or body rates, thrust).
 //! - [`global_setpoint`]: SET_POSITION_TARGET_GLOBAL_INT, validated, altitude references.
 //! - [`wire`]: a UDP datagram → CRC-checked MAVLink 1/2 frames, total on any input.
 //! - [`command`]: COMMAND_LONG / COMMAND_INT / COMMAND_ACK as raw payloads, for command
@@ -13,6 +14,7 @@
 //!   files answers every request with.
 //! - [`target`]: whether a message's target system/component means us.
 
+pub mod attitude_target;
 pub mod build;
 pub mod command;
 pub mod encode;
@@ -23,6 +25,7 @@ pub mod mode;
 pub mod target;
 pub mod wire;
 
+pub use attitude_target::{AttitudeCommand, AttitudeTargetError, AttitudeTargetSetpoint};
 pub use command::{Command, CommandAck, CommandInt, CommandLong};
 pub use encode::{EncodeError, Encoder, FrameSigner, Outgoing, RawMessage, Sequence};
 pub use global_setpoint::{AltitudeReference, GlobalPosition, GlobalSetpoint, GlobalSetpointError};

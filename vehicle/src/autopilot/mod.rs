@@ -23,7 +23,7 @@ use rendezvous_common::time::{SimDuration, SimTime};
 
 use crate::control::Setpoint;
 use crate::params::{FenceAction, OffboardLossAction, Settings};
-use offboard::{EnuSetpoint, OffboardStream, SenderId};
+use offboard::{AttitudeSetpoint, EnuSetpoint, OffboardStream, SenderId};
 
 /// Continuous ground contact this long means landed (debounces touchdown).
 pub const LAND_DETECT_TIME: SimDuration = SimDuration::from_millis(250);
@@ -71,6 +71,8 @@ pub enum Demand {
     Idle,
     /// Fly the tracking controller to this setpoint.
     Track(Setpoint),
+    /// Fly the attitude controller to this attitude and thrust (OFFBOARD attitude targets).
+    Attitude(AttitudeSetpoint),
 }
 
 /// A command the autopilot would not carry out, with the MAV_RESULT and the reason (which
@@ -504,6 +506,21 @@ impl Autopilot {
         Ok(())
     }
 
+    /// A valid SET_ATTITUDE_TARGET addressed to us, in the world frame.
+    pub fn on_attitude_setpoint(
+        &mut self,
+        obs: &Observation,
+        attitude: AttitudeSetpoint,
+        sender: SenderId,
+        sender_time_ms: u32,
+    ) {
+        if self.offboard.offer_attitude(obs.now, attitude, sender, sender_time_ms)
+            == offboard::Arrival::Applied
+        {
+            self.setpoint_refusal = None;
+        }
+    }
+
     /// Announces a setpoint refusal, once per distinct reason in a row; returns the reason.
     pub fn refuse_setpoint(&mut self, reason: String) -> String {
         if self.setpoint_refusal.as_deref() != Some(reason.as_str()) {
@@ -534,6 +551,9 @@ impl Autopilot {
             Px4Mode::Offboard => {
                 if let Some(h) = self.fence_hold {
                     return Demand::Track(h.setpoint());
+                }
+                if let Some(attitude) = self.offboard.attitude() {
+                    return Demand::Attitude(*attitude);
                 }
                 match self.offboard.setpoint_at(now, s.offboard_loss_timeout_s) {
                     Some(sp) => Demand::Track(sp),

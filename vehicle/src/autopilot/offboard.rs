@@ -11,7 +11,7 @@
 //! - Liveness: entry into OFFBOARD needs two setpoints, at most 0.5 s apart, the last
 //!   within 0.5 s (≥ 2 Hz in the last 0.5 s); loss is no setpoint for COM_OF_LOSS_T.
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use rendezvous_common::frames::{ned_to_enu, wrap_pi, yaw_ned_to_enu};
 use rendezvous_common::proto::{LocalSetpoint, SetpointFrame};
 use rendezvous_common::time::{SimDuration, SimTime};
@@ -140,6 +140,18 @@ impl EnuSetpoint {
     }
 }
 
+/// An attitude setpoint (SET_ATTITUDE_TARGET) in the world frame: what the attitude
+/// controller flies directly, with a normalised collective thrust.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeSetpoint {
+    /// Desired rotation body (FLU) → world (ENU); `None`: body rates only.
+    pub attitude: Option<UnitQuaternion<f64>>,
+    /// [rad/s] Body rates FLU: the rates to fly, or the feedforward with an attitude.
+    pub body_rates_radps: Vector3<f64>,
+    /// Collective thrust normalised to [0, 1]; MPC_THR_HOVER hovers.
+    pub thrust: f64,
+}
+
 /// Who sent a setpoint: `time_boot_ms` orders setpoints of one sender only.
 pub type SenderId = (u8, u8);
 
@@ -168,6 +180,8 @@ pub struct OffboardStream {
     /// Last time any setpoint addressed to us arrived, applied or refused by the geofence:
     /// a sender whose setpoints are refused is still there.
     last_heard: Option<SimTime>,
+    /// The attitude setpoint, while the last one applied is one.
+    attitude: Option<AttitudeSetpoint>,
 }
 
 impl OffboardStream {
@@ -195,7 +209,38 @@ impl OffboardStream {
         }
         self.previous_arrival = self.last.map(|l| l.arrived);
         self.last = Some(Applied { setpoint, arrived: now, sender, sender_time_ms });
+        self.attitude = None;
         Arrival::Applied
+    }
+
+    /// Offers an attitude setpoint that arrived at `now`: ordered, and counted for entry
+    /// and loss, exactly as a trajectory setpoint (PX4 counts every offboard kind alike).
+    /// While it is the last one applied, [`OffboardStream::attitude`] is what to fly and
+    /// [`OffboardStream::last_setpoint`] has no position, velocity nor acceleration.
+    pub fn offer_attitude(
+        &mut self,
+        now: SimTime,
+        attitude: AttitudeSetpoint,
+        sender: SenderId,
+        sender_time_ms: u32,
+    ) -> Arrival {
+        let nothing = EnuSetpoint {
+            position_m: None,
+            velocity_mps: None,
+            acceleration_mps2: None,
+            yaw_rad: None,
+            yaw_rate_radps: None,
+        };
+        let arrival = self.offer(now, nothing, sender, sender_time_ms);
+        if arrival == Arrival::Applied {
+            self.attitude = Some(attitude);
+        }
+        arrival
+    }
+
+    /// The attitude setpoint to fly, if the last applied setpoint is one.
+    pub fn attitude(&self) -> Option<&AttitudeSetpoint> {
+        self.attitude.as_ref()
     }
 
     /// A setpoint that was valid but refused (geofence): the sender is alive.
