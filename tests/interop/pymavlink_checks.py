@@ -29,6 +29,7 @@ import traceback
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--gcs", required=True, help="the vehicle's GCS link, HOST:PORT")
+    parser.add_argument("--api", default="", help="the vehicle's API link, HOST:PORT (item 28)")
     parser.add_argument("--sysid", type=int, required=True, help="the vehicle's system id")
     parser.add_argument("--item", type=int, action="append", default=[], help="a docs/interop.md item (repeatable)")
     parser.add_argument("--checks", default="", help="comma-separated check names")
@@ -1224,6 +1225,114 @@ def setpoint_loss(v):
     return {"after_s_sim": round(after, 2), "warning": warning.text, "then": landed_states(frames)}
 
 
+def stamped_rate(frames, type_, first_ms, last_ms):
+    """[Hz of sim time] How many `type_` the vehicle stamped (time_boot_ms) in [first_ms,
+    last_ms): a rate independent of when the datagrams were read."""
+    n = sum(1 for _, m in frames if m.get_type() == type_ and first_ms <= m.time_boot_ms < last_ms)
+    return n / ((last_ms - first_ms) / 1000.0)
+
+
+@check(28, "message_interval_per_link")
+def per_link_interval(v):
+    """SET_MESSAGE_INTERVAL on the GCS link changes the GCS link's rate only; the API link,
+    a second pymavlink connection, keeps its own (PX4: one stream set per mavlink instance)."""
+    expect(ARGS.api, "no --api: the API link's address is needed")
+    api = Vehicle(ARGS.api, ARGS.sysid, ARGS.mavlink, ARGS.speed)
+    expect(api.heartbeat(3.0) is not None, f"no HEARTBEAT on the API link {ARGS.api}")
+    attitude = mavlink.MAVLINK_MSG_ID_ATTITUDE
+    ack, _ = v.ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (attitude, 500_000))
+    expect(ack is not None and ack.result == ACCEPTED, f"SET_MESSAGE_INTERVAL 2 Hz on the GCS link: {ack}")
+    v.run(0.3)
+    gcs_frames = v.collect(2.0, {"ATTITUDE"})
+    api_frames = api.collect(0.5, {"ATTITUDE"})  # what queued meanwhile, and more
+    # The same window of the vehicle's own clock on both links: the GCS link's frames.
+    stamps = [m.time_boot_ms for _, m in gcs_frames]
+    expect(len(stamps) >= 2, f"GCS link: {len(stamps)} ATTITUDE in 2 s")
+    first, last = stamps[0], stamps[-1]
+    gcs_hz = stamped_rate(gcs_frames, "ATTITUDE", first, last)
+    api_hz = stamped_rate(api_frames, "ATTITUDE", first, last)
+    expect(abs(gcs_hz - 2.0) <= 0.6, f"GCS link ATTITUDE at {gcs_hz:.2f} Hz after 2 Hz was set")
+    expect(api_hz >= 40.0, f"API link ATTITUDE at {api_hz:.2f} Hz: changed by the GCS link's request")
+    # GET_MESSAGE_INTERVAL answers for the link it is asked on.
+    intervals = {}
+    for label, link in (("gcs", v), ("api", api)):
+        link.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, (attitude,))
+        m = link.wait(1.0, "MESSAGE_INTERVAL", lambda m: m.message_id == attitude)
+        expect(m is not None, f"{label}: no MESSAGE_INTERVAL")
+        intervals[label] = m.interval_us
+    expect(intervals == {"gcs": 500_000, "api": 20_000}, f"intervals {intervals}")
+    ack, _ = v.ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (attitude, 0))
+    expect(ack is not None and ack.result == ACCEPTED, f"back to the default: {ack}")
+    return {"gcs_hz": round(gcs_hz, 2), "api_hz": round(api_hz, 2), "interval_us": intervals}
+
+
+def protocol_version_fields(m):
+    """(version, min_version, max_version) of a PROTOCOL_VERSION (300). pymavlink 2.4.50's
+    dialect no longer has the message (deprecated upstream): it hands over the raw MAVLink 2
+    frame as UNKNOWN_300, whose payload (after the 10-byte header, trailing zeros cut) is
+    three uint16 then the two 8-byte hashes (MAVLink's common.xml)."""
+    if m.get_type() == "PROTOCOL_VERSION":
+        return m.version, m.min_version, m.max_version
+    frame = bytes(m.get_msgbuf())
+    payload = frame[10:10 + frame[1]].ljust(22, b"\0")
+    return struct.unpack("<HHH", payload[:6])
+
+
+@check(29, "protocol_version_is_answered")
+def protocol_version(v):
+    request = getattr(mavlink, "MAV_CMD_REQUEST_PROTOCOL_VERSION", 519)
+    v.command(request, (1,))
+    # Read here rather than through Vehicle.run: an UNKNOWN_300 carries no parsed header, so
+    # its sender is read from the raw frame (system id at byte 5 of a MAVLink 2 frame).
+    acks, versions = [], []
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        m = v.conn.recv_match(blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        if m.get_type() == "COMMAND_ACK" and m.get_srcSystem() == v.sysid and m.command == request:
+            acks.append(m)
+        elif m.get_type() == "PROTOCOL_VERSION" and m.get_srcSystem() == v.sysid:
+            versions.append(protocol_version_fields(m))
+        elif m.get_type() == "UNKNOWN_300" and bytes(m.get_msgbuf())[5] == v.sysid:
+            versions.append(protocol_version_fields(m))
+    expect(len(acks) == 1 and acks[0].result == ACCEPTED, f"ACKs {acks}")
+    expect(versions, "no PROTOCOL_VERSION")
+    expect(versions[0] == (200, 100, 200), f"PROTOCOL_VERSION (version, min, max) {versions[0]}")
+    return {"version_min_max": versions[0]}
+
+
+@check(29, "capabilities_include_the_setpoints_flown")
+def capabilities(v):
+    v.command(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,))
+    av = v.wait(1.0, "AUTOPILOT_VERSION")
+    expect(av is not None, "no AUTOPILOT_VERSION")
+    caps = {
+        "SET_ATTITUDE_TARGET": mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET,
+        "SET_POSITION_TARGET_GLOBAL_INT": mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+        "SET_POSITION_TARGET_LOCAL_NED": mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+    }
+    lacking = [n for n, bit in caps.items() if not av.capabilities & bit]
+    expect(not lacking, f"capabilities {av.capabilities:#x} lack {lacking}")
+    expect(not av.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP, "FTP claimed")
+    return {"capabilities": hex(av.capabilities)}
+
+
+@check(29, "set_mode_message_is_do_set_mode")
+def set_mode_message(v):
+    """SET_MODE (11), as pymavlink's set_mode_send sends it: custom mode flag + PX4 custom
+    mode; acknowledged as DO_SET_MODE, as PX4 does."""
+    detail = {}
+    for label, custom_mode in (("AUTO.LOITER", AUTO_LOITER), ("POSCTL", POSCTL)):
+        v.conn.mav.set_mode_send(ARGS.sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+        ack = v.run(1.0, lambda m: m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE)
+        expect(ack is not None and ack.result == ACCEPTED, f"{label}: {ack}")
+        hb = v.wait_mode(custom_mode, 2.0)
+        expect(hb is not None, f"{label}: the HEARTBEAT never showed {custom_mode}")
+        detail[label] = custom_mode
+    return detail
+
+
 # What each docs/interop.md item runs, in order: its own checks, after the ones it builds on.
 ITEMS = {
     1: ["input_in_our_protocol_version_is_accepted", "wire_mavlink2_from_s_c_with_sequence"],
@@ -1257,6 +1366,8 @@ ITEMS = {
     ],
     18: ["mission_protocol_per_mission_type"],
     19: ["mavftp_requests_get_a_nak_at_once"],
+    28: ["message_interval_per_link"],
+    29: ["protocol_version_is_answered", "capabilities_include_the_setpoints_flown", "set_mode_message_is_do_set_mode"],
 }
 
 

@@ -1,11 +1,11 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks every docs/interop.md item that can be seen from outside (1 to 19), one test per item,
+//! checks every docs/interop.md item that can be seen from outside (1 to 19, 28 and 29), one test per item,
 //! each against a vehicle of its own on free ports, so the items run in parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
 //! without ours.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
-//! one to finish also prints how many of the 19 items the run checked. The venv
+//! one to finish also prints how many of the 21 items the run checked. The venv
 //! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
 //! these tests fail with pip's output rather than skip.
 
@@ -23,8 +23,8 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 /// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
-/// docs/interop.md items 1 to 19, all checked here.
-const ITEMS: usize = 19;
+/// docs/interop.md items 1 to 19, 28 and 29, all checked here.
+const ITEMS: usize = 21;
 /// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
@@ -47,6 +47,8 @@ fn check_item(item: Item) {
         let args: Vec<String> = [
             "--gcs",
             &vehicle.gcs.to_string(),
+            "--api",
+            &vehicle.api.to_string(),
             "--sysid",
             &vehicle.system_id.to_string(),
             "--item",
@@ -100,7 +102,9 @@ fn check_item(item: Item) {
         summary.join("; ")
     );
     if done == ITEMS {
-        eprintln!("interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19)");
+        eprintln!(
+            "interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19, 28, 29)"
+        );
     }
 }
 
@@ -207,6 +211,16 @@ item!(
     /// No FTP capability; every MAVFTP request for us answered at once with a NAK that says
     /// why, others ignored.
     item_19_mavftp_nak, 19, "no MAVFTP: a NAK at once", &[1], "1"
+);
+item!(
+    /// SET_MESSAGE_INTERVAL on the GCS link leaves the API link's rate (a second pymavlink
+    /// connection, to the API link); GET_MESSAGE_INTERVAL answers per link.
+    item_28_message_rates_per_link, 28, "message rates per link", &[2], "1"
+);
+item!(
+    /// PROTOCOL_VERSION for MAV_CMD_REQUEST_PROTOCOL_VERSION; the setpoint capabilities
+    /// claimed; SET_MODE acknowledged and acted on as DO_SET_MODE.
+    item_29_protocol_version_capabilities_set_mode, 29, "PROTOCOL_VERSION, capabilities, SET_MODE", &[2], "1"
 );
 
 /// A user's own pymavlink ground flies instances 0 and 1 (system ids 1 and 2): arms both in
