@@ -23,8 +23,10 @@ from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehi
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
+    Attitude,
     OffboardAsync,
     OffboardError,
+    PositionGlobalYaw,
     PositionNedYaw,
     VelocityNedYaw,
 )
@@ -72,6 +74,9 @@ class Drone:
         self.landed = []
         self.ned = None
         self.armed = None
+        self.position = None
+        self.euler = None
+        self.texts = []
         self.tasks = []
 
     def start_recording(self):
@@ -93,7 +98,19 @@ class Drone:
             async for a in self.telemetry.subscribe_armed():
                 self.armed = a
 
-        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed)]
+        async def position():
+            async for p in self.telemetry.subscribe_position():
+                self.position = p
+
+        async def euler():
+            async for e in self.telemetry.subscribe_attitude_euler():
+                self.euler = e
+
+        async def texts():
+            async for t in self.telemetry.subscribe_status_text():
+                self.texts.append(t.text)
+
+        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed, position, euler, texts)]
 
     def stop_recording(self):
         for t in self.tasks:
@@ -280,6 +297,55 @@ async def check_offboard_pattern(ctx):
     return out
 
 
+async def check_offboard_global_and_attitude(ctx):
+    """Offboard with MAVSDK's set_position_global (SET_POSITION_TARGET_GLOBAL_INT, altitude
+    above home) and set_attitude (SET_ATTITUDE_TARGET, attitude and thrust), item 27: arm, a
+    global setpoint, Offboard.start → OFFBOARD; climb to 2 m and fly 2 m north by latitude;
+    roll 10° on attitude setpoints; back to a global hold; land."""
+    out = {}
+    earth_radius_m = 6_371_000.0
+    for d in ctx["drones"]:
+        await d.wait_for("a global position", lambda: d.position is not None and d.ned is not None, 3.0)
+        lat0, lon0 = d.position.latitude_deg, d.position.longitude_deg
+        n0, e0, _ = d.ned
+        await d.action.arm()
+        await d.wait_for("armed", lambda: d.armed is True, 3.0)
+        rel_home = PositionGlobalYaw.AltitudeType.REL_HOME
+        await d.offboard.set_position_global(PositionGlobalYaw(lat0, lon0, 2.0, 0.0, rel_home))
+        # MAVSDK resends the setpoint at 20 Hz from now on; after the earlier flight's stream
+        # the vehicle wants two within 0.5 s before OFFBOARD (item 14), as a new stream.
+        await asyncio.sleep(wall(0.3))
+        try:
+            await d.offboard.start()
+        except OffboardError as err:
+            raise CheckFailed(f"Offboard.start after set_position_global: {err}; vehicle said {d.texts[-3:]}")
+        await d.wait_for("OFFBOARD mode", lambda: d.modes and d.modes[-1] == FlightMode.OFFBOARD, wall(2.0) + 1.0)
+        await d.wait_for("2 m above home", lambda: abs(d.position.relative_altitude_m - 2.0) < 0.1
+                         and dist(d.ned, (n0, e0, -2.0)) < 0.1, wall(15.0))
+        # 2 m north: Δlat = 2/R rad (small angles; the projection is the vehicle's business).
+        lat1 = lat0 + math.degrees(2.0 / earth_radius_m)
+        await d.offboard.set_position_global(PositionGlobalYaw(lat1, lon0, 2.0, 0.0, rel_home))
+        await d.wait_for("2 m north", lambda: dist(d.ned, (n0 + 2.0, e0, -2.0)) < 0.1, wall(15.0))
+        north_reached = [round(x, 3) for x in d.ned]
+        # Roll 10° right with the thrust that keeps the weight up (hover 0.5 / cos 10°).
+        roll_deg = 10.0
+        await d.offboard.set_attitude(Attitude(roll_deg, 0.0, 0.0, 0.5 / math.cos(math.radians(roll_deg))))
+        await asyncio.sleep(wall(1.0))
+        roll_read = d.euler.roll_deg
+        # Measured within 0.1°; MAVSDK reads ATTITUDE as it comes: 1° allows a sample late.
+        expect(abs(roll_read - roll_deg) < 1.0 and abs(d.euler.pitch_deg) < 1.0,
+               f"attitude: roll {roll_read:.2f}, pitch {d.euler.pitch_deg:.2f}, wanted {roll_deg} and 0")
+        expect(d.modes[-1] == FlightMode.OFFBOARD, f"left OFFBOARD on attitude setpoints: {names(d.modes)}")
+        await d.offboard.set_position_global(PositionGlobalYaw(lat1, lon0, 2.0, 0.0, rel_home))
+        await d.wait_for("back at the global hold", lambda: dist(d.ned, (n0 + 2.0, e0, -2.0)) < 0.15, wall(15.0))
+        await d.offboard.stop()
+        await d.action.land()
+        await d.wait_for("on the ground and disarmed", lambda: d.landed[-1] == LandedState.ON_GROUND
+                         and d.armed is False, wall(40.0))
+        out[d.sysid] = {"north_reached_ned": north_reached, "roll_deg": round(roll_read, 3), "modes": names(d.modes)}
+    return out
+
+
 async def check_several_fly_at_once(ctx):
     """Every vehicle on one MAVSDK instance under its own system id: arm all, take off all,
     each holds at its own altitude reading; land all (each command reaches only its target)."""
@@ -327,6 +393,7 @@ GROUPS = {
         ("takeoff_altitude_param", check_takeoff_altitude_param),
         ("arm_takeoff_hold_land", check_arm_takeoff_hold_land),
         ("offboard_pos_vel_acc_pattern", check_offboard_pattern),
+        ("offboard_global_and_attitude", check_offboard_global_and_attitude),
     ],
     "several": [
         ("discovered_each_under_its_sysid", check_discovered),

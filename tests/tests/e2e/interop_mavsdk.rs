@@ -75,7 +75,9 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 /// by Param and Action, arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
 /// (LAND, on the ground, disarmed); then offboard: start() refused without a setpoint, an
 /// initial pos+vel+acc setpoint, OFFBOARD, a climb and a 1.5 m square of held corners, and a
-/// circle streamed with velocity and acceleration feed-forward, followed within 22 cm.
+/// circle streamed with velocity and acceleration feed-forward, followed within 22 cm; then
+/// set_position_global (a climb above home, 2 m north by latitude) and set_attitude (10° of
+/// roll held) in OFFBOARD, and land.
 #[test]
 fn mavsdk_flies_takeoff_land_and_offboard() {
     let _light = load::light();
@@ -90,6 +92,10 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
     // wall time, 10 Hz of sim time, and reads telemetry as it comes); 3x.
     assert!(worst_m < 0.22, "{offboard}");
     assert!(offboard["modes"].as_array().unwrap().iter().any(|m| m == "OFFBOARD"), "{offboard}");
+    // docs/interop.md item 27: set_position_global and set_attitude flown in OFFBOARD.
+    let targets = &check(&results, "offboard_global_and_attitude")["detail"]["1"];
+    eprintln!("interop: MAVSDK global and attitude setpoints: {targets}");
+    assert!((targets["roll_deg"].as_f64().unwrap() - 10.0).abs() < 1.0, "{targets}");
 }
 
 /// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and
