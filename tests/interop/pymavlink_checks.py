@@ -82,8 +82,10 @@ VELOCITY_YAW = _POSITION | _ACCELERATION | _YAW_RATE  # set_velocity_ned
 POS_VEL_YAW = _ACCELERATION | _YAW_RATE  # set_position_velocity_ned
 POS_VEL_ACC_YAW = _YAW_RATE  # set_position_velocity_acceleration_ned
 ACCELERATION = _POSITION | _VELOCITY | _YAW | _YAW_RATE  # set_acceleration_ned
-# Position on x and y, z ignored: a partial group, which the vehicle refuses.
+# Position on x and y, z ignored: a partial group, flown axis by axis as PX4 flies it.
 PARTIAL_POSITION = POSITION_YAW | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+# Acceleration as a force: the one combination PX4 refuses besides an empty one.
+FORCE_ACCELERATION = ACCELERATION | mavlink.POSITION_TARGET_TYPEMASK_FORCE_SET
 ON_GROUND, IN_AIR, TAKEOFF, LANDING = (
     mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
     mavlink.MAV_LANDED_STATE_LANDING,
@@ -1029,26 +1031,35 @@ def type_masks(v):
     expect(not v.texts_since(sent), f"ACCELERATION refused: {v.texts_since(sent)}")
     detail["ACCELERATION"] = {"vx_mps": round(after.vx, 3), "north_m": round(after.x - before.x, 3)}
 
-    # Back to a position hold; then an unsupported mask and a NaN are ignored, not half-applied.
+    # Back to a position hold; then a partial mask flies what it sets, and a refused mask
+    # and a NaN are ignored, not half-applied.
     hold = local(v)
     hold_at = (hold.x + 0.5, hold.y, -2.0)
     v.stream = lambda: {"mask": POSITION_YAW, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2]}
     expect(fly_until(v, 15.0, lambda m: near(m, *hold_at, 0.15) and abs(m.vx) < 0.1), f"hold: {local(v)}")
-    # A sender that switches to a mask we do not support (x and y used, z ignored): four in
+    # x and y only (z ignored, whatever z holds): flown to x, y; the height is not held by
+    # position but by damping the climb rate, so it stays near.
+    moved_to = (hold_at[0] - 0.5, hold_at[1])
+    v.stream = lambda: {"mask": PARTIAL_POSITION, "x": moved_to[0], "y": moved_to[1], "z": -10.0}
+    expect(fly_until(v, 15.0, lambda m: math.hypot(m.x - moved_to[0], m.y - moved_to[1]) < 0.15 and abs(m.vx) < 0.1),
+           f"PARTIAL_POSITION: {local(v)}")
+    expect(abs(local(v).z - hold_at[2]) < 0.3, f"PARTIAL_POSITION moved the height: {local(v)}")
+    detail["PARTIAL_POSITION flown"] = {"x": round(local(v).x, 3), "z": round(local(v).z, 3)}
+    v.stream = lambda: {"mask": POSITION_YAW, "x": hold_at[0], "y": hold_at[1], "z": hold_at[2]}
+    expect(fly_until(v, 15.0, lambda m: near(m, *hold_at, 0.15) and abs(m.vx) < 0.1), f"hold: {local(v)}")
+    # A sender that switches to a mask PX4 refuses (acceleration as a force): four in
     # 0.3 s of sim time, then the valid stream again (before COM_OF_LOSS_T runs out).
-    # (Interleaved with valid setpoints, each refused one gets its own STATUSTEXT: the
-    # once-per-reason memory resets on every applied setpoint.)
     sent = time.monotonic()
     hold_stream, v.stream = v.stream, None
     for _ in range(4):
-        v.send_setpoint({"mask": PARTIAL_POSITION, "x": hold_at[0] + 20.0, "y": 0, "z": -10.0})
+        v.send_setpoint({"mask": FORCE_ACCELERATION, "afx": 5.0, "afz": -5.0})
         v.run(v.wall(0.075))
     v.stream = hold_stream
     v.run(v.wall(1.0))
     texts = [t for _, t in v.texts_since(sent)]
-    expect(len(texts) == 1, f"partial mask PARTIAL_POSITION: STATUSTEXTs {texts}")
-    expect(near(local(v), *hold_at, 0.2), f"partial mask moved the vehicle: {local(v)}")
-    detail["PARTIAL_POSITION refused"] = texts[0]
+    expect(len(texts) == 1, f"force mask FORCE_ACCELERATION: STATUSTEXTs {texts}")
+    expect(near(local(v), *hold_at, 0.2), f"a refused mask moved the vehicle: {local(v)}")
+    detail["FORCE_ACCELERATION refused"] = texts[0]
     sent = time.monotonic()
     v.stream = None
     for _ in range(4):

@@ -375,8 +375,40 @@ fn hovering() -> Harness {
     h
 }
 
+/// What a mask makes of the `SP_*` setpoint, read from MAVLink's bit table as PX4 reads it
+/// (field i of x..az used iff bit i is clear), in ENU with NaN where a used group's axis is
+/// not set; `None` if PX4 refuses it (nothing used, or FORCE_SET with an acceleration axis).
+type Expected = (Option<Vector3<f64>>, Option<Vector3<f64>>, Option<Vector3<f64>>, bool, bool);
+
+fn px4_reading(mask: u16) -> Option<Expected> {
+    let used = |i: u32| mask >> i & 1 == 0;
+    let translation = (0..9).any(used);
+    if !translation || (mask & 0x200 != 0 && (6..9).any(used)) {
+        return None;
+    }
+    let group = |first: u32, v: [f32; 3]| -> Option<Vector3<f64>> {
+        let axes = [used(first), used(first + 1), used(first + 2)];
+        if !axes.iter().any(|&u| u) {
+            return None;
+        }
+        let ned = |k: usize| if axes[k] { f64::from(v[k]) } else { f64::NAN };
+        // ENU x = NED y, ENU y = NED x, ENU z = −NED z.
+        Some(Vector3::new(ned(1), ned(0), -ned(2)))
+    };
+    Some((group(0, SP_POS_NED), group(3, SP_VEL_NED), group(6, SP_ACC_NED), used(10), used(11)))
+}
+
+/// Equal, NaN matching NaN.
+fn same(a: Option<Vector3<f64>>, b: Option<Vector3<f64>>) -> bool {
+    match (a, b) {
+        (None, None) => true,
+        (Some(a), Some(b)) => a.iter().zip(b.iter()).all(|(x, y)| (x.is_nan() && y.is_nan()) || x == y),
+        _ => false,
+    }
+}
+
 #[test]
-fn every_type_mask_is_applied_whole_or_refused_whole() {
+fn every_type_mask_is_applied_field_by_field_or_refused_whole() {
     let base = hovering();
     let mut accepted = 0;
     for mask in 0..=0x0FFFu16 {
@@ -384,13 +416,17 @@ fn every_type_mask_is_applied_whole_or_refused_whole() {
         let t = h.sim.now().time_boot_ms() + 1;
         let out = h.send(msg(&mask_setpoint(t, mask)));
         let last = *h.sim.autopilot().offboard().last_setpoint().unwrap();
-        match meaning(mask) {
+        match px4_reading(mask) {
             Some((p, v, a, yaw, rate)) => {
                 accepted += 1;
                 assert!(statustexts(&out).is_empty(), "0x{mask:03X} accepted silently");
-                assert_eq!(last.position_m, p.then(|| ned(SP_POS_NED)), "0x{mask:03X}");
-                assert_eq!(last.velocity_mps, v.then(|| ned(SP_VEL_NED)), "0x{mask:03X}");
-                assert_eq!(last.acceleration_mps2, a.then(|| ned(SP_ACC_NED)), "0x{mask:03X}");
+                assert!(same(last.position_m, p), "0x{mask:03X}: {:?} vs {p:?}", last.position_m);
+                assert!(same(last.velocity_mps, v), "0x{mask:03X}: {:?} vs {v:?}", last.velocity_mps);
+                assert!(
+                    same(last.acceleration_mps2, a),
+                    "0x{mask:03X}: {:?} vs {a:?}",
+                    last.acceleration_mps2
+                );
                 assert_eq!(last.yaw_rad.is_some(), yaw, "0x{mask:03X}");
                 if yaw {
                     let want = wrap_pi(FRAC_PI_2 - f64::from(SP_YAW_NED));
@@ -410,7 +446,30 @@ fn every_type_mask_is_applied_whole_or_refused_whole() {
             }
         }
     }
-    assert_eq!(accepted, 40);
+    // 0..=0x0FFF: (511 · 2 − 448) translation and force patterns · 4 yaw combinations.
+    assert_eq!(accepted, 574 * 4);
+}
+
+#[test]
+fn a_partial_mask_flies_the_axes_it_sets() {
+    let base = hovering();
+    let mut h = Harness::from_sim(base.sim.clone());
+    // North and east positions, a climb rate instead of a height, yaw: PX4 flies exactly that.
+    let mask = bits::Z_IGNORE
+        | bits::VX_IGNORE
+        | bits::VY_IGNORE
+        | bits::ACCELERATION_IGNORE
+        | bits::YAW_RATE_IGNORE;
+    h.stream(50.0, move |t| {
+        setpoint(t.time_boot_ms(), mask, [1.0, -1.0, 0.0], [0.0, 0.0, -0.3], [0.0; 3], 0.0, 0.0)
+    });
+    h.run_for(4.0);
+    let s = h.sim.state();
+    // ENU: north 1 is y = 1, east −1 is x = −1 (measured: within 10 µm after 4 s); up at
+    // 0.3 m/s (NED vz −0.3).
+    assert!((s.position_m.x + 1.0).abs() < 1e-3 && (s.position_m.y - 1.0).abs() < 1e-3, "{}", s.position_m);
+    assert!((s.velocity_mps.z - 0.3).abs() < 0.02, "{}", s.velocity_mps);
+    assert!(s.position_m.z > 2.0 + 0.3 * 3.0, "climbing from 2 m: {}", s.position_m.z);
 }
 
 #[test]

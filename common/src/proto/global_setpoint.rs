@@ -1,6 +1,7 @@
 //! SET_POSITION_TARGET_GLOBAL_INT (docs/interop.md item 27), validated as PX4 reads it
 //! (`mavlink_receiver.cpp`, `handle_message_set_position_target_global_int`): the type mask
-//! as for SET_POSITION_TARGET_LOCAL_NED ([`classify_mask`]); a position in one of the
+//! field by field as for SET_POSITION_TARGET_LOCAL_NED ([`classify_axes`]), except that the
+//! position is used only on all three axes (PX4 projects a whole point); a position in one of the
 //! frames GLOBAL_INT (altitude AMSL), GLOBAL_RELATIVE_ALT_INT (above home) or
 //! GLOBAL_TERRAIN_ALT_INT (above the ground under the vehicle); velocity, acceleration and
 //! yaw in local NED. The frame only matters when the position is used, as on PX4.
@@ -10,7 +11,7 @@
 use mavlink::dialects::common::SET_POSITION_TARGET_GLOBAL_INT_DATA;
 use thiserror::Error;
 
-use super::mask::{SetpointError, classify_mask};
+use super::mask::{MaskError, SetpointError, axes_used, classify_axes};
 
 /// What a global setpoint's altitude is measured from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -64,7 +65,7 @@ pub enum GlobalSetpointError {
 }
 
 /// A validated global setpoint: exactly the fields its mask uses, all finite; velocity and
-/// acceleration NED [m/s], [m/s²], yaw NED [rad], [rad/s].
+/// acceleration NED [m/s], [m/s²] (an unused axis of a used group NaN), yaw NED [rad], [rad/s].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GlobalSetpoint {
     pub position: Option<GlobalPosition>,
@@ -77,18 +78,18 @@ pub struct GlobalSetpoint {
 impl GlobalSetpoint {
     /// Validates a received setpoint whole; ignored fields may hold anything.
     pub fn from_message(m: &SET_POSITION_TARGET_GLOBAL_INT_DATA) -> Result<Self, GlobalSetpointError> {
-        let used = classify_mask(m.type_mask.bits()).map_err(SetpointError::from)?;
-        let finite3 = |on: bool, v: [f32; 3], field| match on {
-            false => Ok(None),
-            true if v.iter().all(|c| c.is_finite()) => Ok(Some(v)),
-            true => Err(SetpointError::NonFinite { field }),
-        };
+        let mask = m.type_mask.bits();
+        let used = classify_axes(mask).map_err(SetpointError::from)?;
+        let position_used = used.position.all();
+        if !(position_used || used.velocity.any() || used.acceleration.any()) {
+            return Err(SetpointError::from(MaskError::NoTranslation { mask }).into());
+        }
         let finite = |on: bool, v: f32, field| match on {
             false => Ok(None),
             true if v.is_finite() => Ok(Some(v)),
             true => Err(SetpointError::NonFinite { field }),
         };
-        let position = if used.position {
+        let position = if position_used {
             let reference = AltitudeReference::from_raw(m.coordinate_frame as u8)?;
             if !(m.lat_int.unsigned_abs() <= 900_000_000 && m.lon_int.unsigned_abs() <= 1_800_000_000) {
                 return Err(GlobalSetpointError::Coordinates { lat_int: m.lat_int, lon_int: m.lon_int });
@@ -105,8 +106,8 @@ impl GlobalSetpoint {
         };
         Ok(GlobalSetpoint {
             position,
-            velocity_m_s: finite3(used.velocity, [m.vx, m.vy, m.vz], "velocity")?,
-            acceleration_m_s2: finite3(used.acceleration, [m.afx, m.afy, m.afz], "acceleration")?,
+            velocity_m_s: axes_used(used.velocity, [m.vx, m.vy, m.vz], "velocity")?,
+            acceleration_m_s2: axes_used(used.acceleration, [m.afx, m.afy, m.afz], "acceleration")?,
             yaw_rad: finite(used.yaw, m.yaw, "yaw")?,
             yaw_rate_rad_s: finite(used.yaw_rate, m.yaw_rate, "yaw_rate")?,
         })

@@ -1,13 +1,17 @@
-//! SET_POSITION_TARGET_LOCAL_NED type masks and frames (docs/interop.md item 15).
+//! SET_POSITION_TARGET_LOCAL_NED type masks and frames (docs/interop.md items 15 and 27).
 //!
-//! A type mask bit that is set means "ignore this field". We support whole groups only:
-//! each of position, velocity and acceleration is used on all three axes or on none, at
-//! least one of them is used, and yaw and yaw rate are each used or not, independently.
-//! The FORCE bit is refused while acceleration is used (we do not fly force setpoints) and
-//! tolerated while acceleration is ignored, since it then changes nothing. Bits above
-//! YAW_RATE (PX4's legacy takeoff/land/loiter setpoint types) are refused. That is 40 of the
-//! 4096 masks in `0..=0x0FFF`, among them every mask MAVSDK, MAVROS and the ground send.
-//! Anything else is refused whole, so a setpoint is never half-applied.
+//! A type mask bit that is set means "ignore this field". The vehicle reads a mask as PX4's
+//! receiver does (`handle_message_set_position_target_local_ned`), field by field
+//! ([`classify_axes`]): an ignored field is "not set" (NaN), the rest is flown, whatever
+//! the combination. Refused, whole, with the reason: a mask that uses no position, velocity
+//! or acceleration axis, and FORCE_SET while an acceleration axis is used (force setpoints
+//! are not flown); bits above YAW_RATE (PX4's legacy setpoint types) are ignored, as PX4
+//! ignores them. In BODY_NED a group with any axis ignored is ignored whole, as PX4 rotates
+//! only whole groups.
+//!
+//! [`classify_mask`] is the older whole-group reading (each group on all three axes or
+//! none; 40 of the 4096 masks in `0..=0x0FFF`, every mask MAVSDK, MAVROS and the ground
+//! send), kept for senders that name a mask by its groups.
 
 use mavlink::dialects::common::SET_POSITION_TARGET_LOCAL_NED_DATA;
 use thiserror::Error;
@@ -66,6 +70,70 @@ impl Axes {
     fn whole(self) -> Option<bool> {
         (self.x == self.y && self.y == self.z).then_some(self.x)
     }
+
+    pub const NONE: Axes = Axes { x: false, y: false, z: false };
+    pub const ALL: Axes = Axes { x: true, y: true, z: true };
+
+    pub const fn any(self) -> bool {
+        self.x || self.y || self.z
+    }
+
+    pub const fn all(self) -> bool {
+        self.x && self.y && self.z
+    }
+
+    /// `v` with the unused axes NaN ("not set", as PX4 writes them).
+    pub fn mask(self, v: [f32; 3]) -> [f32; 3] {
+        let pick = |used: bool, c: f32| if used { c } else { f32::NAN };
+        [pick(self.x, v[0]), pick(self.y, v[1]), pick(self.z, v[2])]
+    }
+}
+
+/// Which fields a mask uses, axis by axis ([`classify_axes`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct AxisUse {
+    pub position: Axes,
+    pub velocity: Axes,
+    pub acceleration: Axes,
+    pub yaw: bool,
+    pub yaw_rate: bool,
+}
+
+impl AxisUse {
+    /// The groups used on all three axes, the others ignored whole (PX4's BODY_NED reading).
+    pub fn whole_groups(self) -> AxisUse {
+        let whole = |a: Axes| if a.all() { a } else { Axes::NONE };
+        AxisUse {
+            position: whole(self.position),
+            velocity: whole(self.velocity),
+            acceleration: whole(self.acceleration),
+            ..self
+        }
+    }
+
+    fn translation(self) -> bool {
+        self.position.any() || self.velocity.any() || self.acceleration.any()
+    }
+}
+
+/// Reads a mask as PX4 does: every field not ignored is used; refused only when no
+/// position, velocity or acceleration axis is used, or FORCE_SET with an acceleration axis.
+pub fn classify_axes(mask: u16) -> Result<AxisUse, MaskError> {
+    let f = mask_fields(mask);
+    let used = AxisUse {
+        position: f.position,
+        velocity: f.velocity,
+        acceleration: f.acceleration,
+        yaw: f.yaw,
+        yaw_rate: f.yaw_rate,
+    };
+    if f.force && f.acceleration.any() {
+        return Err(MaskError::Force { mask });
+    }
+    if !used.translation() {
+        return Err(MaskError::NoTranslation { mask });
+    }
+    Ok(used)
 }
 
 /// A type mask read field by field, before any judgement on whether we support it.
@@ -200,6 +268,16 @@ impl SetpointFrame {
     }
 }
 
+/// The used axes of `v`, all finite, the others NaN; `None` if no axis is used.
+pub fn axes_used(axes: Axes, v: [f32; 3], field: &'static str) -> Result<Option<[f32; 3]>, SetpointError> {
+    if !axes.any() {
+        return Ok(None);
+    }
+    let masked = axes.mask(v);
+    let finite = masked.iter().zip([axes.x, axes.y, axes.z]).all(|(c, used)| !used || c.is_finite());
+    if finite { Ok(Some(masked)) } else { Err(SetpointError::NonFinite { field }) }
+}
+
 /// Why a SET_POSITION_TARGET_LOCAL_NED is refused.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum SetpointError {
@@ -213,6 +291,7 @@ pub enum SetpointError {
 
 /// A validated setpoint: exactly the fields its mask uses, all finite. Values are in the
 /// message's frame and units; range checks are the vehicle's (they depend on its limits).
+/// A group is `None` when no axis of it is used; an unused axis of a used group is NaN.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocalSetpoint {
     pub frame: SetpointFrame,
@@ -228,14 +307,18 @@ impl LocalSetpoint {
     /// or NaN there).
     pub fn from_message(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Result<Self, SetpointError> {
         let frame = SetpointFrame::from_raw(m.coordinate_frame as u8)?;
-        let used = classify_mask(m.type_mask.bits())?;
-        let vec3 = |on: bool, v: [f32; 3], field| -> Result<Option<[f32; 3]>, SetpointError> {
-            match on {
-                false => Ok(None),
-                true if v.iter().all(|c| c.is_finite()) => Ok(Some(v)),
-                true => Err(SetpointError::NonFinite { field }),
+        let mask = m.type_mask.bits();
+        let used = match frame {
+            SetpointFrame::LocalNed => classify_axes(mask)?,
+            SetpointFrame::BodyNed => {
+                let whole = classify_axes(mask)?.whole_groups();
+                if !whole.translation() {
+                    return Err(MaskError::NoTranslation { mask }.into());
+                }
+                whole
             }
         };
+        let vec3 = |axes: Axes, v: [f32; 3], field| axes_used(axes, v, field);
         let scalar = |on: bool, v: f32, field| -> Result<Option<f32>, SetpointError> {
             match on {
                 false => Ok(None),
@@ -320,6 +403,82 @@ mod tests {
         for mask in [0x1000u16, 0x2800, 0x3800, 0xF800, 0xFFFF] {
             assert_eq!(classify_mask(mask), Err(MaskError::UndefinedBits { mask }));
         }
+    }
+
+    /// Every one of the 65536 masks as PX4's receiver reads it, bit by bit from MAVLink's
+    /// table: field i of x, y, z, vx, vy, vz, ax, ay, az is used iff bit i is clear; refused
+    /// iff none of those nine is used, or FORCE_SET (bit 9) with any of ax, ay, az used.
+    #[test]
+    fn every_mask_is_read_axis_by_axis_as_px4_reads_it() {
+        let mut flown = 0u32;
+        for mask in 0..=u16::MAX {
+            let field = |i: u32| mask >> i & 1 == 0;
+            let translation = (0..9).any(field);
+            let force_with_acceleration = mask & 0x200 != 0 && (6..9).any(field);
+            match classify_axes(mask) {
+                Ok(used) => {
+                    assert!(translation && !force_with_acceleration, "0x{mask:04X}");
+                    let axes = [used.position, used.velocity, used.acceleration];
+                    for (g, a) in axes.iter().enumerate() {
+                        let i = 3 * g as u32;
+                        assert_eq!((a.x, a.y, a.z), (field(i), field(i + 1), field(i + 2)), "0x{mask:04X}");
+                    }
+                    assert_eq!((used.yaw, used.yaw_rate), (field(10), field(11)), "0x{mask:04X}");
+                    flown += 1;
+                }
+                Err(MaskError::Force { .. }) => assert!(force_with_acceleration, "0x{mask:04X}"),
+                Err(MaskError::NoTranslation { .. }) => assert!(!translation, "0x{mask:04X}"),
+                Err(e) => panic!("0x{mask:04X}: {e}"),
+            }
+        }
+        // Of the 512 translation patterns, 511 use something; of those, the 64 · 7 that use
+        // an acceleration axis are refused with FORCE_SET: (511 · 2 − 448) · 4 yaw/yaw-rate
+        // combinations · 16 for the upper bits.
+        assert_eq!(flown, (511 * 2 - 448) * 4 * 16);
+    }
+
+    #[test]
+    fn a_partial_mask_carries_nan_in_what_it_does_not_set() {
+        // x and y position, z velocity, yaw: legal MAVLink, flown as PX4 flies it.
+        let mask = bits::Z_IGNORE
+            | bits::VX_IGNORE
+            | bits::VY_IGNORE
+            | bits::ACCELERATION_IGNORE
+            | bits::YAW_RATE_IGNORE;
+        let mut m = message(mask, MavFrame::MAV_FRAME_LOCAL_NED);
+        m.vz = -0.5;
+        let sp = LocalSetpoint::from_message(&m).unwrap();
+        let p = sp.position_m.unwrap();
+        assert_eq!((p[0], p[1]), (1.0, 2.0));
+        assert!(p[2].is_nan());
+        let v = sp.velocity_m_s.unwrap();
+        assert!(v[0].is_nan() && v[1].is_nan() && v[2] == -0.5);
+        assert_eq!(sp.acceleration_m_s2, None);
+        // Ignored fields may hold NaN; a used one may not.
+        m.z = f32::NAN;
+        assert!(LocalSetpoint::from_message(&m).is_ok());
+        m.vz = f32::NAN;
+        assert_eq!(LocalSetpoint::from_message(&m), Err(SetpointError::NonFinite { field: "velocity" }));
+    }
+
+    #[test]
+    #[allow(deprecated)] // MAV_FRAME_BODY_NED: superseded upstream, still what PX4 accepts.
+    fn in_body_ned_a_partial_group_is_ignored_whole() {
+        // x, y velocity only: PX4 rotates whole groups, so nothing is left to fly.
+        let mask = masks::VELOCITY_YAW | bits::VZ_IGNORE;
+        let mut m = message(mask, MavFrame::MAV_FRAME_BODY_NED);
+        m.vx = 1.0;
+        m.vy = 0.0;
+        assert!(matches!(
+            LocalSetpoint::from_message(&m),
+            Err(SetpointError::Mask(MaskError::NoTranslation { .. }))
+        ));
+        // Whole velocity with a partial position: the velocity is flown, the position not.
+        let mask = bits::Z_IGNORE | bits::ACCELERATION_IGNORE | bits::YAW_RATE_IGNORE;
+        let mut m = message(mask, MavFrame::MAV_FRAME_BODY_NED);
+        (m.vx, m.vy, m.vz) = (1.0, 0.0, 0.0);
+        let sp = LocalSetpoint::from_message(&m).unwrap();
+        assert_eq!((sp.position_m, sp.velocity_m_s), (None, Some([1.0, 0.0, 0.0])));
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! Sans-IO MAVLink helpers: pure functions on bytes and numbers, no sockets, no clocks.
 //!
 //! - [`mode`]: PX4 custom modes (`custom_mode = main << 16 | sub << 24`) and DO_SET_MODE.
-//! - [`mask`]: SET_POSITION_TARGET_LOCAL_NED type masks, classified into the supported
-//!   whole-group combinations, and frames LOCAL_NED / BODY_NED.
+//! - [`mask`]: SET_POSITION_TARGET_LOCAL_NED type masks, read field by field as PX4 reads
+//!   them (and the older whole-group reading), and frames LOCAL_NED / BODY_NED.
 //! - [`attitude_target`]: SET_ATTITUDE_TARGET, validated (attitude or body rates, thrust).
 //! - [`global_setpoint`]: SET_POSITION_TARGET_GLOBAL_INT, validated, altitude references.
 //! - [`wire`]: a UDP datagram → CRC-checked MAVLink 1/2 frames, total on any input.
@@ -29,7 +29,7 @@ pub use attitude_target::{AttitudeCommand, AttitudeTargetError, AttitudeTargetSe
 pub use command::{Command, CommandAck, CommandInt, CommandLong};
 pub use encode::{EncodeError, Encoder, FrameSigner, Outgoing, RawMessage, Sequence};
 pub use global_setpoint::{AltitudeReference, GlobalPosition, GlobalSetpoint, GlobalSetpointError};
-pub use mask::{LocalSetpoint, SetpointFrame, SetpointUse, classify_mask};
+pub use mask::{AxisUse, LocalSetpoint, SetpointFrame, SetpointUse, classify_axes, classify_mask};
 pub use mode::{Px4Mode, SetModeRequest, decode_do_set_mode};
 pub use target::Address;
 pub use wire::{Datagram, DecodeStats, Frame, decode_datagram};

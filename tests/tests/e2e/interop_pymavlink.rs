@@ -189,9 +189,10 @@ item!(
 item!(
     /// Type masks flown in LOCAL_NED: position and yaw, velocity and yaw, position, velocity,
     /// acceleration and yaw, acceleration alone, and position, velocity and yaw; velocity and
-    /// yaw in BODY_NED (along the heading). A partial mask, a NaN and an unsupported frame
-    /// refused without moving the vehicle.
-    item_15_type_masks, 15, "type masks flown, partial masks refused", &[2], FAST
+    /// yaw in BODY_NED (along the heading); a partial mask (x and y position alone) flown
+    /// axis by axis. A force mask, a NaN and an unsupported frame refused without moving
+    /// the vehicle.
+    item_15_type_masks, 15, "type masks flown field by field, refused ones refused whole", &[2], FAST
 );
 item!(
     /// Setpoint loss in OFFBOARD after COM_OF_LOSS_T: COM_OBL_RC_ACT 0 (position hold),

@@ -67,7 +67,12 @@ impl EnuSetpoint {
                 Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_ned)
             }
         };
-        let world = |a: [f32; 3]| ned_to_enu(&(turn * v(a)));
+        // Component by component for LOCAL_NED: an unused axis is NaN, which a rotation
+        // would spread to the others (BODY_NED groups are whole).
+        let world = |a: [f32; 3]| match sp.frame {
+            SetpointFrame::LocalNed => ned_to_enu(&v(a)),
+            SetpointFrame::BodyNed => ned_to_enu(&(turn * v(a))),
+        };
         let position_m = sp.position_m.map(|p| match sp.frame {
             SetpointFrame::LocalNed => world(p),
             SetpointFrame::BodyNed => vehicle_position_enu_m + world(p),
@@ -84,7 +89,10 @@ impl EnuSetpoint {
 
     /// Why the values are unusable, if they are (all are finite already).
     pub fn range_error(&self) -> Option<String> {
-        let over = |v: &Option<Vector3<f64>>, limit: f64| v.is_some_and(|v| v.amax() > limit);
+        // Unused axes are NaN: only the used ones are checked.
+        let over = |v: &Option<Vector3<f64>>, limit: f64| {
+            v.is_some_and(|v| v.iter().any(|c| c.is_finite() && c.abs() > limit))
+        };
         if over(&self.position_m, MAX_POSITION_M) {
             return Some(format!("position beyond {MAX_POSITION_M} m"));
         }
@@ -106,8 +114,10 @@ impl EnuSetpoint {
     /// The setpoint `dt_s` [s] after it was given, extrapolated with its own derivatives.
     pub fn extrapolated(&self, dt_s: f64) -> Setpoint {
         let dt = if dt_s.is_finite() { dt_s.max(0.0) } else { 0.0 };
-        let v = self.velocity_mps.unwrap_or_else(Vector3::zeros);
-        let a = self.acceleration_mps2.unwrap_or_else(Vector3::zeros);
+        // An unused axis (NaN) adds nothing to the extrapolation of another group's axis.
+        let set_or_zero = |g: Option<Vector3<f64>>| g.map_or_else(Vector3::zeros, |g| g.map(finite_or_zero));
+        let v = set_or_zero(self.velocity_mps);
+        let a = set_or_zero(self.acceleration_mps2);
         let position = self.position_m.map(|p| p + v * dt + a * (0.5 * dt * dt));
         let velocity = self.velocity_mps.map(|v| v + a * dt);
         let opt = |x: Option<Vector3<f64>>| -> [Option<f64>; 3] {
@@ -131,9 +141,11 @@ impl EnuSetpoint {
 
     /// [m] Where this setpoint will take the vehicle, for the geofence: its position, or
     /// for velocity-only setpoints where that velocity leads within `lookahead_s` [s].
+    /// An axis the setpoint does not set stays where the vehicle is.
     pub fn predicted_position_m(&self, from_m: &Vector3<f64>, lookahead_s: f64) -> Option<Vector3<f64>> {
-        match (self.position_m, self.velocity_mps) {
-            (Some(p), _) => Some(p),
+        let v = self.velocity_mps.map(|v| v.map(finite_or_zero));
+        match (self.position_m, v) {
+            (Some(p), _) => Some(Vector3::from_fn(|i, _| if p[i].is_finite() { p[i] } else { from_m[i] })),
             (None, Some(v)) => Some(from_m + v * lookahead_s),
             (None, None) => None,
         }
@@ -150,6 +162,10 @@ pub struct AttitudeSetpoint {
     pub body_rates_radps: Vector3<f64>,
     /// Collective thrust normalised to [0, 1]; MPC_THR_HOVER hovers.
     pub thrust: f64,
+}
+
+fn finite_or_zero(c: f64) -> f64 {
+    if c.is_finite() { c } else { 0.0 }
 }
 
 /// Who sent a setpoint: `time_boot_ms` orders setpoints of one sender only.
