@@ -657,6 +657,7 @@ impl Sim {
         }
     }
 
+    /// Any message the vehicle sends on its own (a stream, or one asked for by REQUEST_MESSAGE).
     fn telemetry_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
         let snap = self.snapshot(obs);
         telemetry::build(id, &snap).or_else(|| {
@@ -1045,7 +1046,7 @@ impl Sim {
             }
             cmd::REQUEST_MESSAGE => {
                 let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };
-                match self.requested_message(id, &obs) {
+                match self.telemetry_message(id, &obs) {
                     Some(m) => {
                         replies.push(m);
                         MAV_RESULT_ACCEPTED
@@ -1064,10 +1065,6 @@ impl Sim {
             }
             _ => MAV_RESULT_UNSUPPORTED,
         }
-    }
-
-    fn requested_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
-        self.telemetry_message(id, obs)
     }
 
     /// MAV_CMD_DO_SET_HOME: param1 = 1 uses the current position, otherwise latitude,
