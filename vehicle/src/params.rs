@@ -1,9 +1,12 @@
 //! The parameter table: PX4 names, MAVLink parameter-protocol semantics (docs/interop.md
 //! item 17).
 //!
-//! Every parameter is data with its type, default, range, unit and description, and every
-//! one is read by the simulation (through [`Settings`] and
-//! [`ParamTable::controller_config`], rebuilt whenever a value changes). Types are
+//! Every parameter is data with its type, default, range, unit and description. Those in
+//! [`SPECS`] (the [`Param`] enum) are read by the simulation (through [`Settings`] and
+//! [`ParamTable::controller_config`], rebuilt whenever a value changes); those in
+//! [`STORED_SPECS`] are the ones ground software reads or writes that the simulation has
+//! nothing to act on: they are stored, validated and answered like PX4's, not acted on.
+//! `param_index` runs through [`SPECS`] first, then [`STORED_SPECS`]. Types are
 //! `MAV_PARAM_TYPE_INT32` or `MAV_PARAM_TYPE_REAL32`; on the wire INT32 values travel
 //! bytewise (the int32 bits in the float field, `PARAM_ENCODE_BYTEWISE`), REAL32 as is.
 //!
@@ -333,6 +336,165 @@ param_table! {
         "Airframe id (PX4's SITL quadrotor); non-zero tells QGroundControl the airframe is set up";
 }
 
+/// Stored-only entries, written like [`param_table!`]'s; `$allowed` is a `&[i32]`.
+macro_rules! stored_table {
+    ($( $name:literal, $ty:ident, $default:expr, [$min:expr, $max:expr], $unit:literal,
+        $allowed:expr, $desc:literal; )*) => {
+        /// Stored-only parameters, in `param_index` order after [`SPECS`].
+        pub const STORED_SPECS: &[ParamSpec] = &[$(ParamSpec {
+            name: $name,
+            ty: ParamType::$ty,
+            default: $default,
+            min: $min,
+            max: $max,
+            unit: $unit,
+            allowed: $allowed,
+            description: $desc,
+        }),*];
+    };
+}
+
+/// The whole INT32 range, for PX4 parameters without a `@min`/`@max`.
+const I32_RANGE: (f64, f64) = (i32::MIN as f64, i32::MAX as f64);
+/// The whole finite REAL32 range, for PX4 parameters without a `@min`/`@max`.
+const F32_RANGE: (f64, f64) = (f32::MIN as f64, f32::MAX as f64);
+/// An RC channel assignment: 0 unassigned, else channel 1..=18.
+const RC_CHANNEL: (f64, f64) = (0.0, 18.0);
+/// PX4's `COM_FLTMODE*` values: -1 unassigned, 0 manual, 1 altitude, 2 position, 3 mission,
+/// 4 hold, 5 return, 6 acro, 7 offboard, 8 stabilized, 9 position slow, 10 takeoff, 11 land,
+/// 12 follow me, 13 precision land.
+const FLIGHT_MODES: &[i32] = &[-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
+/// PX4's SITL accelerometer and gyroscope device id (a calibrated simulated sensor).
+const SITL_IMU_DEVICE_ID: f64 = 1_310_988.0;
+/// PX4's SITL magnetometer device id.
+const SITL_MAG_DEVICE_ID: f64 = 197_388.0;
+
+// ---- Stored, not acted on ---------------------------------------------------------------
+// Parameters QGroundControl's PX4 setup pages and ground software read or write, with
+// PX4 v1.14/v1.15 names, types, defaults and ranges. The vehicle keeps and answers them
+// (PARAM_SET checked like any other), and nothing in the simulation reads them.
+// `param_index` of the first is `SPECS.len()`.
+stored_table! {
+    // Airframe and system.
+    "SYS_AUTOCONFIG", Int32, 0.0, [0.0, 1.0], "", &[0, 1],
+        "Reset parameters to airframe defaults at the next start: 0 keep, 1 reset (a simulated vehicle starts from defaults anyway)";
+    "SYS_HITL", Int32, 0.0, [-1.0, 2.0], "", &[-1, 0, 1, 2],
+        "HITL/SIH at the next start: -1 external HITL, 0 off, 1 HITL, 2 SIH";
+    // Sensors: a non-zero device id is what marks a sensor calibrated.
+    "CAL_ACC0_ID", Int32, SITL_IMU_DEVICE_ID, [I32_RANGE.0, I32_RANGE.1], "", &[],
+        "Accelerometer 0 calibration device id (PX4's SITL sensor; 0: uncalibrated)";
+    "CAL_GYRO0_ID", Int32, SITL_IMU_DEVICE_ID, [I32_RANGE.0, I32_RANGE.1], "", &[],
+        "Gyroscope 0 calibration device id (PX4's SITL sensor; 0: uncalibrated)";
+    "CAL_MAG0_ID", Int32, SITL_MAG_DEVICE_ID, [I32_RANGE.0, I32_RANGE.1], "", &[],
+        "Magnetometer 0 calibration device id (PX4's SITL sensor; 0: uncalibrated)";
+    "CAL_MAG0_ROT", Int32, -1.0, [-1.0, 40.0], "", &[],
+        "Magnetometer 0 rotation relative to the airframe (-1: internal, follows SENS_BOARD_ROT)";
+    "SYS_HAS_MAG", Int32, 1.0, [0.0, 1.0], "", &[0, 1],
+        "Whether a magnetometer is fitted (0: none, its checks are skipped)";
+    "SENS_BOARD_ROT", Int32, 0.0, [0.0, 40.0], "", &[],
+        "Flight controller rotation relative to the airframe (0: none)";
+    "SENS_DPRES_OFF", Real32, 0.0, [F32_RANGE.0, F32_RANGE.1], "Pa", &[],
+        "Differential-pressure (airspeed) sensor offset; a quadrotor has none";
+    // Power.
+    "BAT1_N_CELLS", Int32, 0.0, [0.0, 16.0], "", &[],
+        "Battery 1 cells in series (0: unknown)";
+    "BAT1_V_CHARGED", Real32, 4.05, [F32_RANGE.0, F32_RANGE.1], "V", &[],
+        "Battery 1 full cell voltage";
+    "BAT1_V_EMPTY", Real32, 3.6, [F32_RANGE.0, F32_RANGE.1], "V", &[],
+        "Battery 1 empty cell voltage (5C load)";
+    "BAT1_V_LOAD_DROP", Real32, 0.1, [0.07, 0.5], "V", &[],
+        "Battery 1 cell voltage drop at full throttle";
+    "BAT1_R_INTERNAL", Real32, -1.0, [-1.0, 0.2], "Ohm", &[],
+        "Battery 1 internal resistance per cell (-1: estimated)";
+    "BAT1_CAPACITY", Real32, -1.0, [-1.0, 100_000.0], "mAh", &[],
+        "Battery 1 capacity (-1: unknown)";
+    "BAT1_SOURCE", Int32, 0.0, [-1.0, 2.0], "", &[-1, 0, 1, 2],
+        "Battery 1 measurement source: -1 disabled, 0 power module, 1 external, 2 ESCs";
+    "BAT_EMERGEN_THR", Real32, 0.05, [0.03, 0.1], "norm", &[],
+        "Emergency battery level (fraction of charge)";
+    // Failsafes. The vehicle has no RC input, and its data-link loss is its own.
+    "NAV_RCL_ACT", Int32, 2.0, [1.0, 6.0], "", &[1, 2, 3, 5, 6],
+        "Manual control (RC) loss action: 1 hold, 2 return, 3 land, 5 terminate, 6 disarm";
+    "COM_RC_LOSS_T", Real32, 0.5, [0.0, 35.0], "s", &[],
+        "Manual control (RC) loss timeout";
+    "COM_RCL_EXCEPT", Int32, 0.0, [0.0, 31.0], "", &[],
+        "Modes in which manual control loss is ignored (bits: 0 mission, 1 auto modes, 2 offboard, 3 external, 4 altitude cruise)";
+    "NAV_DLL_ACT", Int32, 0.0, [0.0, 6.0], "", &[0, 1, 2, 3, 5, 6],
+        "Ground-station link loss action: 0 off, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm";
+    "COM_DL_LOSS_T", Int32, 10.0, [5.0, 300.0], "s", &[],
+        "Ground-station link loss timeout";
+    "COM_RC_IN_MODE", Int32, 3.0, [0.0, 4.0], "", &[0, 1, 2, 3, 4],
+        "Manual control source: 0 RC only, 1 joystick only, 2 both with fallback, 3 first found kept, 4 none";
+    // Flight-mode switch and radio mapping.
+    "COM_FLTMODE1", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 1 of the mode switch (-1: unassigned)";
+    "COM_FLTMODE2", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 2 of the mode switch (-1: unassigned)";
+    "COM_FLTMODE3", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 3 of the mode switch (-1: unassigned)";
+    "COM_FLTMODE4", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 4 of the mode switch (-1: unassigned)";
+    "COM_FLTMODE5", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 5 of the mode switch (-1: unassigned)";
+    "COM_FLTMODE6", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
+        "Mode slot 6 of the mode switch (-1: unassigned)";
+    "RC_MAP_FLTMODE", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Mode switch channel (0: unassigned)";
+    "RC_MAP_KILL_SW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Kill switch channel (0: unassigned)";
+    "RC_MAP_OFFB_SW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Offboard switch channel (0: unassigned)";
+    "RC_MAP_RETURN_SW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Return switch channel (0: unassigned)";
+    "RC_MAP_LOITER_SW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Loiter switch channel (0: unassigned)";
+    "RC_MAP_ARM_SW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Arm switch channel (0: unassigned)";
+    "RC_MAP_ROLL", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Roll channel (0: unassigned)";
+    "RC_MAP_PITCH", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Pitch channel (0: unassigned)";
+    "RC_MAP_YAW", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Yaw channel (0: unassigned)";
+    "RC_MAP_THROTTLE", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "Throttle channel (0: unassigned)";
+    "RC_CHAN_CNT", Int32, 0.0, [RC_CHANNEL.0, RC_CHANNEL.1], "", &[],
+        "RC channels found at the last radio calibration";
+    // Land detector.
+    "LNDMC_Z_VEL_MAX", Real32, 0.25, [0.0, F32_RANGE.1], "m/s", &[],
+        "Vertical speed below which the land detector may declare landed";
+    "LNDMC_XY_VEL_MAX", Real32, 1.5, [F32_RANGE.0, F32_RANGE.1], "m/s", &[],
+        "Horizontal speed below which the land detector may declare landed";
+    "LNDMC_ROT_MAX", Real32, 20.0, [F32_RANGE.0, F32_RANGE.1], "deg/s", &[],
+        "Rotation rate below which the land detector may declare landed";
+    "LNDMC_ALT_MAX", Real32, -1.0, [-1.0, 10_000.0], "m", &[],
+        "Altitude limit the land detector enforces (-1: none)";
+    // Missions.
+    "MIS_TKO_LAND_REQ", Int32, 0.0, [0.0, 5.0], "", &[0, 1, 2, 3, 4, 5],
+        "Whether a mission must contain a takeoff and/or a landing (0: no requirement)";
+    "MIS_DIST_1WP", Real32, 10_000.0, [-1.0, 100_000.0], "m", &[],
+        "Warn when the first waypoint is farther than this from home (<= 0: never)";
+}
+// ---- End of stored, not acted on --------------------------------------------------------
+
+/// Every definition in `param_index` order: [`SPECS`], then [`STORED_SPECS`].
+pub fn all_specs() -> impl Iterator<Item = &'static ParamSpec> {
+    SPECS.iter().chain(STORED_SPECS)
+}
+
+/// The definition at `param_index` `index`.
+pub fn spec_at(index: usize) -> Option<&'static ParamSpec> {
+    match index.checked_sub(SPECS.len()) {
+        None => SPECS.get(index),
+        Some(i) => STORED_SPECS.get(i),
+    }
+}
+
+/// The `param_index` of `name` (exact, case-sensitive as PX4).
+pub fn index_of(name: &str) -> Option<usize> {
+    all_specs().position(|s| s.name == name)
+}
+
 /// Offboard-loss action (`COM_OBL_RC_ACT`, docs/interop.md item 16).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OffboardLossAction {
@@ -419,7 +581,7 @@ impl Default for Settings {
     }
 }
 
-/// The table of values, indexed like [`SPECS`].
+/// The table of values, indexed like [`all_specs`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamTable {
     values: Vec<ParamValue>,
@@ -436,7 +598,7 @@ impl Default for ParamTable {
 impl ParamTable {
     /// Every parameter at its default.
     pub fn new() -> Self {
-        ParamTable { values: SPECS.iter().map(ParamSpec::default_value).collect(), revision: 0 }
+        ParamTable { values: all_specs().map(ParamSpec::default_value).collect(), revision: 0 }
     }
 
     /// `param_count`.
@@ -451,11 +613,11 @@ impl ParamTable {
 
     /// The index of `name` (exact, case-sensitive as PX4).
     pub fn index_of(&self, name: &str) -> Option<usize> {
-        SPECS.iter().position(|s| s.name == name)
+        index_of(name)
     }
 
     pub fn spec(&self, index: usize) -> Option<&'static ParamSpec> {
-        SPECS.get(index)
+        spec_at(index)
     }
 
     pub fn get(&self, index: usize) -> Option<ParamValue> {
@@ -497,7 +659,8 @@ impl ParamTable {
     /// Sets by name from a plain number (files, tests, command lines).
     pub fn set_f64(&mut self, name: &str, value: f64) -> Result<ParamValue, ParamError> {
         let index = self.index_of(name).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
-        let value = SPECS[index].value_from_f64(value)?;
+        let spec = spec_at(index).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
+        let value = spec.value_from_f64(value)?;
         self.set(index, value)
     }
 
@@ -505,7 +668,7 @@ impl ParamTable {
     /// float field (bytewise for INT32). Returns the index set.
     pub fn set_from_wire(&mut self, name: &str, raw_value: f32, raw_type: u8) -> Result<usize, ParamError> {
         let index = self.index_of(name).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
-        let spec = &SPECS[index];
+        let spec = spec_at(index).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
         let Some(ty) = ParamType::from_raw(raw_type) else {
             // Some senders put 0 here; PX4 takes the parameter's own type then.
             if raw_type == 0 {
@@ -658,10 +821,9 @@ fn parse_qgc(text: &str, file: &str) -> Result<Vec<ParamOverride>, ParamFileErro
             ty.parse().map_err(|_| syntax(format!("parameter {name}: type {ty:?} is not a number")))?;
         let param_err =
             |source| ParamFileError::Param { file: file.to_owned(), line, name: name.to_owned(), source };
-        let Some(index) = SPECS.iter().position(|s| s.name == name) else {
+        let Some(spec) = index_of(name).and_then(spec_at) else {
             return Err(param_err(ParamError::Unknown(name.to_owned())));
         };
-        let spec = &SPECS[index];
         let file_ty = ParamType::from_raw(ty);
         if file_ty != Some(spec.ty) {
             return Err(param_err(ParamError::TypeMismatch {
@@ -696,10 +858,11 @@ mod tests {
                 assert!(spec.allowed.is_empty());
             }
         }
-        let mut names: Vec<_> = SPECS.iter().map(|s| s.name).collect();
+        let mut names: Vec<_> = all_specs().map(|s| s.name).collect();
         names.sort_unstable();
         names.dedup();
-        assert_eq!(names.len(), SPECS.len(), "names are unique");
+        assert_eq!(names.len(), SPECS.len() + STORED_SPECS.len(), "names are unique");
+        assert_eq!(ParamTable::new().count(), SPECS.len() + STORED_SPECS.len());
         // docs/interop.md item 17 names these.
         for required in ["MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MAV_SYS_ID", "SYS_AUTOSTART"]
         {
@@ -708,6 +871,194 @@ mod tests {
         assert_ne!(ParamTable::new().i32(Param::SYS_AUTOSTART), 0);
         assert_eq!(ParamTable::new().f64(Param::MIS_TAKEOFF_ALT), 2.5);
         assert_eq!(ParamTable::new().f64(Param::COM_OF_LOSS_T), 1.0);
+    }
+
+    #[test]
+    fn stored_parameters_are_well_formed_and_follow_the_acted_on_ones() {
+        for (i, spec) in STORED_SPECS.iter().enumerate() {
+            let index = SPECS.len() + i;
+            assert_eq!(spec_at(index), Some(spec), "{}", spec.name);
+            assert_eq!(index_of(spec.name), Some(index), "{}", spec.name);
+            assert!(!spec.name.is_empty() && spec.name.len() <= MAX_NAME_LEN, "{}", spec.name);
+            assert!(spec.name.bytes().all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_'));
+            assert!(spec.min <= spec.default && spec.default <= spec.max, "{} default in range", spec.name);
+            assert!(spec.validate(spec.default_value()).is_ok(), "{} default valid", spec.name);
+            assert!(!spec.description.is_empty(), "{}", spec.name);
+            match spec.ty {
+                ParamType::Int32 => {
+                    assert_eq!(spec.default.fract(), 0.0, "{}", spec.name);
+                    assert!(spec.min >= f64::from(i32::MIN) && spec.max <= f64::from(i32::MAX));
+                    for &a in spec.allowed {
+                        assert!(
+                            f64::from(a) >= spec.min && f64::from(a) <= spec.max,
+                            "{} allows {a}",
+                            spec.name
+                        );
+                    }
+                }
+                ParamType::Real32 => assert!(spec.allowed.is_empty(), "{}", spec.name),
+            }
+            // The default goes out and comes back through the wire encoding unchanged.
+            let mut t = ParamTable::new();
+            let wire = spec.default_value().to_wire();
+            assert_eq!(t.set_from_wire(spec.name, wire, spec.ty.raw()), Ok(index), "{}", spec.name);
+            assert_eq!(t.get(index), Some(spec.default_value()), "{}", spec.name);
+        }
+        assert_eq!(spec_at(SPECS.len() + STORED_SPECS.len()), None);
+    }
+
+    #[test]
+    fn the_values_px4_documents_are_the_stored_defaults() {
+        // PX4 v1.14/v1.15 parameter metadata (commander, navigator, battery, land detector,
+        // rc, sensors), written out here by hand.
+        let t = ParamTable::new();
+        let int = |name: &str| match t.get_by_name(name) {
+            Some(ParamValue::Int32(i)) => i,
+            other => panic!("{name}: {other:?}"),
+        };
+        let float = |name: &str| match t.get_by_name(name) {
+            Some(ParamValue::Real32(f)) => f,
+            other => panic!("{name}: {other:?}"),
+        };
+        assert_eq!(int("NAV_RCL_ACT"), 2, "return");
+        assert_eq!(int("NAV_DLL_ACT"), 0, "disabled");
+        assert_eq!(int("COM_DL_LOSS_T"), 10);
+        assert_eq!(float("COM_RC_LOSS_T"), 0.5);
+        assert_eq!(int("COM_RC_IN_MODE"), 3);
+        assert_eq!(float("BAT_EMERGEN_THR"), 0.05);
+        assert_eq!(float("BAT1_V_CHARGED"), 4.05);
+        assert_eq!(float("BAT1_V_EMPTY"), 3.6);
+        assert_eq!(float("LNDMC_Z_VEL_MAX"), 0.25);
+        assert_eq!(float("MIS_DIST_1WP"), 10_000.0);
+        for slot in 1..=6 {
+            assert_eq!(int(&format!("COM_FLTMODE{slot}")), -1, "slot {slot} unassigned");
+        }
+        // Sensors start calibrated, as in PX4's SITL.
+        for id in ["CAL_ACC0_ID", "CAL_GYRO0_ID", "CAL_MAG0_ID"] {
+            assert_ne!(int(id), 0, "{id}");
+        }
+        // PARAM_SET outside the documented values is refused like any other.
+        let mut t = ParamTable::new();
+        assert!(matches!(t.set_f64("NAV_RCL_ACT", 0.0), Err(ParamError::OutOfRange { .. })));
+        assert!(matches!(t.set_f64("NAV_RCL_ACT", 4.0), Err(ParamError::NotAllowed { .. })));
+        assert!(matches!(t.set_f64("COM_DL_LOSS_T", 4.0), Err(ParamError::OutOfRange { .. })));
+        assert!(matches!(t.set_f64("COM_FLTMODE1", 14.0), Err(ParamError::OutOfRange { .. })));
+        assert!(matches!(t.set_f64("RC_MAP_ROLL", 19.0), Err(ParamError::OutOfRange { .. })));
+        assert!(matches!(t.set_from_wire("COM_RC_LOSS_T", 1.0, 6), Err(ParamError::TypeMismatch { .. })));
+        assert_eq!(t.set_f64("COM_FLTMODE1", 7.0), Ok(ParamValue::Int32(7)));
+        assert_eq!(t.set_f64("BAT1_CAPACITY", 5000.0), Ok(ParamValue::Real32(5000.0)));
+        // Stored values change nothing the autopilot reads.
+        assert_eq!(t.settings(), ParamTable::new().settings());
+    }
+
+    /// What QGroundControl's PX4 plugin reads, by where it reads it, with the type PX4 gives
+    /// (true: INT32). A name here that the table lacks would leave a setup page without its
+    /// fact. Names another table provides (RTL_*, MPC_XY_CRUISE, NAV_ACC_RAD) are not listed.
+    const QGC_PX4_REQUIRED: &[(&str, &[(&str, bool)])] = &[
+        // AutoPilotPlugins/PX4/AirframeComponent*: the airframe, and the reset request.
+        ("AirframeComponent", &[("SYS_AUTOSTART", true), ("SYS_AUTOCONFIG", true)]),
+        // AutoPilotPlugins/PX4/SensorsComponent* and SensorsSetup.qml: calibration ids
+        // (non-zero: calibrated), magnetometer presence, rotations, airspeed offset.
+        (
+            "SensorsComponent",
+            &[
+                ("CAL_ACC0_ID", true),
+                ("CAL_GYRO0_ID", true),
+                ("CAL_MAG0_ID", true),
+                ("CAL_MAG0_ROT", true),
+                ("SYS_HAS_MAG", true),
+                ("SENS_BOARD_ROT", true),
+                ("SENS_DPRES_OFF", false),
+            ],
+        ),
+        // AutoPilotPlugins/PX4/PowerComponent*, BatteryParams.qml.
+        (
+            "PowerComponent",
+            &[
+                ("BAT1_N_CELLS", true),
+                ("BAT1_V_CHARGED", false),
+                ("BAT1_V_EMPTY", false),
+                ("BAT1_V_LOAD_DROP", false),
+                ("BAT1_R_INTERNAL", false),
+                ("BAT1_CAPACITY", false),
+                ("BAT1_SOURCE", true),
+            ],
+        ),
+        // AutoPilotPlugins/PX4/SafetyComponent*: battery, RC loss, data-link loss, geofence,
+        // land mode.
+        (
+            "SafetyComponent",
+            &[
+                ("BAT_LOW_THR", false),
+                ("BAT_CRIT_THR", false),
+                ("BAT_EMERGEN_THR", false),
+                ("COM_LOW_BAT_ACT", true),
+                ("NAV_RCL_ACT", true),
+                ("COM_RC_LOSS_T", false),
+                ("COM_RCL_EXCEPT", true),
+                ("NAV_DLL_ACT", true),
+                ("COM_DL_LOSS_T", true),
+                ("GF_ACTION", true),
+                ("GF_MAX_HOR_DIST", false),
+                ("GF_MAX_VER_DIST", false),
+                ("COM_DISARM_LAND", false),
+                ("MPC_LAND_SPEED", false),
+                ("SYS_HITL", true),
+            ],
+        ),
+        // AutoPilotPlugins/PX4/FlightModesComponent* (simple flight-mode page).
+        (
+            "FlightModesComponent",
+            &[
+                ("RC_MAP_FLTMODE", true),
+                ("COM_FLTMODE1", true),
+                ("COM_FLTMODE2", true),
+                ("COM_FLTMODE3", true),
+                ("COM_FLTMODE4", true),
+                ("COM_FLTMODE5", true),
+                ("COM_FLTMODE6", true),
+                ("RC_MAP_KILL_SW", true),
+                ("RC_MAP_OFFB_SW", true),
+                ("RC_MAP_RETURN_SW", true),
+                ("RC_MAP_LOITER_SW", true),
+                ("RC_MAP_ARM_SW", true),
+            ],
+        ),
+        // AutoPilotPlugins/PX4 radio setup: the four stick channels and the channel count;
+        // COM_RC_IN_MODE says whether RC is used at all.
+        (
+            "RadioComponent",
+            &[
+                ("RC_MAP_ROLL", true),
+                ("RC_MAP_PITCH", true),
+                ("RC_MAP_YAW", true),
+                ("RC_MAP_THROTTLE", true),
+                ("RC_CHAN_CNT", true),
+                ("COM_RC_IN_MODE", true),
+            ],
+        ),
+        // FirmwarePlugin/PX4/PX4FirmwarePlugin.cc: takeoff altitude, the speed limit shown in
+        // guided actions; plan checks read the mission takeoff/landing requirement.
+        (
+            "PX4FirmwarePlugin",
+            &[("MIS_TAKEOFF_ALT", false), ("MPC_XY_VEL_MAX", false), ("MIS_TKO_LAND_REQ", true)],
+        ),
+    ];
+
+    #[test]
+    fn everything_qgroundcontrols_px4_plugin_reads_is_there_with_px4s_type() {
+        let t = ParamTable::new();
+        let mut checked = 0;
+        for (page, names) in QGC_PX4_REQUIRED {
+            for &(name, int32) in *names {
+                let index = t.index_of(name).unwrap_or_else(|| panic!("{page}: {name} missing"));
+                let want = if int32 { ParamType::Int32 } else { ParamType::Real32 };
+                assert_eq!(t.spec(index).unwrap().ty, want, "{page}: {name}");
+                assert_eq!(t.get(index).map(ParamValue::param_type), Some(want), "{page}: {name}");
+                checked += 1;
+            }
+        }
+        assert!(checked >= 50, "{checked}");
     }
 
     #[test]
