@@ -335,11 +335,12 @@ pub struct Sim {
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
-/// once. Each answer is every parameter (27 PARAM_VALUE, about 1000 bytes) for a 14-byte
-/// request, sent to whatever address the request came from: unbounded, a flood of requests
-/// with a forged source would make the vehicle a 70-fold amplifier toward that address. Ten
-/// a second is far beyond what tools connecting at once ask for (one list each, a retry
-/// after seconds); signing closes the door altogether.
+/// once. Each answer is every parameter (one PARAM_VALUE, 37 bytes unsigned, per entry of the
+/// table, [`ParamTable::count`]) for a 14-byte request, sent to whatever address the request
+/// came from: unbounded, a flood of requests with a forged source would make the vehicle an
+/// amplifier of some hundredfold toward that address. Ten a second is far beyond what tools
+/// connecting at once ask for (one list each, a retry after seconds); signing closes the door
+/// altogether.
 pub const PARAM_LISTS_PER_S: f64 = 10.0;
 pub const PARAM_LIST_BURST: u32 = 10;
 

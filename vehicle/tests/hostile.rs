@@ -451,7 +451,10 @@ fn messages_for_others_change_nothing() {
 fn param_set_with_nan_or_out_of_range_is_refused_with_the_old_value() {
     let mut h = Harness::default_vehicle();
     let before: Vec<_> = (0..h.sim.params().count()).map(|i| h.sim.params().get(i)).collect();
-    let names: Vec<&str> = Param::ALL.iter().map(|p| p.spec().name).collect();
+    // Every parameter, the acted-on ones and the stored-only ones alike.
+    let names: Vec<&str> = rendezvous_vehicle::params::all_specs().map(|s| s.name).collect();
+    assert_eq!(names.len(), h.sim.params().count());
+    assert!(Param::ALL.iter().all(|p| names.contains(&p.spec().name)));
     for name in &names {
         let ty = h.sim.params().spec(h.sim.params().index_of(name).unwrap()).unwrap().ty.mav_type();
         for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX] {
