@@ -366,12 +366,16 @@ const RC_CHANNEL: (f64, f64) = (0.0, 18.0);
 const FLIGHT_MODES: &[i32] = &[-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13];
 /// PX4's SITL accelerometer and gyroscope device id (a calibrated simulated sensor).
 const SITL_IMU_DEVICE_ID: f64 = 1_310_988.0;
-/// PX4's SITL magnetometer device id.
+/// PX4's SITL magnetometer 0 device id.
 const SITL_MAG_DEVICE_ID: f64 = 197_388.0;
+/// PX4's SITL magnetometer 1 device id.
+const SITL_MAG1_DEVICE_ID: f64 = 197_644.0;
 
 // ---- Stored, not acted on ---------------------------------------------------------------
 // Parameters QGroundControl's PX4 setup pages and ground software read or write, with
-// PX4 v1.14/v1.15 names, types, defaults and ranges. The vehicle keeps and answers them
+// PX4 v1.14/v1.15 names, types, defaults and ranges; where PX4's SITL start-up sets a
+// value (sensor ids, cells, RC input mode, logging) the default is that value, as a PX4
+// SITL vehicle reports. The vehicle keeps and answers them
 // (PARAM_SET checked like any other), and nothing in the simulation reads them.
 // `param_index` of the first is `SPECS.len()`.
 stored_table! {
@@ -387,17 +391,21 @@ stored_table! {
         "Gyroscope 0 calibration device id (PX4's SITL sensor; 0: uncalibrated)";
     "CAL_MAG0_ID", Int32, SITL_MAG_DEVICE_ID, [I32_RANGE.0, I32_RANGE.1], "", &[],
         "Magnetometer 0 calibration device id (PX4's SITL sensor; 0: uncalibrated)";
+    "CAL_MAG1_ID", Int32, SITL_MAG1_DEVICE_ID, [I32_RANGE.0, I32_RANGE.1], "", &[],
+        "Magnetometer 1 calibration device id (PX4's SITL sensor; 0: none)";
+    "CAL_MAG2_ID", Int32, 0.0, [I32_RANGE.0, I32_RANGE.1], "", &[],
+        "Magnetometer 2 calibration device id (0: none, as in PX4's SITL)";
     "CAL_MAG0_ROT", Int32, -1.0, [-1.0, 40.0], "", &[],
         "Magnetometer 0 rotation relative to the airframe (-1: internal, follows SENS_BOARD_ROT)";
     "SYS_HAS_MAG", Int32, 1.0, [0.0, 1.0], "", &[0, 1],
         "Whether a magnetometer is fitted (0: none, its checks are skipped)";
     "SENS_BOARD_ROT", Int32, 0.0, [0.0, 40.0], "", &[],
         "Flight controller rotation relative to the airframe (0: none)";
-    "SENS_DPRES_OFF", Real32, 0.0, [F32_RANGE.0, F32_RANGE.1], "Pa", &[],
-        "Differential-pressure (airspeed) sensor offset; a quadrotor has none";
+    "SENS_DPRES_OFF", Real32, 0.001, [F32_RANGE.0, F32_RANGE.1], "Pa", &[],
+        "Differential-pressure (airspeed) sensor offset (PX4's SITL value; a quadrotor has no such sensor)";
     // Power.
-    "BAT1_N_CELLS", Int32, 0.0, [0.0, 16.0], "", &[],
-        "Battery 1 cells in series (0: unknown)";
+    "BAT1_N_CELLS", Int32, 4.0, [0.0, 16.0], "", &[],
+        "Battery 1 cells in series (0: unknown; 4 as PX4's SITL sets; the simulated battery's come from the model)";
     "BAT1_V_CHARGED", Real32, 4.05, [F32_RANGE.0, F32_RANGE.1], "V", &[],
         "Battery 1 full cell voltage";
     "BAT1_V_EMPTY", Real32, 3.6, [F32_RANGE.0, F32_RANGE.1], "V", &[],
@@ -423,8 +431,14 @@ stored_table! {
         "Ground-station link loss action: 0 off, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm";
     "COM_DL_LOSS_T", Int32, 10.0, [5.0, 300.0], "s", &[],
         "Ground-station link loss timeout";
-    "COM_RC_IN_MODE", Int32, 3.0, [0.0, 4.0], "", &[0, 1, 2, 3, 4],
-        "Manual control source: 0 RC only, 1 joystick only, 2 both with fallback, 3 first found kept, 4 none";
+    "COM_RC_IN_MODE", Int32, 1.0, [0.0, 4.0], "", &[0, 1, 2, 3, 4],
+        "Manual control source: 0 RC only, 1 joystick only (PX4's SITL value: no RC setup required), 2 both with fallback, 3 first found kept, 4 none";
+    "CP_DIST", Real32, -1.0, [-1.0, 15.0], "m", &[],
+        "Collision prevention: closest approach to an obstacle (< 0: off)";
+    "COM_OBS_AVOID", Int32, 0.0, [0.0, 1.0], "", &[0, 1],
+        "Obstacle avoidance by a companion computer (0: off)";
+    "SDLOG_MODE", Int32, 1.0, [-1.0, 4.0], "", &[-1, 0, 1, 2, 3, 4],
+        "On-board logging: -1 off, 0 armed to disarm, 1 boot to disarm (PX4's SITL value), 2 boot to shutdown, 3 by AUX1, 4 first arm to shutdown";
     // Flight-mode switch and radio mapping.
     "COM_FLTMODE1", Int32, -1.0, [-1.0, 13.0], "", FLIGHT_MODES,
         "Mode slot 1 of the mode switch (-1: unassigned)";
@@ -924,7 +938,11 @@ mod tests {
         assert_eq!(int("NAV_DLL_ACT"), 0, "disabled");
         assert_eq!(int("COM_DL_LOSS_T"), 10);
         assert_eq!(float("COM_RC_LOSS_T"), 0.5);
-        assert_eq!(int("COM_RC_IN_MODE"), 3);
+        // PX4's SITL start-up values rather than the metadata defaults (3, 0, 0).
+        assert_eq!(int("COM_RC_IN_MODE"), 1, "joystick only: QGC needs no radio setup");
+        assert_eq!(int("BAT1_N_CELLS"), 4);
+        assert_eq!(int("SDLOG_MODE"), 1);
+        assert_eq!(float("CP_DIST"), -1.0, "collision prevention off");
         assert_eq!(float("BAT_EMERGEN_THR"), 0.05);
         assert_eq!(float("BAT1_V_CHARGED"), 4.05);
         assert_eq!(float("BAT1_V_EMPTY"), 3.6);
@@ -934,9 +952,10 @@ mod tests {
             assert_eq!(int(&format!("COM_FLTMODE{slot}")), -1, "slot {slot} unassigned");
         }
         // Sensors start calibrated, as in PX4's SITL.
-        for id in ["CAL_ACC0_ID", "CAL_GYRO0_ID", "CAL_MAG0_ID"] {
+        for id in ["CAL_ACC0_ID", "CAL_GYRO0_ID", "CAL_MAG0_ID", "CAL_MAG1_ID"] {
             assert_ne!(int(id), 0, "{id}");
         }
+        assert_eq!(int("CAL_MAG2_ID"), 0, "no third magnetometer");
         // PARAM_SET outside the documented values is refused like any other.
         let mut t = ParamTable::new();
         assert!(matches!(t.set_f64("NAV_RCL_ACT", 0.0), Err(ParamError::OutOfRange { .. })));
@@ -965,6 +984,8 @@ mod tests {
                 ("CAL_ACC0_ID", true),
                 ("CAL_GYRO0_ID", true),
                 ("CAL_MAG0_ID", true),
+                ("CAL_MAG1_ID", true),
+                ("CAL_MAG2_ID", true),
                 ("CAL_MAG0_ROT", true),
                 ("SYS_HAS_MAG", true),
                 ("SENS_BOARD_ROT", true),
@@ -984,8 +1005,8 @@ mod tests {
                 ("BAT1_SOURCE", true),
             ],
         ),
-        // AutoPilotPlugins/PX4/SafetyComponent*: battery, RC loss, data-link loss, geofence,
-        // land mode.
+        // AutoPilotPlugins/PX4/SafetyComponent*: battery, object detection, RC loss, data-link
+        // loss, geofence, land mode, logging, HITL.
         (
             "SafetyComponent",
             &[
@@ -1003,10 +1024,14 @@ mod tests {
                 ("GF_MAX_VER_DIST", false),
                 ("COM_DISARM_LAND", false),
                 ("MPC_LAND_SPEED", false),
+                ("CP_DIST", false),
+                ("COM_OBS_AVOID", true),
+                ("SDLOG_MODE", true),
                 ("SYS_HITL", true),
             ],
         ),
-        // AutoPilotPlugins/PX4/FlightModesComponent* (simple flight-mode page).
+        // AutoPilotPlugins/PX4/FlightModesComponent* (setup complete: COM_RC_IN_MODE 1 or
+        // RC_MAP_FLTMODE set) and the simple flight-mode page.
         (
             "FlightModesComponent",
             &[
@@ -1024,8 +1049,8 @@ mod tests {
                 ("RC_MAP_ARM_SW", true),
             ],
         ),
-        // AutoPilotPlugins/PX4 radio setup: the four stick channels and the channel count;
-        // COM_RC_IN_MODE says whether RC is used at all.
+        // AutoPilotPlugins/PX4 radio setup (setup complete: the four stick channels mapped,
+        // unless COM_RC_IN_MODE is 1) and the channel count.
         (
             "RadioComponent",
             &[
@@ -1037,12 +1062,9 @@ mod tests {
                 ("COM_RC_IN_MODE", true),
             ],
         ),
-        // FirmwarePlugin/PX4/PX4FirmwarePlugin.cc: takeoff altitude, the speed limit shown in
-        // guided actions; plan checks read the mission takeoff/landing requirement.
-        (
-            "PX4FirmwarePlugin",
-            &[("MIS_TAKEOFF_ALT", false), ("MPC_XY_VEL_MAX", false), ("MIS_TKO_LAND_REQ", true)],
-        ),
+        // FirmwarePlugin/PX4/PX4FirmwarePlugin.cc: takeoff altitude and the multicopter speed
+        // limit of guided actions.
+        ("PX4FirmwarePlugin", &[("MIS_TAKEOFF_ALT", false), ("MPC_XY_VEL_MAX", false)]),
     ];
 
     #[test]
