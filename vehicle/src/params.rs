@@ -420,7 +420,7 @@ stored_table! {
         "Battery 1 measurement source: -1 disabled, 0 power module, 1 external, 2 ESCs";
     "BAT_EMERGEN_THR", Real32, 0.05, [0.03, 0.1], "norm", &[],
         "Emergency battery level (fraction of charge)";
-    // Failsafes. The vehicle has no RC input, and its data-link loss is its own.
+    // Failsafes. The vehicle has no RC input and no ground-station link-loss failsafe.
     "NAV_RCL_ACT", Int32, 2.0, [1.0, 6.0], "", &[1, 2, 3, 5, 6],
         "Manual control (RC) loss action: 1 hold, 2 return, 3 land, 5 terminate, 6 disarm";
     "COM_RC_LOSS_T", Real32, 0.5, [0.0, 35.0], "s", &[],
@@ -992,7 +992,8 @@ mod tests {
                 ("SENS_DPRES_OFF", false),
             ],
         ),
-        // AutoPilotPlugins/PX4/PowerComponent*, BatteryParams.qml.
+        // AutoPilotPlugins/PX4/PowerComponent* (setup complete: BAT1_SOURCE -1, or
+        // BAT1_V_CHARGED, BAT1_V_EMPTY and BAT1_N_CELLS non-zero) and BatteryParams.qml.
         (
             "PowerComponent",
             &[

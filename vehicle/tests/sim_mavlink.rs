@@ -822,3 +822,47 @@ fn set_mode_message_acts_as_do_set_mode_and_is_acknowledged_as_one() {
     assert!(acks(&out).is_empty());
     assert_eq!(h.sim.mode(), Px4Mode::Posctl);
 }
+
+#[test]
+fn stored_parameters_are_read_and_set_over_mavlink_like_the_others() {
+    let mut h = Harness::default_vehicle();
+    let read = |h: &mut Harness, name: &str| {
+        let out = h.send(msg(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+        })));
+        let values = of_id(&out, PARAM_VALUE_DATA::ID);
+        assert_eq!(values.len(), 1, "{name}");
+        let MavMessage::PARAM_VALUE(p) = &values[0].1 else { unreachable!() };
+        p.clone()
+    };
+    // PX4's SITL accelerometer id 1310988 = 0x0014_010C, bytewise in the float field.
+    let acc = read(&mut h, "CAL_ACC0_ID");
+    assert_eq!(
+        (acc.param_type, acc.param_value.to_bits()),
+        (MavParamType::MAV_PARAM_TYPE_INT32, 0x0014_010C)
+    );
+    let loss = read(&mut h, "COM_RC_LOSS_T");
+    assert_eq!((loss.param_type, loss.param_value), (MavParamType::MAV_PARAM_TYPE_REAL32, 0.5));
+    // Its index follows every acted-on parameter's.
+    assert!(acc.param_index as usize >= rendezvous_vehicle::params::Param::ALL.len());
+
+    let settings = *h.sim.settings();
+    // NAV_DLL_ACT 2 (return) is one of PX4's values: set, echoed to everyone.
+    let out = h.send(param_set("NAV_DLL_ACT", f32::from_bits(2), MavParamType::MAV_PARAM_TYPE_INT32));
+    let echo = of_id(&out, PARAM_VALUE_DATA::ID);
+    assert_eq!(echo.len(), 1);
+    assert_eq!(echo[0].0, Destination::All);
+    assert_eq!(read(&mut h, "NAV_DLL_ACT").param_value.to_bits(), 2);
+    // 4 is not (PX4 has no action 4): refused, the old value back to the sender.
+    let out = h.send(param_set("NAV_DLL_ACT", f32::from_bits(4), MavParamType::MAV_PARAM_TYPE_INT32));
+    let echo = of_id(&out, PARAM_VALUE_DATA::ID);
+    assert_eq!(echo.len(), 1);
+    assert_eq!(echo[0].0, Destination::Peer(GCS));
+    let MavMessage::PARAM_VALUE(e) = &echo[0].1 else { unreachable!() };
+    assert_eq!(e.param_value.to_bits(), 2);
+    // Stored only: nothing the autopilot reads changed.
+    assert_eq!(*h.sim.settings(), settings);
+}
