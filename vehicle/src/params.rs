@@ -397,9 +397,9 @@ stored_table! {
         "Magnetometer 2 calibration device id (0: none, as in PX4's SITL)";
     "CAL_MAG0_ROT", Int32, -1.0, [-1.0, 40.0], "", &[],
         "Magnetometer 0 rotation relative to the airframe (-1: internal, follows SENS_BOARD_ROT)";
-    "SYS_HAS_MAG", Int32, 1.0, [0.0, 1.0], "", &[0, 1],
-        "Whether a magnetometer is fitted (0: none, its checks are skipped)";
-    "SENS_BOARD_ROT", Int32, 0.0, [0.0, 40.0], "", &[],
+    "SYS_HAS_MAG", Int32, 1.0, [0.0, I32_RANGE.1], "", &[],
+        "Magnetometers the preflight checks require (0: none, checks skipped)";
+    "SENS_BOARD_ROT", Int32, 0.0, [-1.0, 40.0], "", &[],
         "Flight controller rotation relative to the airframe (0: none)";
     "SENS_DPRES_OFF", Real32, 0.001, [F32_RANGE.0, F32_RANGE.1], "Pa", &[],
         "Differential-pressure (airspeed) sensor offset (PX4's SITL value; a quadrotor has no such sensor)";
@@ -410,15 +410,13 @@ stored_table! {
         "Battery 1 full cell voltage";
     "BAT1_V_EMPTY", Real32, 3.6, [F32_RANGE.0, F32_RANGE.1], "V", &[],
         "Battery 1 empty cell voltage (5C load)";
-    "BAT1_V_LOAD_DROP", Real32, 0.1, [0.07, 0.5], "V", &[],
-        "Battery 1 cell voltage drop at full throttle";
     "BAT1_R_INTERNAL", Real32, -1.0, [-1.0, 0.2], "Ohm", &[],
         "Battery 1 internal resistance per cell (-1: estimated)";
     "BAT1_CAPACITY", Real32, -1.0, [-1.0, 100_000.0], "mAh", &[],
         "Battery 1 capacity (-1: unknown)";
     "BAT1_SOURCE", Int32, 0.0, [-1.0, 2.0], "", &[-1, 0, 1, 2],
         "Battery 1 measurement source: -1 disabled, 0 power module, 1 external, 2 ESCs";
-    "BAT_EMERGEN_THR", Real32, 0.05, [0.03, 0.1], "norm", &[],
+    "BAT_EMERGEN_THR", Real32, 0.05, [0.03, 0.5], "norm", &[],
         "Emergency battery level (fraction of charge)";
     // Failsafes. The vehicle has no RC input and no ground-station link-loss failsafe.
     "NAV_RCL_ACT", Int32, 2.0, [1.0, 6.0], "", &[1, 2, 3, 5, 6],
@@ -1000,7 +998,6 @@ mod tests {
                 ("BAT1_N_CELLS", true),
                 ("BAT1_V_CHARGED", false),
                 ("BAT1_V_EMPTY", false),
-                ("BAT1_V_LOAD_DROP", false),
                 ("BAT1_R_INTERNAL", false),
                 ("BAT1_CAPACITY", false),
                 ("BAT1_SOURCE", true),
