@@ -970,7 +970,8 @@ mod tests {
 
     /// What QGroundControl's PX4 plugin reads, by where it reads it, with the type PX4 gives
     /// (true: INT32). A name here that the table lacks would leave a setup page without its
-    /// fact. Names another table provides (RTL_*, MPC_XY_CRUISE, NAV_ACC_RAD) are not listed.
+    /// fact. The Safety page's RTL_RETURN_ALT, RTL_DESCEND_ALT and RTL_LAND_DELAY are not
+    /// listed: the table does not have them yet (docs/vehicle.md, parameters).
     const QGC_PX4_REQUIRED: &[(&str, &[(&str, bool)])] = &[
         // AutoPilotPlugins/PX4/AirframeComponent*: the airframe, and the reset request.
         ("AirframeComponent", &[("SYS_AUTOSTART", true), ("SYS_AUTOCONFIG", true)]),
