@@ -23,60 +23,7 @@ use crate::autopilot::{BatteryLevel, Home, LandedState};
 use crate::battery::Battery;
 use crate::dynamics::State;
 
-/// [m] Earth radius of PX4's local projection (`CONSTANTS_RADIUS_OF_EARTH`).
-pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
-
-/// The geodetic point at the world frame's origin. Every vehicle of a run shares it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GeoOrigin {
-    /// [deg] WGS-84.
-    pub latitude_deg: f64,
-    /// [deg] WGS-84.
-    pub longitude_deg: f64,
-    /// [m] AMSL.
-    pub altitude_m: f64,
-}
-
-impl Default for GeoOrigin {
-    /// PX4 SITL's default home (Zurich, 488 m AMSL).
-    fn default() -> Self {
-        GeoOrigin { latitude_deg: 47.397742, longitude_deg: 8.545594, altitude_m: 488.0 }
-    }
-}
-
-impl GeoOrigin {
-    /// (latitude [deg], longitude [deg], altitude [m] AMSL) of a point `enu_m` [m] from the
-    /// origin: PX4's azimuthal equidistant projection (`MapProjection::reproject`).
-    pub fn to_geodetic(&self, enu_m: &Vector3<f64>) -> (f64, f64, f64) {
-        let ned = enu_to_ned(enu_m);
-        let (lat0, lon0) = (self.latitude_deg.to_radians(), self.longitude_deg.to_radians());
-        let x = ned.x / EARTH_RADIUS_M;
-        let y = ned.y / EARTH_RADIUS_M;
-        let c = (x * x + y * y).sqrt();
-        let (lat, lon) = if c > 0.0 {
-            let (sin_c, cos_c) = c.sin_cos();
-            let lat = (cos_c * lat0.sin() + x * sin_c * lat0.cos() / c).asin();
-            let lon = lon0 + (y * sin_c).atan2(c * lat0.cos() * cos_c - x * lat0.sin() * sin_c);
-            (lat, lon)
-        } else {
-            (lat0, lon0)
-        };
-        (lat.to_degrees(), lon.to_degrees(), self.altitude_m + enu_m.z)
-    }
-
-    /// Inverse of [`GeoOrigin::to_geodetic`] (`MapProjection::project`): [m] ENU.
-    pub fn to_enu(&self, latitude_deg: f64, longitude_deg: f64, altitude_m: f64) -> Vector3<f64> {
-        let (lat0, lon0) = (self.latitude_deg.to_radians(), self.longitude_deg.to_radians());
-        let (lat, lon) = (latitude_deg.to_radians(), longitude_deg.to_radians());
-        let cos_dlon = (lon - lon0).cos();
-        let arg = (lat0.sin() * lat.sin() + lat0.cos() * lat.cos() * cos_dlon).clamp(-1.0, 1.0);
-        let c = arg.acos();
-        let k = if c.abs() > 0.0 { c / c.sin() } else { 1.0 };
-        let north = k * (lat0.cos() * lat.sin() - lat0.sin() * lat.cos() * cos_dlon) * EARTH_RADIUS_M;
-        let east = k * lat.cos() * (lon - lon0).sin() * EARTH_RADIUS_M;
-        Vector3::new(east, north, altitude_m - self.altitude_m)
-    }
-}
+pub use rendezvous_common::frames::{EARTH_RADIUS_M, GeoOrigin};
 
 /// Message ids the vehicle produces.
 pub mod ids {
@@ -475,29 +422,6 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn projection_round_trips_and_matches_a_small_angle_check() {
-        let o = GeoOrigin::default();
-        for p in [
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(100.0, 0.0, 5.0),
-            Vector3::new(-250.0, 400.0, -3.0),
-            Vector3::new(3000.0, -2000.0, 100.0),
-        ] {
-            let (lat, lon, alt) = o.to_geodetic(&p);
-            let back = o.to_enu(lat, lon, alt);
-            assert!((back - p).norm() < 1e-6, "{p} → {back}");
-        }
-        // 1000 m north is 1000/R rad of latitude; 1000 m east is that over cos(lat).
-        let (lat, lon, _) = o.to_geodetic(&Vector3::new(0.0, 1000.0, 0.0));
-        assert!((lat - o.latitude_deg - (1000.0 / EARTH_RADIUS_M).to_degrees()).abs() < 1e-9);
-        assert!((lon - o.longitude_deg).abs() < 1e-12);
-        let (lat, lon, _) = o.to_geodetic(&Vector3::new(1000.0, 0.0, 0.0));
-        let expected = (1000.0 / EARTH_RADIUS_M).to_degrees() / o.latitude_deg.to_radians().cos();
-        assert!((lon - o.longitude_deg - expected).abs() < 1e-7, "{}", lon - o.longitude_deg);
-        assert!((lat - o.latitude_deg).abs() < 1e-6);
-    }
 
     #[test]
     fn schedules_keep_their_rate_and_honour_changes() {
