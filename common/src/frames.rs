@@ -239,7 +239,11 @@ mod tests {
         let (world, neighbour) = zurich_and_a_neighbour();
         let frame = LocalFrame::between(&world, &neighbour);
         // The small-angle point is within a centimetre of (200, −150, 3) at this distance.
-        assert!((frame.offset_enu_m - Vector3::new(200.0, -150.0, 3.0)).norm() < 0.01, "{}", frame.offset_enu_m);
+        assert!(
+            (frame.offset_enu_m - Vector3::new(200.0, -150.0, 3.0)).norm() < 0.01,
+            "{}",
+            frame.offset_enu_m
+        );
         // Its own origin reads zero locally; the world origin reads minus the offset.
         assert!(frame.to_local(&frame.offset_enu_m).norm() < 1e-12);
         assert_eq!(frame.to_local(&Vector3::zeros()), -frame.offset_enu_m);

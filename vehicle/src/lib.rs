@@ -24,6 +24,7 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod local_origin;
 pub mod params;
 pub mod shell;
 pub mod sim;

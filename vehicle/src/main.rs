@@ -10,6 +10,7 @@ use rendezvous_common::px4::{
 };
 use rendezvous_common::signing::SigningKey;
 use rendezvous_vehicle::VehicleModel;
+use rendezvous_vehicle::local_origin::LocalOriginMode;
 use rendezvous_vehicle::params::read_overrides_file;
 use rendezvous_vehicle::shell::{BoundLinks, LinkSpec, Stopped};
 use rendezvous_vehicle::sim::{Sim, SimConfig};
@@ -58,6 +59,11 @@ struct Args {
     /// World origin shared by every vehicle of a run: LAT,LON,ALT (degrees, degrees, metres AMSL).
     #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
     origin: Option<GeoOrigin>,
+    /// Origin of the local frame LOCAL_POSITION_NED and local setpoints are in: `boot`, the
+    /// vehicle's boot point, as PX4's EKF (GPS_GLOBAL_ORIGIN tells where it is), or `world`,
+    /// the shared world origin.
+    #[arg(long, default_value = "boot")]
+    local_origin: LocalOriginMode,
     /// Vehicle model: a built-in name (crazyflie, quad500) or a model file.
     #[arg(long, default_value = "crazyflie")]
     model: String,
@@ -174,6 +180,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     if let Some(origin) = args.origin {
         config.origin = origin;
     }
+    config.local_origin = args.local_origin;
     config.physics_rate_hz = args.rate_hz;
     config.seed = args.seed;
     if let Some(path) = &args.params {

@@ -55,6 +55,7 @@ use crate::autopilot::{Autopilot, Demand, Home, LandedState, Notice, Observation
 use crate::battery::Battery;
 use crate::control::{ConfigError, Controller, ControllerConfig};
 use crate::dynamics::{Quadrotor, State};
+use crate::local_origin::{LocalOrigin, LocalOriginMode};
 use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
 use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams, ids};
@@ -103,6 +104,8 @@ pub struct SimConfig {
     pub spawn_yaw_rad: f64,
     /// The geodetic point of the world origin, shared by every vehicle of a run.
     pub origin: GeoOrigin,
+    /// Where the local frame of the vehicle's MAVLink positions starts (`--local-origin`).
+    pub local_origin: LocalOriginMode,
     /// [Hz] Physics (and tick) rate.
     pub physics_rate_hz: f64,
     /// Parameter values applied at start, in order (see `params::read_overrides_file`).
@@ -126,6 +129,7 @@ impl SimConfig {
             spawn_position_m: Vector3::zeros(),
             spawn_yaw_rad: 0.0,
             origin: GeoOrigin::default(),
+            local_origin: LocalOriginMode::default(),
             physics_rate_hz: 1000.0,
             param_overrides: Vec::new(),
             wind: WindModel::calm(),
@@ -289,6 +293,8 @@ pub enum SigningChange {
 pub struct Sim {
     address: Address,
     origin: GeoOrigin,
+    /// The local frame MAVLink positions are in.
+    local: LocalOrigin,
     step: SimDuration,
     now: SimTime,
     quad: Quadrotor,
@@ -384,6 +390,7 @@ impl Sim {
         Ok(Sim {
             address: Address::new(system_id, config.component_id),
             origin: config.origin,
+            local: LocalOrigin::at_boot(config.local_origin, &config.origin, &config.spawn_position_m),
             step,
             now: SimTime::ZERO,
             autopilot: Autopilot::new(home, true),
@@ -464,6 +471,11 @@ impl Sim {
 
     pub fn origin(&self) -> &GeoOrigin {
         &self.origin
+    }
+
+    /// The local (EKF) frame MAVLink positions are in (docs/interop.md item 21).
+    pub fn local_origin(&self) -> &LocalOrigin {
+        &self.local
     }
 
     pub fn quadrotor(&self) -> &Quadrotor {
@@ -609,7 +621,7 @@ impl Sim {
             armed: self.autopilot.armed(),
             landed_state: self.autopilot.landed_state(),
             home: self.autopilot.home(),
-            origin: &self.origin,
+            origin: &self.local,
             battery: self.quad.battery(),
             battery_level: self.autopilot.battery_level(),
             prearm_ok: self.autopilot.prearm_ok(obs, &self.settings),
@@ -706,7 +718,7 @@ impl Sim {
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
                 let obs = self.observation();
-                match LocalSetpoint::from_message(sp) {
+                match LocalSetpoint::from_message(sp).map(|local| self.local.setpoint_to_world(local)) {
                     Ok(local) => {
                         let sender = (f.system_id, f.component_id);
                         let _ =
@@ -718,6 +730,19 @@ impl Sim {
                 }
             }
             MavMessage::SETUP_SIGNING(setup) => self.setup_signing(f, setup),
+            // As PX4: addressed by system id only, no COMMAND_ACK; the new origin is announced.
+            // (Deprecated upstream for MAV_CMD_DO_SET_GLOBAL_ORIGIN, which PX4 1.15 lacks.)
+            #[allow(deprecated)]
+            MavMessage::SET_GPS_GLOBAL_ORIGIN(set) if set.target_system == self.address.system_id => {
+                let geodetic = GeoOrigin::from_wire(set.latitude, set.longitude, set.altitude);
+                match self.local.set(geodetic) {
+                    Ok(()) => out.push(Outbound {
+                        to: Destination::All,
+                        message: OutMessage::Mav(self.local.message(self.now)),
+                    }),
+                    Err(e) => self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string()),
+                }
+            }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
@@ -987,7 +1012,10 @@ impl Sim {
             {
                 return MavResult::MAV_RESULT_DENIED;
             }
-            Home { position_m: self.origin.to_enu(lat, lon, alt), yaw_rad: self.autopilot.home().yaw_rad }
+            Home {
+                position_m: self.local.world_enu_of(lat, lon, alt),
+                yaw_rad: self.autopilot.home().yaw_rad,
+            }
         };
         self.autopilot.set_home(home);
         MavResult::MAV_RESULT_ACCEPTED

@@ -13,7 +13,6 @@ use mavlink::dialects::common::{
     MavBatteryType, MavMessage, MavProtocolCapability, MavSysStatusSensor, MavSysStatusSensorExtended,
     MavVtolState, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
-use nalgebra::Vector3;
 use rendezvous_common::frames::{attitude_enu_flu_to_ned_frd, enu_to_ned, flu_to_frd, yaw_enu_to_ned};
 use rendezvous_common::proto::Px4Mode;
 use rendezvous_common::proto::build::vehicle_heartbeat;
@@ -22,6 +21,7 @@ use rendezvous_common::time::{SimDuration, SimTime};
 use crate::autopilot::{BatteryLevel, Home, LandedState};
 use crate::battery::Battery;
 use crate::dynamics::State;
+use crate::local_origin::LocalOrigin;
 
 pub use rendezvous_common::frames::{EARTH_RADIUS_M, GeoOrigin};
 
@@ -31,6 +31,7 @@ pub mod ids {
     pub const SYS_STATUS: u32 = 1;
     pub const PING: u32 = 4;
     pub const GPS_RAW_INT: u32 = 24;
+    pub const GPS_GLOBAL_ORIGIN: u32 = 49;
     pub const ATTITUDE: u32 = 30;
     pub const ATTITUDE_QUATERNION: u32 = 31;
     pub const LOCAL_POSITION_NED: u32 = 32;
@@ -44,7 +45,7 @@ pub mod ids {
 }
 
 /// The streams and their default rates [Hz] (docs/interop.md item 3; VFR_HUD as PX4 sends it).
-pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
+pub const DEFAULT_RATES_HZ: [(u32, f64); 12] = [
     (ids::HEARTBEAT, 1.0),
     (ids::SYS_STATUS, 1.0),
     (ids::GPS_RAW_INT, 1.0),
@@ -56,6 +57,8 @@ pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
     (ids::BATTERY_STATUS, 1.0),
     (ids::HOME_POSITION, 1.0),
     (ids::EXTENDED_SYS_STATE, 5.0),
+    // PX4's GCS-link rate; also sent at once whenever the origin changes.
+    (ids::GPS_GLOBAL_ORIGIN, 0.1),
 ];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -165,7 +168,8 @@ pub struct Snapshot<'a> {
     pub armed: bool,
     pub landed_state: LandedState,
     pub home: &'a Home,
-    pub origin: &'a GeoOrigin,
+    /// The local frame: positions go out through it (`to_local_enu`, `to_geodetic`).
+    pub origin: &'a LocalOrigin,
     pub battery: &'a Battery,
     pub battery_level: BatteryLevel,
     pub prearm_ok: bool,
@@ -250,7 +254,7 @@ pub fn autopilot_version(system_id: u8) -> MavMessage {
 pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
     let s = snap.state;
     let time_boot_ms = snap.now.time_boot_ms();
-    let ned = enu_to_ned(&s.position_m);
+    let ned = enu_to_ned(&snap.origin.to_local_enu(&s.position_m));
     let vel_ned = enu_to_ned(&s.velocity_mps);
     let q = attitude_enu_flu_to_ned_frd(&s.attitude);
     let rates_frd = flu_to_frd(&s.angular_velocity_radps);
@@ -400,7 +404,7 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
         ids::HOME_POSITION => {
             let h = snap.home.position_m;
             let (lat, lon, alt) = snap.origin.to_geodetic(&h);
-            let hn = enu_to_ned(&h);
+            let hn = enu_to_ned(&snap.origin.to_local_enu(&h));
             MavMessage::HOME_POSITION(HOME_POSITION_DATA {
                 latitude: e7(lat),
                 longitude: e7(lon),
@@ -415,6 +419,7 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
                 time_usec: snap.now.time_usec(),
             })
         }
+        ids::GPS_GLOBAL_ORIGIN => snap.origin.message(snap.now),
         _ => return None,
     })
 }

@@ -7,16 +7,17 @@ mod harness;
 use harness::*;
 use mavlink::MessageData;
 use mavlink::dialects::common::{
-    AVAILABLE_MODES_DATA, COMMAND_INT_DATA, COMPONENT_METADATA_DATA, MISSION_ACK_DATA,
-    MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult,
-    MavMissionType, MavParamType, MavSysStatusSensor, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA,
-    PARAM_VALUE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    AVAILABLE_MODES_DATA, COMMAND_INT_DATA, COMPONENT_METADATA_DATA, GPS_GLOBAL_ORIGIN_DATA,
+    MISSION_ACK_DATA, MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage,
+    MavMissionResult, MavMissionType, MavParamType, MavSysStatusSensor, PARAM_REQUEST_LIST_DATA,
+    PARAM_REQUEST_READ_DATA, PARAM_VALUE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use rendezvous_common::proto::command::{COMMAND_INT_ID, COMMAND_LONG_ID};
 use rendezvous_common::proto::mask::{bits, masks};
 use rendezvous_common::proto::{CommandAck, CommandInt, Encoder, Px4Mode, RawMessage, decode_datagram};
+use rendezvous_vehicle::local_origin::LocalOriginMode;
 use rendezvous_vehicle::sim::{FORCE_ARM_MAGIC, cmd};
 use rendezvous_vehicle::telemetry::ids;
 use rendezvous_vehicle::{Destination, OutMessage, Outbound, Sim, SimConfig};
@@ -528,7 +529,8 @@ fn telemetry_is_consistent_and_in_sim_time() {
     h.run_for(2.0);
     h.clear_log();
     h.run_for(1.0);
-    let origin = *h.sim.origin();
+    // docs/interop.md item 5: global is local projected about the local origin.
+    let origin = *h.sim.local_origin().geodetic();
     let mut local = None;
     let mut checked = 0;
     for (t, o) in &h.log {
@@ -624,6 +626,171 @@ fn do_set_home_moves_home() {
         h.ack_of(command(cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 91.0, 0.0, 0.0], 0)).result,
         result::DENIED
     );
+}
+
+// docs/interop.md item 21: PX4's local frame, its origin the boot point.
+
+/// [m] PX4's projection radius, restated here for the second method below.
+const EARTH_RADIUS_M: f64 = 6_371_000.0;
+
+/// The point `north_m`, `east_m` from (`lat_deg`, `lon_deg`) along a great circle (the
+/// spherical "destination point" formulas): what an azimuthal equidistant projection about
+/// the first point maps (north, east) to, derived without it.
+fn destination_deg(lat_deg: f64, lon_deg: f64, north_m: f64, east_m: f64) -> (f64, f64) {
+    let (phi1, lambda1) = (lat_deg.to_radians(), lon_deg.to_radians());
+    let delta = north_m.hypot(east_m) / EARTH_RADIUS_M;
+    let bearing = east_m.atan2(north_m);
+    let phi2 = (phi1.sin() * delta.cos() + phi1.cos() * delta.sin() * bearing.cos()).asin();
+    let lambda2 =
+        lambda1 + (bearing.sin() * delta.sin() * phi1.cos()).atan2(delta.cos() - phi1.sin() * phi2.sin());
+    (phi2.to_degrees(), lambda2.to_degrees())
+}
+
+fn spawned_at(spawn_enu_m: Vector3<f64>, local_origin: LocalOriginMode) -> Harness {
+    let mut config = SimConfig::new(1);
+    config.spawn_position_m = spawn_enu_m;
+    config.local_origin = local_origin;
+    Harness::new(config)
+}
+
+fn last_local(h: &Harness) -> mavlink::dialects::common::LOCAL_POSITION_NED_DATA {
+    h.log
+        .iter()
+        .rev()
+        .find_map(|(_, o)| match &o.message {
+            OutMessage::Mav(MavMessage::LOCAL_POSITION_NED(l)) => Some(l.clone()),
+            _ => None,
+        })
+        .expect("a LOCAL_POSITION_NED")
+}
+
+fn gps_global_origins(out: &[Outbound<Peer>]) -> Vec<(Destination<Peer>, GPS_GLOBAL_ORIGIN_DATA)> {
+    of_id(out, ids::GPS_GLOBAL_ORIGIN)
+        .into_iter()
+        .filter_map(|(to, m)| match m {
+            MavMessage::GPS_GLOBAL_ORIGIN(g) => Some((to, g)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn away_from_the_world_origin_a_vehicle_reads_zero_and_names_its_spawn_point_as_origin() {
+    let spawn = Vector3::new(150.0, -80.0, 4.0);
+    let mut h = spawned_at(spawn, LocalOriginMode::Boot);
+    let world = *h.sim.origin();
+    // Announced at boot, to everyone.
+    let first = h.tick(Vec::new());
+    let announced = gps_global_origins(&first);
+    assert_eq!(announced.len(), 1, "{first:?}");
+    assert_eq!(announced[0].0, Destination::All);
+    let g = announced[0].1.clone();
+    // The spawn point 80 m south and 150 m east, 4 m up, by the great-circle formulas; rounded
+    // to 1e-7 deg on the wire (and 1 mm).
+    let (lat, lon) = destination_deg(world.latitude_deg, world.longitude_deg, -80.0, 150.0);
+    assert!((f64::from(g.latitude) - lat * 1e7).abs() <= 0.5 + 1e-3, "{} vs {}", g.latitude, lat * 1e7);
+    assert!((f64::from(g.longitude) - lon * 1e7).abs() <= 0.5 + 1e-3, "{} vs {}", g.longitude, lon * 1e7);
+    assert_eq!(g.altitude, 492_000, "488 m + 4 m, in mm");
+    h.run_for(0.5);
+    // At rest on its spawn point: zero, but for the origin's rounding (1e-7 deg ≤ 1.1 cm).
+    let l = last_local(&h);
+    assert!(Vector3::new(l.x, l.y, l.z).norm() < 0.012, "{l:?}");
+    // Home is the spawn point: zero locally, the origin's latitude and longitude.
+    let out =
+        h.send(command(cmd::REQUEST_MESSAGE, [ids::HOME_POSITION as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0));
+    let MavMessage::HOME_POSITION(home) = &of_id(&out, ids::HOME_POSITION)[0].1 else { panic!() };
+    assert!(Vector3::new(home.x, home.y, home.z).norm() < 0.012, "{home:?}");
+    assert!((home.latitude - g.latitude).abs() <= 1 && (home.longitude - g.longitude).abs() <= 1);
+    assert!((home.altitude - g.altitude).abs() <= 1);
+    // REQUEST_MESSAGE 49: ACCEPTED, and the same origin to the requester.
+    let out = h.send(command(
+        cmd::REQUEST_MESSAGE,
+        [ids::GPS_GLOBAL_ORIGIN as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    ));
+    assert_eq!(acks(&out)[0].result, result::ACCEPTED);
+    let answered = gps_global_origins(&out);
+    assert_eq!(answered.len(), 1);
+    assert_eq!(answered[0].0, Destination::Peer(GCS));
+    assert_eq!(
+        (answered[0].1.latitude, answered[0].1.longitude, answered[0].1.altitude),
+        (g.latitude, g.longitude, g.altitude)
+    );
+}
+
+#[test]
+fn local_setpoints_are_flown_in_the_vehicles_own_frame() {
+    let spawn = Vector3::new(60.0, 40.0, 0.0);
+    let mut h = spawned_at(spawn, LocalOriginMode::Boot);
+    // Local (0, 0, −3): 3 m above the spawn point, not above the world origin.
+    h.hover_offboard(3.0);
+    let p = h.sim.position_enu_m();
+    // Hover tolerance 2 cm (the harness's) plus the origin's rounding.
+    assert!((p - Vector3::new(60.0, 40.0, 3.0)).norm() < 0.035, "{p}");
+}
+
+#[test]
+fn set_gps_global_origin_moves_local_positions_not_the_vehicle() {
+    let mut h = Harness::default_vehicle();
+    h.run_for(0.2);
+    let world = *h.sim.origin();
+    let before = h.sim.position_enu_m();
+    let set = |target_system, latitude_deg: f64, altitude_m: f64| {
+        #[allow(deprecated)]
+        let m = MavMessage::SET_GPS_GLOBAL_ORIGIN(mavlink::dialects::common::SET_GPS_GLOBAL_ORIGIN_DATA {
+            latitude: (latitude_deg * 1e7).round() as i32,
+            longitude: (world.longitude_deg * 1e7).round() as i32,
+            altitude: (altitude_m * 1e3).round() as i32,
+            target_system,
+            time_usec: 0,
+        });
+        msg(&m)
+    };
+    // For another system: ignored.
+    let out = h.send(set(2, world.latitude_deg + 1e-3, world.altitude_m + 10.0));
+    assert!(gps_global_origins(&out).is_empty());
+    // 0.001° north and 10 m up: announced to everyone at once.
+    let out = h.send(set(1, world.latitude_deg + 1e-3, world.altitude_m + 10.0));
+    let announced = gps_global_origins(&out);
+    assert_eq!(announced.len(), 1);
+    assert_eq!(announced[0].0, Destination::All);
+    let want_lat_e7 = ((world.latitude_deg + 1e-3) * 1e7).round() as i32;
+    assert_eq!((announced[0].1.latitude, announced[0].1.altitude), (want_lat_e7, 498_000));
+    h.run_for(0.2);
+    assert!((h.sim.position_enu_m() - before).norm() < 1e-3, "the vehicle stays");
+    // 0.001° of latitude is R·π/180·0.001 m: the vehicle is that far south, 10 m below.
+    let north_m = 1e-3_f64.to_radians() * EARTH_RADIUS_M;
+    let l = last_local(&h);
+    assert!((f64::from(l.x) + north_m).abs() < 0.01, "{} vs {}", l.x, -north_m);
+    assert!(f64::from(l.y).abs() < 0.01 && (f64::from(l.z) - 10.0).abs() < 0.01, "{l:?}");
+    // A latitude off the globe: refused, said why, origin unchanged.
+    let since = h.sim.now();
+    let out = h.send(set(1, 91.0, world.altitude_m));
+    assert!(gps_global_origins(&out).is_empty());
+    h.run_for(0.05);
+    assert!(h.statustexts_since(since).iter().any(|(_, t)| t.contains("GPS global origin refused")));
+    let out = h.send(command(
+        cmd::REQUEST_MESSAGE,
+        [ids::GPS_GLOBAL_ORIGIN as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    ));
+    assert_eq!(gps_global_origins(&out)[0].1.latitude, want_lat_e7);
+}
+
+#[test]
+fn with_the_world_local_origin_positions_are_in_the_shared_frame() {
+    let mut h = spawned_at(Vector3::new(60.0, 40.0, 0.0), LocalOriginMode::World);
+    let world = *h.sim.origin();
+    let first = h.tick(Vec::new());
+    let g = gps_global_origins(&first)[0].1.clone();
+    assert_eq!(
+        (g.latitude, g.longitude, g.altitude),
+        ((world.latitude_deg * 1e7).round() as i32, (world.longitude_deg * 1e7).round() as i32, 488_000)
+    );
+    h.run_for(0.5);
+    // ENU (60, 40, 0) is NED (40, 60, 0) from the world origin.
+    let l = last_local(&h);
+    assert!((Vector3::new(l.x, l.y, l.z) - Vector3::new(40.0, 60.0, 0.0)).norm() < 1e-3, "{l:?}");
 }
 
 /// A vehicle hovering in OFFBOARD, built once: the robustness cases start from it.
