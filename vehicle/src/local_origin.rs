@@ -235,6 +235,6 @@ mod tests {
         assert!((f64::from(d) - (-3.0 - o.z)).abs() < 1e-4);
         assert_eq!(moved.velocity_m_s, Some([1.0, 0.0, 0.0]));
         let body = sp(SetpointFrame::BodyNed);
-        assert_eq!(local.setpoint_to_world(body.clone()), body);
+        assert_eq!(local.setpoint_to_world(body), body);
     }
 }
