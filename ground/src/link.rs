@@ -9,7 +9,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::types::CharArray;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use rendezvous_common::frames;
+use rendezvous_common::frames::{self, GeoOrigin};
 use rendezvous_common::proto::command::{CommandAck, CommandLong};
 use rendezvous_common::proto::encode::RawMessage;
 use rendezvous_common::proto::mask::masks;
@@ -32,7 +32,8 @@ pub enum VehicleMessage {
     Ack { command: u16, result: u8 },
     /// HEARTBEAT: PX4's custom mode and the armed flag.
     Heartbeat { custom_mode: u32, armed: bool },
-    /// LOCAL_POSITION_NED in ENU, stamped with the vehicle's `time_boot_ms`. [s], [m], [m/s]
+    /// LOCAL_POSITION_NED in ENU, in the vehicle's own local frame (see
+    /// [`VehicleMessage::Origin`]), stamped with the vehicle's `time_boot_ms`. [s], [m], [m/s]
     Position { vehicle_time_s: f64, position_m: Vector3<f64>, velocity_mps: Vector3<f64> },
     /// ATTITUDE_QUATERNION as the body's (FLU) attitude in ENU; finite only.
     Attitude(UnitQuaternion<f64>),
@@ -44,6 +45,8 @@ pub enum VehicleMessage {
     /// PARAM_VALUE of a REAL32 or an INT32 parameter (PX4's encoding: INT32 bytewise), its
     /// value as a number; `integer` tells which. Other types are not read.
     ParamValue { name: CharArray<16>, value: f64, integer: bool },
+    /// GPS_GLOBAL_ORIGIN: where the vehicle's local frame starts; plausible points only.
+    Origin(GeoOrigin),
 }
 
 impl VehicleMessage {
@@ -100,6 +103,10 @@ pub fn read(frame: &Frame) -> Option<VehicleMessage> {
         MavMessage::EXTENDED_SYS_STATE(s) => Some(VehicleMessage::LandedState {
             on_ground: s.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND,
         }),
+        MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+            let origin = GeoOrigin::from_wire(o.latitude, o.longitude, o.altitude);
+            origin.is_plausible().then_some(VehicleMessage::Origin(origin))
+        }
         MavMessage::PARAM_VALUE(p) => {
             let (value, integer) = match p.param_type {
                 MavParamType::MAV_PARAM_TYPE_REAL32 => (f64::from(p.param_value), false),
@@ -162,8 +169,18 @@ pub fn command(target: u8, command: u16, confirmation: u8, params: [f32; 7]) -> 
     .to_raw()
 }
 
+/// MAV_CMD_REQUEST_MESSAGE.
+pub const CMD_REQUEST_MESSAGE: u16 = 512;
+/// GPS_GLOBAL_ORIGIN's message id.
+pub const GPS_GLOBAL_ORIGIN_ID: u32 = 49;
+
+/// REQUEST_MESSAGE of GPS_GLOBAL_ORIGIN, the vehicle's local origin.
+pub fn request_origin(target: u8) -> RawMessage {
+    command(target, CMD_REQUEST_MESSAGE, 0, [GPS_GLOBAL_ORIGIN_ID as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
 /// SET_POSITION_TARGET_LOCAL_NED with position, velocity, acceleration and yaw (yaw rate
-/// ignored), converted from ENU.
+/// ignored), converted from ENU. The position must already be in the vehicle's local frame.
 pub fn setpoint(target: u8, time_boot_ms: u32, setpoint: &SetpointEnu) -> MavMessage {
     let p = frames::enu_to_ned(&setpoint.position_m).cast::<f32>();
     let v = frames::enu_to_ned(&setpoint.velocity_mps).cast::<f32>();
@@ -304,6 +321,32 @@ mod tests {
             unreachable!()
         };
         assert_eq!((set.param_value, set.param_type), (0.25, MavParamType::MAV_PARAM_TYPE_REAL32));
+    }
+
+    #[test]
+    fn a_gps_global_origin_is_read_at_its_resolution_and_requested_by_id() {
+        let origin = |latitude, altitude| {
+            MavMessage::GPS_GLOBAL_ORIGIN(mavlink::dialects::common::GPS_GLOBAL_ORIGIN_DATA {
+                latitude,
+                longitude: 85_455_940,
+                altitude,
+                time_usec: 0,
+            })
+        };
+        // 1e-7 deg and mm on the wire.
+        let want = GeoOrigin { latitude_deg: 47.397_742_1, longitude_deg: 8.545_594, altitude_m: 488.5 };
+        let Some(VehicleMessage::Origin(o)) = read(&heard(&origin(473_977_421, 488_500), 1)) else {
+            panic!()
+        };
+        assert!(
+            (o.latitude_deg - want.latitude_deg).abs() < 1e-12
+                && (o.longitude_deg - want.longitude_deg).abs() < 1e-12
+        );
+        assert_eq!(o.altitude_m, want.altitude_m);
+        assert_eq!(read(&heard(&origin(910_000_000, 0), 1)), None, "91° is no place");
+        let frame = heard(&request_origin(3), GROUND_SYSTEM_ID);
+        let parsed = rendezvous_common::proto::Command::from_frame(&frame).unwrap();
+        assert_eq!((parsed.command(), parsed.target_system(), parsed.params_1_to_4()[0]), (512, 3, 49.0));
     }
 
     #[test]

@@ -37,6 +37,8 @@ pub const CMD_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
 pub const CMD_SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
 pub use crate::mission::landing::CMD_LAND;
 const ACCEPTED: u8 = MavResult::MAV_RESULT_ACCEPTED as u8;
+/// An unanswered request for a vehicle's GPS_GLOBAL_ORIGIN is sent again after this long. [s]
+pub const ORIGIN_RESEND_S: f64 = 0.5;
 /// A re-coordination's plans take over this long (mission time) after the decision, beyond
 /// the setpoints' lead: time for the CU and the TPs to run off the event loop, so that no
 /// setpoint already sent came from the plan being replaced. [s]
@@ -207,6 +209,11 @@ pub enum Event {
         value: f64,
         integer: bool,
     },
+    /// The vehicle's local frame is known (its GPS_GLOBAL_ORIGIN heard and placed in the
+    /// world): from now on its positions arrive in the world frame.
+    LocalFrameKnown {
+        vehicle: usize,
+    },
 }
 
 /// A setpoint to stream: position, velocity, acceleration and yaw in ENU.
@@ -278,6 +285,10 @@ pub enum Action {
         name: String,
         value: f64,
         integer: bool,
+    },
+    /// REQUEST_MESSAGE of GPS_GLOBAL_ORIGIN: where the vehicle's local frame starts.
+    RequestOrigin {
+        vehicle: usize,
     },
 }
 
@@ -486,6 +497,10 @@ struct VehicleState {
     lost_at_s: Option<f64>,
     /// Told to land after it was lost (it was heard again).
     landing_after_loss: bool,
+    /// Its local frame is placed in the world ([`Event::LocalFrameKnown`]).
+    frame_known: bool,
+    /// When its GPS_GLOBAL_ORIGIN was last asked for. [s]
+    origin_requested_s: Option<f64>,
 }
 
 impl VehicleState {
@@ -569,6 +584,8 @@ impl Mission {
                 held: None,
                 lost_at_s: None,
                 landing_after_loss: false,
+                frame_known: false,
+                origin_requested_s: None,
             })
             .collect();
         Mission {
@@ -1111,7 +1128,9 @@ impl Mission {
                 }
             }
             Event::Position { vehicle, position_m, velocity_mps, measured_at_s } => {
+                // Before its frame is known a position could not be placed in the world.
                 if let Some(v) = self.vehicles.get_mut(vehicle)
+                    && v.frame_known
                     && position_m.iter().all(|c| c.is_finite())
                 {
                     v.position_m = Some(position_m);
@@ -1147,6 +1166,11 @@ impl Mission {
             Event::Param { vehicle, ref name, value, integer } => {
                 self.params.on_param(vehicle, name, value, integer);
             }
+            Event::LocalFrameKnown { vehicle } => {
+                if let Some(v) = self.vehicles.get_mut(vehicle) {
+                    v.frame_known = true;
+                }
+            }
         }
     }
 
@@ -1159,9 +1183,15 @@ impl Mission {
                 let missing: Vec<String> = self
                     .vehicles
                     .iter()
-                    .filter(|v| v.last_heartbeat_s.is_none() || v.position_m.is_none())
+                    .filter(|v| v.last_heartbeat_s.is_none() || !v.frame_known || v.position_m.is_none())
                     .map(|v| {
-                        let what = if v.last_heartbeat_s.is_none() { "no HEARTBEAT" } else { "no position" };
+                        let what = if v.last_heartbeat_s.is_none() {
+                            "no HEARTBEAT"
+                        } else if !v.frame_known {
+                            "no GPS_GLOBAL_ORIGIN: its local frame is unknown"
+                        } else {
+                            "no position"
+                        };
                         format!("{} ({what})", v.name)
                     })
                     .collect();
@@ -1224,7 +1254,22 @@ impl Mission {
     fn advance(&mut self, now_s: f64, actions: &mut Vec<Action>) {
         match self.phase.clone() {
             Phase::Connecting => {
-                if self.vehicles.iter().all(|v| v.last_heartbeat_s.is_some() && v.position_m.is_some()) {
+                // Asked of every vehicle heard, until its frame is known: PX4 streams the
+                // origin only every 10 s.
+                for (vehicle, v) in self.vehicles.iter_mut().enumerate() {
+                    if v.last_heartbeat_s.is_some()
+                        && !v.frame_known
+                        && v.origin_requested_s.is_none_or(|at_s| now_s - at_s >= ORIGIN_RESEND_S)
+                    {
+                        v.origin_requested_s = Some(now_s);
+                        actions.push(Action::RequestOrigin { vehicle });
+                    }
+                }
+                if self
+                    .vehicles
+                    .iter()
+                    .all(|v| v.last_heartbeat_s.is_some() && v.frame_known && v.position_m.is_some())
+                {
                     if self.params.has_sets() {
                         self.enter(Phase::SettingParams);
                         actions.push(Action::Say("setting the scenario's params".into()));
@@ -1530,6 +1575,10 @@ mod tests {
         silent: Vec<bool>,
         /// Deaf vehicles send telemetry but answer no command.
         deaf: Vec<bool>,
+        /// Vehicles whose GPS_GLOBAL_ORIGIN is never heard.
+        no_origin: Vec<bool>,
+        /// Which vehicles were asked for their origin, and when.
+        origin_requests: Vec<(f64, usize)>,
         setpoints: Vec<Vec<(f64, SetpointEnu)>>,
         /// A following vehicle reports the setpoint it was sent this long ago as its state
         /// (an ideal tracker behind by that much); the others report a fixed position.
@@ -1557,6 +1606,8 @@ mod tests {
                 refuse: None,
                 silent: vec![false; n],
                 deaf: vec![false; n],
+                no_origin: vec![false; n],
+                origin_requests: Vec::new(),
                 setpoints: vec![Vec::new(); n],
                 follow_s: vec![None; n],
                 plan_s: 2.0,
@@ -1580,6 +1631,9 @@ mod tests {
                     custom_mode: self.mode[vehicle],
                     armed: self.armed[vehicle],
                 });
+                if !self.no_origin[vehicle] {
+                    events.push(Event::LocalFrameKnown { vehicle });
+                }
                 let followed = self.follow_s[vehicle].and_then(|behind_s| {
                     let sent = &self.setpoints[vehicle];
                     sent.iter().rev().find(|(t, _)| *t <= self.now_s - behind_s + 1e-9)
@@ -1649,6 +1703,7 @@ mod tests {
                     Action::ParamSet { vehicle, name, value, integer } => {
                         replies.push(Event::Param { vehicle, name, value, integer });
                     }
+                    Action::RequestOrigin { vehicle } => self.origin_requests.push((self.now_s, vehicle)),
                 }
             }
             if !replies.is_empty() {
@@ -1812,13 +1867,55 @@ mod tests {
         let mut now = 0.0;
         while mission.phase() != &Phase::Done {
             now += 0.1;
-            mission.update(now, &[Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false }]);
+            let heard = [
+                Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false },
+                Event::LocalFrameKnown { vehicle: 0 },
+            ];
+            mission.update(now, &heard);
         }
         let Some(Ending::Aborted { reason, .. }) = mission.ending() else { panic!() };
         assert!(
             reason.contains("vehicle 1 (no position)") && reason.contains("vehicle 2 (no HEARTBEAT)"),
             "{reason}"
         );
+    }
+
+    #[test]
+    fn a_vehicle_whose_origin_is_never_heard_fails_the_mission_before_arming_and_is_named() {
+        let mut team = Team::new(2);
+        team.no_origin[1] = true;
+        team.run_until_done(60.0);
+        let Some(Ending::Aborted { reason, .. }) = team.mission.ending() else { panic!() };
+        assert!(reason.contains("vehicle 2 (no GPS_GLOBAL_ORIGIN: its local frame is unknown)"), "{reason}");
+        assert!(!reason.contains("vehicle 1"), "{reason}");
+        assert!(team.commands.is_empty(), "nothing commanded, nobody armed");
+        // Vehicle 1's origin came with its first HEARTBEAT, it was never asked; vehicle 2 was
+        // asked every ORIGIN_RESEND_S until the connect timeout.
+        let asked = |v: usize| team.origin_requests.iter().filter(|(_, r)| *r == v).count();
+        assert_eq!(asked(0), 0);
+        let timeout_s = MissionConfig::default().connect_timeout_s;
+        let expected = (timeout_s / ORIGIN_RESEND_S) as usize;
+        // The request ticks fall on DT steps: one either way.
+        assert!(asked(1).abs_diff(expected) <= 1, "{} vs {expected}", asked(1));
+    }
+
+    #[test]
+    fn positions_before_the_local_frame_is_known_are_not_used() {
+        let mut mission = Mission::new(MissionConfig::default(), vec!["vehicle 1".into()], 0.0);
+        let position = Event::Position {
+            vehicle: 0,
+            position_m: Vector3::new(5.0, 0.0, 0.0),
+            velocity_mps: Vector3::zeros(),
+            measured_at_s: 0.0,
+        };
+        let heartbeat = Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false };
+        let actions = mission.update(0.1, &[heartbeat.clone(), position.clone()]);
+        assert!(actions.contains(&Action::RequestOrigin { vehicle: 0 }), "{actions:?}");
+        assert_eq!(mission.phase(), &Phase::Connecting);
+        mission.update(0.2, &[Event::LocalFrameKnown { vehicle: 0 }]);
+        assert_eq!(mission.phase(), &Phase::Connecting, "still no position in the world");
+        mission.update(0.3, &[position]);
+        assert_eq!(mission.phase(), &Phase::ReadingLimits);
     }
 
     #[test]
@@ -2196,6 +2293,7 @@ mod tests {
         let mut mission = Mission::new(MissionConfig::default(), vec!["vehicle 1".into()], 0.0);
         let events = [
             Event::Heartbeat { vehicle: 0, custom_mode: 0, armed: false },
+            Event::LocalFrameKnown { vehicle: 0 },
             Event::Position {
                 vehicle: 0,
                 position_m: Vector3::zeros(),

@@ -259,12 +259,13 @@ mod tests {
     use crate::mission::flight::{Action, Ending, Event, Mission, MissionConfig, Phase};
     use nalgebra::Vector3;
 
-    /// A HEARTBEAT and a position from each of `n` vehicles.
+    /// A HEARTBEAT, a known local frame and a position from each of `n` vehicles.
     fn connected(n: usize) -> Vec<Event> {
         (0..n)
             .flat_map(|vehicle| {
                 [
                     Event::Heartbeat { vehicle, custom_mode: 0, armed: false },
+                    Event::LocalFrameKnown { vehicle },
                     Event::Position {
                         vehicle,
                         position_m: Vector3::new(vehicle as f64, 0.0, 0.0),

@@ -49,7 +49,56 @@ pub struct Scenario {
     /// What the team does when a vehicle is lost in flight.
     #[serde(default)]
     pub on_vehicle_loss: VehicleLossPolicy,
+    /// The geodetic point of the world frame's origin. Without it the world origin is PX4
+    /// SITL's default home for vehicles the ground starts, and is placed by the first
+    /// vehicle's local origin (at its first waypoint) when the ground attaches.
+    #[serde(default)]
+    pub origin: Option<ScenarioOrigin>,
     pub vehicles: Vec<VehicleSpec>,
+}
+
+/// A geodetic point, as a scenario names one.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioOrigin {
+    /// [deg] WGS-84, within ±90.
+    pub latitude_deg: f64,
+    /// [deg] WGS-84, within ±180.
+    pub longitude_deg: f64,
+    /// [m] AMSL, within PX4's range (−12 km to 100 km, exclusive).
+    pub altitude_m: f64,
+}
+
+impl ScenarioOrigin {
+    pub fn geodetic(&self) -> rendezvous_common::frames::GeoOrigin {
+        rendezvous_common::frames::GeoOrigin {
+            latitude_deg: self.latitude_deg,
+            longitude_deg: self.longitude_deg,
+            altitude_m: self.altitude_m,
+        }
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let within = |field: &str, value: f64, low: f64, high: f64, unit: &str| {
+            if value.is_finite() && value >= low && value <= high {
+                Ok(())
+            } else {
+                Err((format!("origin.{field}"), format!("{value} {unit} is outside {low}..={high} {unit}")))
+            }
+        };
+        within("latitude_deg", self.latitude_deg, -90.0, 90.0, "deg")?;
+        within("longitude_deg", self.longitude_deg, -180.0, 180.0, "deg")?;
+        if !self.geodetic().is_plausible() {
+            return Err((
+                "origin.altitude_m".into(),
+                format!(
+                    "{} m is outside PX4's origin altitudes (above −12000 m, below 100000 m)",
+                    self.altitude_m
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A vehicle lost in flight (its process ended, or its link fell silent).
@@ -417,6 +466,9 @@ impl Scenario {
             );
         }
         require_positive("arrival_radius_m", self.arrival_radius_m)?;
+        if let Some(origin) = &self.origin {
+            origin.validate()?;
+        }
         if self.vehicles.is_empty() {
             return fail("vehicles".into(), "at least one vehicle is needed".into());
         }
@@ -906,6 +958,44 @@ mod tests {
         let (path, message) = invalid_at(text);
         assert_eq!(path, "time_allocation.method");
         assert!(message.contains("unknown variant `fastest`"), "{message}");
+    }
+
+    #[test]
+    fn a_world_origin_is_read_and_checked_naming_file_and_field() {
+        let text = |origin: &str| {
+            format!(
+                r#"{{"name": "t", "time_allocation": {{"method": "uniform", "v_pre_mps": 1}}, "origin": {origin},
+                    "vehicles": [{{"id": 1, "waypoints_m": [[0,0,0],[1,0,0]]}}]}}"#
+            )
+        };
+        let ok =
+            parse(&text(r#"{"latitude_deg": 46.5, "longitude_deg": -7.25, "altitude_m": 1200}"#)).unwrap();
+        assert_eq!(
+            ok.origin.map(|o| o.geodetic()),
+            Some(rendezvous_common::frames::GeoOrigin {
+                latitude_deg: 46.5,
+                longitude_deg: -7.25,
+                altitude_m: 1200.0
+            })
+        );
+        assert_eq!(
+            parse(&with_vehicle(r#"{"id": 2, "waypoints_m": [[0,0,0],[0,1,0]]}"#)).unwrap().origin,
+            None
+        );
+        let (at, message) = invalid_at(&text(r#"{"latitude_deg": 91, "longitude_deg": 0, "altitude_m": 0}"#));
+        assert_eq!(at, "origin.latitude_deg");
+        assert!(message.starts_with("test.json") && message.contains("outside -90..=90 deg"), "{message}");
+        let (at, _) = invalid_at(&text(r#"{"latitude_deg": 0, "longitude_deg": 180.5, "altitude_m": 0}"#));
+        assert_eq!(at, "origin.longitude_deg");
+        let (at, message) =
+            invalid_at(&text(r#"{"latitude_deg": 0, "longitude_deg": 0, "altitude_m": 1e6}"#));
+        assert_eq!(at, "origin.altitude_m");
+        assert!(message.contains("PX4's origin altitudes"), "{message}");
+        let (at, _) = invalid_at(&text(r#"{"latitude_deg": 0, "longitude_deg": 0}"#));
+        assert_eq!(at, "origin");
+        let (at, _) =
+            invalid_at(&text(r#"{"lat": 0, "latitude_deg": 0, "longitude_deg": 0, "altitude_m": 0}"#));
+        assert_eq!(at, "origin.lat");
     }
 
     #[test]

@@ -17,6 +17,7 @@ use crate::mission::flight::{
     recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
+use crate::mission::local_frames::{LocalFrames, WorldOrigin};
 use crate::mission::overload::{OnOverload, Overload, OverloadMonitor};
 use crate::output::recording::{LiveViewer, Recorder};
 use crate::output::report::{FlightReport, HoldSummary, LossSummary, OverloadSummary, PlanSummary};
@@ -29,6 +30,7 @@ use crate::planning::team::{TeamPlan, plan_request, plan_team_with_limits};
 use crate::scenario::Scenario;
 use mavlink::Message as _;
 use nalgebra::{UnitQuaternion, Vector3};
+use rendezvous_common::frames::GeoOrigin;
 use rendezvous_common::link::{LinkError, MavLink, Received, Receivers, udp_sockets_of_process};
 use rendezvous_common::proto::encode::Outgoing;
 use rendezvous_common::px4::GCS_TARGET_PORT;
@@ -257,6 +259,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
     let mut receivers = Receivers::start(&links, RECEIVE_QUEUE_DATAGRAMS);
     let names = peers.iter().map(|p| vehicle_name(p.id, p.address, links[p.link].local_addr())).collect();
     let mut mission = Mission::new(options.mission, names, 0.0);
+    let mut local_frames = LocalFrames::new(world_origin(&options), peers.len());
     // A running vehicle did not boot with the scenario's params: they are set, and read
     // back, before its limits are read.
     if let VehicleSource::Attach { .. } = options.source {
@@ -334,7 +337,7 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
             }
             Some((link, received)) = receivers.queue.recv() => {
                 let now_s = clock_s(Instant::now());
-                take_frames(&mut peers, &by_system_id, link, received, now_s, &mut events);
+                take_frames(&mut peers, &by_system_id, &mut local_frames, link, received, now_s, &mut events);
             }
             planned = async { planning.as_mut().expect("polled only while planning").await }, if planning.is_some() => {
                 planning = None;
@@ -507,6 +510,10 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     let peer = &peers[vehicle];
                     send(&links, peer, &link::param_set(peer.id, &name, value, integer)).await;
                 }
+                Action::RequestOrigin { vehicle } => {
+                    let peer = &peers[vehicle];
+                    send(&links, peer, &link::request_origin(peer.id)).await;
+                }
                 Action::Command { vehicle, command, params, confirmation } => {
                     if command == CMD_ARM_DISARM {
                         update_run_file(&options, &links, &peers, &mut run_file_addresses);
@@ -514,7 +521,11 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     let peer = &peers[vehicle];
                     send(&links, peer, &link::command(peer.id, command, confirmation, params)).await;
                 }
-                Action::Setpoint { vehicle, setpoint } => {
+                Action::Setpoint { vehicle, mut setpoint } => {
+                    // Into the vehicle's own frame; the executor streams only to vehicles
+                    // whose frames are known.
+                    let Some(frame) = local_frames.frame(vehicle) else { continue };
+                    setpoint.position_m = frame.to_local(&setpoint.position_m);
                     if first_setpoint.is_none() && matches!(mission.phase(), Phase::Flying { .. }) {
                         first_setpoint = Some(command_started.elapsed().as_secs_f64());
                         for peer in &peers {
@@ -880,6 +891,7 @@ async fn connect(options: &FlyOptions) -> Result<Connected, FlyError> {
                 gcs_target: gcs_target.as_deref(),
                 signing: options.signing.as_ref(),
                 params_prefix: &options.rrd.with_extension(""),
+                origin: options.scenario.origin.map(|o| o.geodetic()),
             };
             links.push(link);
             for (instance, vehicle) in vehicles.iter().enumerate() {
@@ -975,11 +987,33 @@ fn plan_from(scenario: &Scenario, positions_m: &[Vector3<f64>], limits: &[Vehicl
     Ok((team, requests))
 }
 
+/// Where the world frame's origin comes from: the scenario's, else the one the ground's
+/// vehicles start about (the vehicles' default, PX4 SITL's home), else, attached, the first
+/// vehicle's local origin placed at its first waypoint.
+fn world_origin(options: &FlyOptions) -> WorldOrigin {
+    match (&options.scenario.origin, &options.source) {
+        (Some(origin), _) => WorldOrigin::Known(origin.geodetic()),
+        (None, VehicleSource::Spawn { .. }) => WorldOrigin::Known(GeoOrigin::default()),
+        (None, VehicleSource::Attach { .. }) => {
+            let first_waypoint_enu_m = options
+                .scenario
+                .vehicles
+                .first()
+                .map(|v| Vector3::from(v.waypoints_m[0]))
+                .unwrap_or_default();
+            WorldOrigin::FromFirstVehicle { first_waypoint_enu_m }
+        }
+    }
+}
+
 /// Turns a datagram heard on link `link` into events and recorded samples, each frame for
-/// the vehicle whose system id it carries, if that vehicle talks on this link.
+/// the vehicle whose system id it carries, if that vehicle talks on this link. Positions are
+/// mapped from the vehicle's local frame into the world; none is used before its frame is
+/// known.
 fn take_frames(
     peers: &mut [Peer],
     by_system_id: &[Option<usize>; 256],
+    local_frames: &mut LocalFrames,
     link: usize,
     received: Received,
     now_s: f64,
@@ -1022,6 +1056,8 @@ fn take_frames(
                     peer.awaiting_effect.pop_front();
                     peer.link_log.setpoint_latencies_s.push(now_s - sent_s);
                 }
+                let Some(frame) = local_frames.frame(index) else { continue };
+                let position_m = frame.to_world(&position_m);
                 // A duplicate or a late datagram adds no sample: samples stay in time order.
                 if peer.raw.last().is_some_and(|last| last.vehicle_time_s >= vehicle_time_s) {
                     continue;
@@ -1049,6 +1085,19 @@ fn take_frames(
             Some(VehicleMessage::ParamValue { name, value, integer }) => {
                 if let Some(name) = VehicleMessage::param_name(&name) {
                     events.push(Event::Param { vehicle: index, name: name.to_owned(), value, integer });
+                }
+            }
+            Some(VehicleMessage::Origin(origin)) => {
+                for vehicle in local_frames.on_origin(index, origin) {
+                    let offset_m = local_frames.frame(vehicle).map(|f| f.offset_enu_m).unwrap_or_default();
+                    tracing::info!(
+                        vehicle = peers[vehicle].id,
+                        "local frame at ({:.3}, {:.3}, {:.3}) m ENU in the world",
+                        offset_m.x,
+                        offset_m.y,
+                        offset_m.z
+                    );
+                    events.push(Event::LocalFrameKnown { vehicle });
                 }
             }
             Some(VehicleMessage::LandedState { .. }) | None => {}

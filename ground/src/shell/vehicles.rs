@@ -6,6 +6,7 @@ use crate::link::{GROUND_COMPONENT_ID, GROUND_SYSTEM_ID};
 use crate::mission::flight_log::ProcessCpu;
 use crate::output::run_file::ProcessId;
 use crate::scenario::VehicleSpec;
+use rendezvous_common::frames::GeoOrigin;
 use rendezvous_common::link::{LinkConfig, MavLink};
 use rendezvous_common::proto::encode::Outgoing;
 use rendezvous_common::signing::SigningKey;
@@ -93,6 +94,9 @@ pub struct SpawnSettings<'a> {
     /// Where a vehicle's scenario parameters are written for it to boot with
     /// (`<prefix>-vehicle-<id>.params.json`), beside the run's other files.
     pub params_prefix: &'a Path,
+    /// The world origin the scenario names, passed on as `--origin`; without one the
+    /// vehicles' default (PX4 SITL's home) is the world origin.
+    pub origin: Option<GeoOrigin>,
 }
 
 impl SpawnSettings<'_> {
@@ -113,6 +117,9 @@ impl SpawnSettings<'_> {
         push(&["--instance", &instance.to_string(), "--sysid", &vehicle.id.to_string()]);
         push(&["--spawn", &format!("{x},{y},{z}"), "--model", &vehicle.model]);
         push(&["--speed", &self.speed.to_string()]);
+        if let Some(o) = self.origin {
+            push(&["--origin", &format!("{},{},{}", o.latitude_deg, o.longitude_deg, o.altitude_m)]);
+        }
         push(&["--api-target", &self.api_target.to_string()]);
         if self.free_ports {
             push(&["--bind-ip", "127.0.0.1", "--gcs-port", "0", "--api-port", "0"]);
@@ -362,6 +369,7 @@ mod tests {
             gcs_target: Some("none"),
             signing: None,
             params_prefix: Path::new("runs/t-stamp"),
+            origin: None,
         };
         let text = |args: Vec<std::ffi::OsString>| {
             args.iter().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>().join(" ")
