@@ -11,7 +11,9 @@
 //!   sockets, no clock: tested alone.
 //! - [`FaultProxy`]: the shell. Two loopback UDP sockets and a thread running the two
 //!   schedules against the wall clock; a direction can be blackholed at runtime (to silence
-//!   a vehicle's HEARTBEAT). It binds and forwards on 127.0.0.0/8 only.
+//!   a vehicle's HEARTBEAT), and one message id can be cut out of every datagram going one
+//!   way (a vehicle whose GPS_GLOBAL_ORIGIN never arrives). It binds and forwards on
+//!   127.0.0.0/8 only.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -354,6 +356,37 @@ fn holds_a_setpoint(datagram: &[u8]) -> bool {
     rendezvous_common::proto::decode_datagram(datagram).frames.iter().any(|f| f.message_id == setpoint)
 }
 
+/// `datagram` without its MAVLink frames of message `message_id` (v1 and v2, signed or not;
+/// bytes that are no frame are kept as they are); `None` when nothing is left.
+fn without_message(datagram: &[u8], message_id: u32) -> Option<Vec<u8>> {
+    let mut kept = Vec::with_capacity(datagram.len());
+    let mut at = 0;
+    while at < datagram.len() {
+        let rest = &datagram[at..];
+        let frame = match rest {
+            [0xFD, len, incompat, _, _, _, _, a, b, c, ..] => {
+                let signature = if incompat & 0x01 != 0 { 13 } else { 0 };
+                Some((12 + usize::from(*len) + signature, u32::from_le_bytes([*a, *b, *c, 0])))
+            }
+            [0xFE, len, _, _, _, id, ..] => Some((8 + usize::from(*len), u32::from(*id))),
+            _ => None,
+        };
+        match frame {
+            Some((frame_len, id)) if frame_len <= rest.len() => {
+                if id != message_id {
+                    kept.extend_from_slice(&rest[..frame_len]);
+                }
+                at += frame_len;
+            }
+            _ => {
+                kept.push(rest[0]);
+                at += 1;
+            }
+        }
+    }
+    (!kept.is_empty()).then_some(kept)
+}
+
 fn is_loopback(addr: &SocketAddr) -> bool {
     match addr.ip() {
         IpAddr::V4(ip) => ip.is_loopback(),
@@ -376,6 +409,8 @@ struct Shared {
     foreign: u64,
     /// When a datagram holding a SET_POSITION_TARGET_LOCAL_NED was last sent to the vehicle.
     last_setpoint_sent: Option<Instant>,
+    /// The message id cut out of each direction's datagrams, by [`Direction::index`].
+    stripped: [Option<u32>; 2],
 }
 
 /// A running proxy; stops when dropped.
@@ -425,6 +460,7 @@ impl FaultProxy {
             vehicle_given: config.vehicle.is_some(),
             foreign: 0,
             last_setpoint_sent: None,
+            stripped: [None; 2],
         }));
         let (stop, stopped) = tokio::sync::oneshot::channel();
         let runtime =
@@ -462,6 +498,12 @@ impl FaultProxy {
     /// Loses everything going `direction` from now on (or, with `false`, no longer).
     pub fn blackhole(&self, direction: Direction, on: bool) {
         self.lock().schedules[direction.index()].set_blackhole(on);
+    }
+
+    /// Cuts every frame of message `message_id` out of what goes `direction` from now on
+    /// (`None`: none).
+    pub fn strip_message(&self, direction: Direction, message_id: Option<u32>) {
+        self.lock().stripped[direction.index()] = message_id;
     }
 
     pub fn counters(&self, direction: Direction) -> DirectionCounters {
@@ -535,7 +577,13 @@ async fn forward(
                 if let Ok((len, from)) = received {
                     let mut shared = lock();
                     if is_loopback(&from) {
-                        shared.schedules[Direction::ToVehicle.index()].offer(now_s(), from_ground[..len].to_vec());
+                        let packet = match shared.stripped[Direction::ToVehicle.index()] {
+                            Some(id) => without_message(&from_ground[..len], id),
+                            None => Some(from_ground[..len].to_vec()),
+                        };
+                        if let Some(packet) = packet {
+                            shared.schedules[Direction::ToVehicle.index()].offer(now_s(), packet);
+                        }
                     } else {
                         shared.foreign += 1;
                     }
@@ -548,7 +596,13 @@ async fn forward(
                         if !shared.vehicle_given {
                             shared.vehicle = Some(from);
                         }
-                        shared.schedules[Direction::ToGround.index()].offer(now_s(), from_vehicle[..len].to_vec());
+                        let packet = match shared.stripped[Direction::ToGround.index()] {
+                            Some(id) => without_message(&from_vehicle[..len], id),
+                            None => Some(from_vehicle[..len].to_vec()),
+                        };
+                        if let Some(packet) = packet {
+                            shared.schedules[Direction::ToGround.index()].offer(now_s(), packet);
+                        }
                     } else {
                         shared.foreign += 1;
                     }
@@ -597,6 +651,29 @@ async fn forward(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stripped_message_leaves_the_other_frames_of_a_datagram_intact() {
+        use mavlink::dialects::common::{GPS_GLOBAL_ORIGIN_DATA, HEARTBEAT_DATA, MavMessage};
+        use rendezvous_common::proto::{Encoder, decode_datagram};
+        let encoder = Encoder::new(1, 1);
+        let heartbeat = encoder.encode(0, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())).unwrap();
+        let origin = MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA::default());
+        let origin = encoder.encode(1, &origin).unwrap();
+        // Heartbeat, origin, a stray byte, heartbeat: the origin goes, the rest stays in order.
+        let datagram = [heartbeat.clone(), origin.clone(), vec![0x55], heartbeat.clone()].concat();
+        let kept = without_message(&datagram, 49).unwrap();
+        assert_eq!(kept, [heartbeat.clone(), vec![0x55], heartbeat.clone()].concat());
+        let ids: Vec<u32> = decode_datagram(&kept).frames.iter().map(|f| f.message_id).collect();
+        assert_eq!(ids, [0, 0]);
+        assert_eq!(without_message(&origin, 49), None, "nothing left, nothing sent");
+        assert_eq!(without_message(&datagram, 33).as_deref(), Some(&datagram[..]), "another id: untouched");
+        // A frame cut short is no frame: kept byte for byte.
+        assert_eq!(
+            without_message(&origin[..origin.len() - 3], 49).as_deref(),
+            Some(&origin[..origin.len() - 3])
+        );
+    }
 
     fn schedule(model: FaultModel, seed: u64) -> FaultSchedule<u32> {
         FaultSchedule::new(model, seed, "test").unwrap()

@@ -389,3 +389,84 @@ fn attached_the_ground_sets_the_scenarios_params_and_plans_within_them() {
     assert!(stderr.contains("setting the scenario's params"), "{stderr}");
     assert_the_slow_climber_arrives(&read_report(&dir));
 }
+
+/// Two vehicles spawned 100 m apart, meeting 1 m apart at (0, 0, 2), at rest at both ends:
+/// the model's 3 m/s (planned to 90 %) makes it about 33 s of flight.
+const FAR_APART_SCENARIO: &str = r#"{
+  "name": "far-apart",
+  "description": "Two vehicles spawned 100 m apart meet 1 m apart at (0, 0, 2).",
+  "time_allocation": { "method": "uniform", "v_pre_mps": 1.5 },
+  "coordination": { "function": "max" },
+  "vehicles": [
+    { "id": 1, "waypoints_m": [[-50, 0, 0], [-37, 0, 1.5], [-25, 0, 2], [-13, 0, 2], [-0.5, 0, 2]],
+      "start": { "velocity_mps": [0, 0, 0], "acceleration_mps2": [0, 0, 0] },
+      "end": { "velocity_mps": [0, 0, 0], "acceleration_mps2": [0, 0, 0] } },
+    { "id": 2, "waypoints_m": [[50, 0, 0], [37, 0, 1.5], [25, 0, 2], [13, 0, 2], [0.5, 0, 2]],
+      "start": { "velocity_mps": [0, 0, 0], "acceleration_mps2": [0, 0, 0] },
+      "end": { "velocity_mps": [0, 0, 0], "acceleration_mps2": [0, 0, 0] } }
+  ]
+}"#;
+
+#[test]
+fn vehicles_spawned_far_apart_each_in_its_own_local_frame_still_meet() {
+    let _light = load::light();
+    let dir = scratch_dir("fly", "far-apart");
+    let scenario = dir.join("far-apart.json");
+    std::fs::write(&scenario, FAR_APART_SCENARIO).unwrap();
+    let output = ground_fly(&dir, Some(&scenario), &["--speed", "2", "--hold-s", "1"]).output().unwrap();
+    assert_ran(&output);
+    // Each vehicle reads about zero at its spawn point (its own boot origin); the ground
+    // placed their frames 100 m apart in the world from their GPS_GLOBAL_ORIGIN.
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let frame_of = |vehicle: &str| -> Vec<f64> {
+        let line = stderr
+            .lines()
+            .find(|line| line.contains("local frame at") && line.ends_with(&format!("vehicle={vehicle}")))
+            .unwrap_or_else(|| panic!("no frame for vehicle {vehicle}: {stderr}"));
+        println!("far-apart: {line}");
+        let inside = line.split_once("at (").unwrap().1.split_once(')').unwrap().0;
+        inside.split(", ").map(|c| c.parse().unwrap()).collect()
+    };
+    // Each origin rounded to 1e-7 deg (7.5 mm of longitude here): within 1 cm.
+    for (vehicle, east_m) in [("1", -50.0), ("2", 50.0)] {
+        let offset = frame_of(vehicle);
+        assert!(
+            (offset[0] - east_m).abs() < 0.01 && offset[1].abs() < 0.01 && offset[2].abs() < 0.01,
+            "{offset:?}"
+        );
+    }
+    let report = read_report(&dir);
+    assert_eq!(report["ending"], "completed", "{report}");
+    // Flown in the world as planned: a frame off by its offset would be off by 50 m.
+    // Worst RMS measured 0.17 cm; 3x.
+    let flown = assert_flown_as_planned("far-apart", &report);
+    flown.assert_tracking_rms_at_most(0.005);
+    for vehicle in report["vehicles"].as_array().unwrap() {
+        assert_eq!(vehicle["status"], "completed", "{vehicle}");
+        assert!(number(&vehicle["final_error_m"]) <= 0.05, "{vehicle}");
+    }
+}
+
+#[test]
+fn a_vehicle_whose_origin_is_never_heard_fails_the_flight_before_arming_and_is_named() {
+    use rendezvous_tests::attached::ProxiedTeam;
+    use rendezvous_tests::proxy::{Direction, FaultModel};
+    let _light = load::light();
+    let dir = scratch_dir("fly", "no-origin");
+    let team = ProxiedTeam::paper(FaultModel::PERFECT, 1);
+    // GPS_GLOBAL_ORIGIN (49) of the second vehicle never reaches the ground.
+    team.vehicles[1].proxy.strip_message(Direction::ToGround, Some(49));
+    let output = team.ground_fly(&dir, &["--hold-s", "1"]).output().unwrap();
+    assert!(!output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report = read_report(&dir);
+    assert_eq!(report["ending"], "aborted", "{report}");
+    let reason = report["reason"].as_str().unwrap();
+    println!("no-origin: {reason}");
+    assert!(reason.contains("vehicle 2") && reason.contains("no GPS_GLOBAL_ORIGIN"), "{reason}");
+    assert!(!reason.contains("vehicle 1 "), "{reason}");
+    // It ended while connecting: the executor never reached arming (it says "arming" as it
+    // starts to).
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!stderr.lines().any(|line| line.ends_with(" arming")), "{stderr}");
+    assert!(reason.starts_with("after 15 s still waiting for"), "{reason}");
+}
