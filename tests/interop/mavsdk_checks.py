@@ -37,7 +37,11 @@ def parse_args():
     parser.add_argument("--port", type=int, required=True, help="the UDP port MAVSDK listens on")
     parser.add_argument("--sysid", type=int, action="append", required=True, help="a vehicle's system id (repeatable)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
-    parser.add_argument("--group", choices=["flight", "several"], required=True)
+    parser.add_argument("--group", choices=["flight", "several", "frames"], required=True)
+    parser.add_argument("--spawn-m", action="append", default=[],
+                        help="a vehicle's --spawn, E,N,U metres (repeatable, in --sysid order; group frames)")
+    parser.add_argument("--world-origin", default="47.397742,8.545594,488",
+                        help="the vehicles' --origin, LAT,LON,ALT (group frames)")
     return parser.parse_args()
 
 
@@ -314,6 +318,47 @@ async def check_several_fly_at_once(ctx):
     return {d.sysid: names(d.modes) for d in drones}
 
 
+EARTH_RADIUS_M = 6371000.0  # PX4's projection radius
+
+
+def destination_deg(lat_deg, lon_deg, north_m, east_m):
+    """The point north_m, east_m from (lat, lon) along a great circle: where PX4's azimuthal
+    equidistant projection puts a local (north, east), by the spherical formulas."""
+    phi1, lambda1 = math.radians(lat_deg), math.radians(lon_deg)
+    delta = math.hypot(north_m, east_m) / EARTH_RADIUS_M
+    bearing = math.atan2(east_m, north_m)
+    phi2 = math.asin(math.sin(phi1) * math.cos(delta) + math.cos(phi1) * math.sin(delta) * math.cos(bearing))
+    lambda2 = lambda1 + math.atan2(math.sin(bearing) * math.sin(delta) * math.cos(phi1),
+                                   math.cos(delta) - math.sin(phi1) * math.sin(phi2))
+    return math.degrees(phi2), math.degrees(lambda2)
+
+
+async def check_own_local_frames(ctx):
+    """Item 21: vehicles spawned apart each report from their own boot point, as PX4's EKF
+    does: Telemetry's position_velocity_ned about zero at spawn, and get_gps_global_origin
+    (REQUEST_MESSAGE 49) the spawn point's geodetic position."""
+    drones = ctx["drones"]
+    expect(len(ARGS.spawn_m) == len(drones), f"{len(ARGS.spawn_m)} --spawn-m for {len(drones)} vehicles")
+    lat0, lon0, alt0 = (float(v) for v in ARGS.world_origin.split(","))
+    out = {}
+    for d, spawn in zip(drones, ARGS.spawn_m):
+        east_m, north_m, up_m = (float(v) for v in spawn.split(","))
+        await d.wait_for("a NED position", lambda d=d: d.ned is not None, wall(5.0))
+        # Zero but for the origin's rounding to 1e-7 deg (at most 1.1 cm).
+        expect(dist(d.ned, (0.0, 0.0, 0.0)) < 0.012, f"sysid {d.sysid} at {d.ned} locally, not at its origin")
+        origin = await d.telemetry.get_gps_global_origin()
+        lat, lon = destination_deg(lat0, lon0, north_m, east_m)
+        # GPS_GLOBAL_ORIGIN carries 1e-7 deg and mm.
+        expect(abs(origin.latitude_deg - lat) < 1e-7 and abs(origin.longitude_deg - lon) < 1e-7
+               and abs(origin.altitude_m - (alt0 + up_m)) < 0.01,
+               f"sysid {d.sysid}: origin {origin.latitude_deg}, {origin.longitude_deg}, {origin.altitude_m}; "
+               f"its spawn point is {lat}, {lon}, {alt0 + up_m}")
+        out[d.sysid] = {"ned_m": [round(c, 4) for c in d.ned],
+                        "origin": [origin.latitude_deg, origin.longitude_deg, round(origin.altitude_m, 3)],
+                        "spawn_geodetic": [lat, lon, alt0 + up_m]}
+    return out
+
+
 def dist(a, b):
     if a is None:
         return math.inf
@@ -333,6 +378,10 @@ GROUPS = {
         ("health_all_ok_within_5s", check_health_all_ok),
         ("takeoff_altitude_param", check_takeoff_altitude_param),
         ("several_fly_independently", check_several_fly_at_once),
+    ],
+    "frames": [
+        ("discovered_each_under_its_sysid", check_discovered),
+        ("each_in_its_own_local_frame", check_own_local_frames),
     ],
 }
 

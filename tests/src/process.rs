@@ -54,6 +54,12 @@ pub struct VehicleProcess {
     pub api: SocketAddr,
 }
 
+/// Where [`VehicleProcess::spawn_in_a_row`] spawns instance `instance`: ENU metres in the
+/// world about the vehicles' default origin.
+pub fn row_spawn_m(instance: u8) -> [f64; 3] {
+    [3.0 * f64::from(instance), 0.0, 0.0]
+}
+
 impl VehicleProcess {
     /// Vehicles of `instances`, spawned 3 m apart along x (instance i at x = 3i), at
     /// `speed`, every one pushing its `link` (`gcs` or `api`) to `target`: several vehicles
@@ -64,7 +70,8 @@ impl VehicleProcess {
             .iter()
             .map(|&i| {
                 let instance = i.to_string();
-                let spawn = format!("{},0,0", 3 * u32::from(i));
+                let [x, y, z] = row_spawn_m(i);
+                let spawn = format!("{x},{y},{z}");
                 VehicleProcess::spawn(&[
                     "--instance",
                     &instance,

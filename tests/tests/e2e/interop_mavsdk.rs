@@ -10,7 +10,7 @@
 //! made once; without PyPI these tests fail with pip's output rather than skip.
 
 use rendezvous_tests::load;
-use rendezvous_tests::process::{VehicleProcess, free_udp_port};
+use rendezvous_tests::process::{VehicleProcess, free_udp_port, row_spawn_m};
 use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
 use std::net::TcpListener;
@@ -24,6 +24,11 @@ const SPEED: &str = "2";
 /// Runs the script's `group` against `vehicles`, all pushing to one MAVSDK port; asserts
 /// every check but the known deviations passed and returns the results.
 fn run_group(group: &str, instances: &[u8]) -> Vec<Value> {
+    run_group_with(group, instances, &[])
+}
+
+/// [`run_group`] with `extra` arguments for the script.
+fn run_group_with(group: &str, instances: &[u8], extra: &[String]) -> Vec<Value> {
     let env = python::mavsdk();
     let port = free_udp_port();
     let target = format!("127.0.0.1:{port}");
@@ -33,6 +38,7 @@ fn run_group(group: &str, instances: &[u8]) -> Vec<Value> {
     for v in &vehicles {
         args.extend(["--sysid".into(), v.system_id.to_string()]);
     }
+    args.extend(extra.iter().cloned());
     let run: ScriptRun = env.run_script("mavsdk_checks.py", &args, SCRIPT_TIMEOUT);
     drop(vehicles);
     let lines = run.json_lines();
@@ -108,6 +114,28 @@ fn mavsdk_sees_three_vehicles_under_their_own_system_ids() {
     let stayed: Vec<&String> = one["stayed_z_m"].as_object().unwrap().keys().collect();
     assert_eq!(stayed, ["1", "3"], "{one}");
     assert_eq!(check(&results, "several_fly_independently")["ok"], true);
+}
+
+/// docs/interop.md item 21: three vehicles spawned 3 m apart each report from their own boot
+/// point, as PX4's EKF does: MAVSDK's `position_velocity_ned` about zero at spawn, and
+/// `get_gps_global_origin` each spawn point's geodetic position (the script derives it from
+/// the world origin with the great-circle formulas).
+#[test]
+fn mavsdk_sees_each_vehicle_in_its_own_local_frame() {
+    let _light = load::light();
+    let instances = [0, 1, 2];
+    let mut extra = Vec::new();
+    for i in instances {
+        let [x, y, z] = row_spawn_m(i);
+        extra.extend(["--spawn-m".to_string(), format!("{x},{y},{z}")]);
+    }
+    // The vehicles' default origin: PX4 SITL's home.
+    extra.extend(["--world-origin".to_string(), "47.397742,8.545594,488".to_string()]);
+    let results = run_group_with("frames", &instances, &extra);
+    let frames = check(&results, "each_in_its_own_local_frame")["detail"].as_object().unwrap();
+    assert_eq!(frames.len(), 3, "{frames:?}");
+    let longitudes: Vec<f64> = frames.values().map(|f| f["origin"][1].as_f64().unwrap()).collect();
+    assert!(longitudes.windows(2).all(|w| w[0] != w[1]), "three distinct origins: {longitudes:?}");
 }
 
 /// The classic gRPC API and `mavsdk_server`, on a free port (it serves gRPC on every
