@@ -1,10 +1,10 @@
-//! Telemetry: the world's geodetic origin, the stream schedule (docs/interop.md item 3) and the
+//! Telemetry: the stream schedule (docs/interop.md item 3) and the
 //! builders of every message the vehicle sends on its own (items 2, 4, 5, 9).
 //!
-//! Every timestamp is sim time. Positions on the wire are NED from the shared world origin
-//! (LOCAL_POSITION_NED) or geodetic from it (GLOBAL_POSITION_INT, GPS_RAW_INT,
-//! HOME_POSITION), so all vehicles of a run report in one frame. The ENU→NED and FLU→FRD
-//! conversions go through `common::frames`.
+//! Every timestamp is sim time. Positions on the wire are NED in the vehicle's local frame
+//! (LOCAL_POSITION_NED, HOME_POSITION's x, y, z) or geodetic about its origin
+//! (GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION), all through [`Snapshot::origin`]
+//! (`crate::local_origin`). The ENU→NED and FLU→FRD conversions go through `common::frames`.
 
 use mavlink::dialects::common::{
     ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA,
