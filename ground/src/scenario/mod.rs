@@ -50,8 +50,7 @@ pub struct Scenario {
     #[serde(default)]
     pub on_vehicle_loss: VehicleLossPolicy,
     /// The geodetic point of the world frame's origin. Without it the world origin is PX4
-    /// SITL's default home for vehicles the ground starts, and is placed by the first
-    /// vehicle's local origin (at its first waypoint) when the ground attaches.
+    /// SITL's home, about which the vehicles boot by default.
     #[serde(default)]
     pub origin: Option<ScenarioOrigin>,
     pub vehicles: Vec<VehicleSpec>,

@@ -17,7 +17,7 @@ use crate::mission::flight::{
     recoordinate_team,
 };
 use crate::mission::flight_log::{FlightLog, LinkLog, ProcessCpu, TrackSample, VehicleOutcome};
-use crate::mission::local_frames::{LocalFrames, WorldOrigin};
+use crate::mission::local_frames::LocalFrames;
 use crate::mission::overload::{OnOverload, Overload, OverloadMonitor};
 use crate::output::recording::{LiveViewer, Recorder};
 use crate::output::report::{FlightReport, HoldSummary, LossSummary, OverloadSummary, PlanSummary};
@@ -987,23 +987,11 @@ fn plan_from(scenario: &Scenario, positions_m: &[Vector3<f64>], limits: &[Vehicl
     Ok((team, requests))
 }
 
-/// Where the world frame's origin comes from: the scenario's, else the one the ground's
-/// vehicles start about (the vehicles' default, PX4 SITL's home), else, attached, the first
-/// vehicle's local origin placed at its first waypoint.
-fn world_origin(options: &FlyOptions) -> WorldOrigin {
-    match (&options.scenario.origin, &options.source) {
-        (Some(origin), _) => WorldOrigin::Known(origin.geodetic()),
-        (None, VehicleSource::Spawn { .. }) => WorldOrigin::Known(GeoOrigin::default()),
-        (None, VehicleSource::Attach { .. }) => {
-            let first_waypoint_enu_m = options
-                .scenario
-                .vehicles
-                .first()
-                .map(|v| Vector3::from(v.waypoints_m[0]))
-                .unwrap_or_default();
-            WorldOrigin::FromFirstVehicle { first_waypoint_enu_m }
-        }
-    }
+/// The world frame's origin: the scenario's, else PX4 SITL's home, about which the vehicles
+/// boot by default (those the ground starts, and PX4 SITL instances, which share one home and
+/// differ by their spawn poses).
+fn world_origin(options: &FlyOptions) -> GeoOrigin {
+    options.scenario.origin.map(|o| o.geodetic()).unwrap_or_default()
 }
 
 /// Turns a datagram heard on link `link` into events and recorded samples, each frame for
@@ -1088,16 +1076,16 @@ fn take_frames(
                 }
             }
             Some(VehicleMessage::Origin(origin)) => {
-                for vehicle in local_frames.on_origin(index, origin) {
-                    let offset_m = local_frames.frame(vehicle).map(|f| f.offset_enu_m).unwrap_or_default();
+                if local_frames.on_origin(index, origin) {
+                    let offset_m = local_frames.frame(index).map(|f| f.offset_enu_m).unwrap_or_default();
                     tracing::info!(
-                        vehicle = peers[vehicle].id,
+                        vehicle = peer.id,
                         "local frame at ({:.3}, {:.3}, {:.3}) m ENU in the world",
                         offset_m.x,
                         offset_m.y,
                         offset_m.z
                     );
-                    events.push(Event::LocalFrameKnown { vehicle });
+                    events.push(Event::LocalFrameKnown { vehicle: index });
                 }
             }
             Some(VehicleMessage::LandedState { .. }) | None => {}

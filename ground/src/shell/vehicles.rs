@@ -385,6 +385,15 @@ mod tests {
              --bind-ip 127.0.0.1 --gcs-port 0 --api-port 0 --gcs-target none --wind 4,0,-0.5 \
              --gust-std 1.5 --seed 7 --params runs/t-stamp-vehicle-7.params.json"
         );
+        // A scenario's world origin goes to every vehicle as its --origin.
+        let origin = GeoOrigin { latitude_deg: 46.5, longitude_deg: -7.25, altitude_m: 1200.0 };
+        let with_origin = SpawnSettings { origin: Some(origin), ..settings };
+        assert!(
+            text(with_origin.args(0, &scenario.vehicles[0]))
+                .contains("--speed 2 --origin 46.5,-7.25,1200 --api-target"),
+            "{}",
+            text(with_origin.args(0, &scenario.vehicles[0]))
+        );
     }
 
     #[test]

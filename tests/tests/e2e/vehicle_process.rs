@@ -426,9 +426,13 @@ fn sigterm_ends_the_vehicle_cleanly() {
 #[test]
 fn bad_flags_are_refused_with_a_message() {
     let _light = load::light();
-    for args in
-        [&["--spawn", "1,2"][..], &["--model", "no-such-model"], &["--speed", "0"], &["--origin", "95,0,0"]]
-    {
+    for args in [
+        &["--spawn", "1,2"][..],
+        &["--model", "no-such-model"],
+        &["--speed", "0"],
+        &["--origin", "95,0,0"],
+        &["--local-origin", "home"],
+    ] {
         let output = std::process::Command::new(binary("vehicle"))
             .args(["--bind-ip", "127.0.0.1", "--gcs-port", "0", "--api-port", "0"])
             .args(["--gcs-target", "none", "--api-target", "none"])
