@@ -91,7 +91,17 @@ impl LocalOrigin {
                 altitude_m: geodetic.altitude_m,
             });
         }
-        *self = Self::about(&self.world, geodetic);
+        let moved = Self::about(&self.world, geodetic);
+        // A frame whose offset is not finite (the projection degenerates toward the world
+        // origin's antipode) could not place a setpoint.
+        if !moved.frame.offset_enu_m.iter().all(|c| c.is_finite()) {
+            return Err(OriginError::Implausible {
+                latitude_deg: geodetic.latitude_deg,
+                longitude_deg: geodetic.longitude_deg,
+                altitude_m: geodetic.altitude_m,
+            });
+        }
+        *self = moved;
         Ok(())
     }
 

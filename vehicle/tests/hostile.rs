@@ -305,6 +305,47 @@ fn non_finite_and_huge_setpoints_are_refused_and_the_vehicle_holds() {
 }
 
 #[test]
+fn absurd_and_far_gps_global_origins_never_move_the_vehicle_nor_break_its_telemetry() {
+    let zurich = (473_977_420, 85_455_940);
+    for (latitude, longitude, altitude) in [
+        (i32::MIN, i32::MIN, i32::MIN),
+        (i32::MAX, i32::MAX, i32::MAX),
+        (900_000_000, 1_800_000_000, 99_999_000),
+        (-900_000_000, -1_800_000_000, -11_999_000),
+        // The world origin's antipode, where the projection degenerates.
+        (-zurich.0, zurich.1 - 1_800_000_000, 488_000),
+    ] {
+        let mut h = hovering(false);
+        h.clear_log();
+        let hover = h.sim.position_enu_m();
+        #[allow(deprecated)]
+        let set = MavMessage::SET_GPS_GLOBAL_ORIGIN(mavlink::dialects::common::SET_GPS_GLOBAL_ORIGIN_DATA {
+            latitude,
+            longitude,
+            altitude,
+            target_system: 1,
+            time_usec: 0,
+        });
+        h.send(msg(&set));
+        h.run_for(1.0);
+        let case = format!("{latitude} {longitude} {altitude}");
+        assert!(h.sim.state().is_finite(), "{case}");
+        assert!((h.sim.position_enu_m() - hover).norm() < 0.5, "{case}: moved to {}", h.sim.position_enu_m());
+        for (_, o) in &h.log {
+            let rendezvous_vehicle::OutMessage::Mav(m) = &o.message else { continue };
+            let finite = match m {
+                MavMessage::LOCAL_POSITION_NED(l) => {
+                    [l.x, l.y, l.z, l.vx, l.vy, l.vz].iter().all(|v| v.is_finite())
+                }
+                MavMessage::HOME_POSITION(p) => [p.x, p.y, p.z].iter().all(|v| v.is_finite()),
+                _ => true,
+            };
+            assert!(finite, "{case}: {m:?}");
+        }
+    }
+}
+
+#[test]
 fn setpoints_outside_the_geofence_keep_the_vehicle_inside() {
     let mut h = Harness::default_vehicle();
     for (name, value) in [("GF_MAX_HOR_DIST", 5.0f32), ("GF_MAX_VER_DIST", 4.0)] {
