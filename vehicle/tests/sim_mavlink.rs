@@ -716,6 +716,17 @@ fn away_from_the_world_origin_a_vehicle_reads_zero_and_names_its_spawn_point_as_
         (answered[0].1.latitude, answered[0].1.longitude, answered[0].1.altitude),
         (g.latitude, g.longitude, g.altitude)
     );
+    // A stream, as PX4's: every 10 s by default, SET_MESSAGE_INTERVAL sets it (1 Hz here).
+    assert_eq!(h.sim.streams().interval_us(ids::GPS_GLOBAL_ORIGIN), Some(10_000_000));
+    let ack = h.ack_of(command(
+        cmd::SET_MESSAGE_INTERVAL,
+        [ids::GPS_GLOBAL_ORIGIN as f32, 1e6, 0.0, 0.0, 0.0, 0.0, 0.0],
+        0,
+    ));
+    assert_eq!(ack.result, result::ACCEPTED);
+    h.clear_log();
+    h.run_for(3.0);
+    assert!((3..=4).contains(&h.count(ids::GPS_GLOBAL_ORIGIN)), "{}", h.count(ids::GPS_GLOBAL_ORIGIN));
 }
 
 #[test]
