@@ -12,14 +12,13 @@ use rendezvous_common::frames::{GeoOrigin, LocalFrame};
 pub struct LocalFrames {
     /// The world frame's geodetic origin.
     world: GeoOrigin,
-    /// Each vehicle's last GPS_GLOBAL_ORIGIN.
-    origins: Vec<Option<GeoOrigin>>,
+    /// Each vehicle's frame, from its last GPS_GLOBAL_ORIGIN.
     frames: Vec<Option<LocalFrame>>,
 }
 
 impl LocalFrames {
     pub fn new(world: GeoOrigin, vehicles: usize) -> Self {
-        LocalFrames { world, origins: vec![None; vehicles], frames: vec![None; vehicles] }
+        LocalFrames { world, frames: vec![None; vehicles] }
     }
 
     /// The world frame's geodetic origin.
@@ -34,14 +33,16 @@ impl LocalFrames {
 
     /// A GPS_GLOBAL_ORIGIN from `vehicle` (a new one moves its frame: the vehicle's positions
     /// are measured from it from then on). True when it made the vehicle's frame known.
+    /// An implausible origin, or one the projection cannot place (toward the world origin's
+    /// antipode), is ignored.
     pub fn on_origin(&mut self, vehicle: usize, origin: GeoOrigin) -> bool {
         let Some(frame) = self.frames.get_mut(vehicle) else { return false };
-        if !origin.is_plausible() {
+        let placed = LocalFrame::between(&self.world, &origin);
+        if !origin.is_plausible() || !placed.offset_enu_m.iter().all(|c| c.is_finite()) {
             return false;
         }
         let new = frame.is_none();
-        self.origins[vehicle] = Some(origin);
-        *frame = Some(LocalFrame::between(&self.world, &origin));
+        *frame = Some(placed);
         new
     }
 }
