@@ -35,10 +35,13 @@ fn inside_fence(home_m: [f64; 3], p: [f64; 3]) -> bool {
     (dx * dx + dy * dy).sqrt() <= FENCE_RADIUS_M && p[2] - home_m[2] <= FENCE_HEIGHT_M
 }
 
-/// Every position each vehicle reported was inside its fence.
+/// Home in a vehicle's own local frame: its boot point, where it was spawned, is the origin.
+const HOME_LOCAL_M: [f64; 3] = [0.0; 3];
+
+/// Every position each vehicle reported (in its own local frame) was inside its fence.
 fn assert_inside_their_fences(watcher: &Watcher) {
     for (index, seen) in watcher.seen.iter().enumerate() {
-        let home = PAPER_VEHICLES[index].2;
+        let home = HOME_LOCAL_M;
         assert!(
             seen.positions_m.iter().all(|&(_, p)| inside_fence(home, p)),
             "vehicle {} left its fence",
@@ -137,7 +140,7 @@ fn a_killed_ground_leaves_the_vehicles_holding_and_ground_land_brings_them_down(
                 "vehicle {} drifted {drift_m} m from {first:?}",
                 index + 1
             );
-            let home = PAPER_VEHICLES[index].2;
+            let home = HOME_LOCAL_M;
             assert!(
                 seen.positions_m.iter().all(|&(_, p)| inside_fence(home, p)),
                 "vehicle {} left its fence",
@@ -285,11 +288,15 @@ fn a_vehicle_restarted_with_the_same_instance_is_clean_and_flies_again() {
         for (index, seen) in watcher.seen.iter().enumerate() {
             let (_, armed) = seen.mode().unwrap();
             assert!(!armed, "restarted disarmed");
+            // Back at its boot point, its spawn: the origin of its own local frame (PX4's).
             let p = seen.position_m().unwrap();
-            let spawn = PAPER_VEHICLES[index].2;
-            let off_m =
-                ((p[0] - spawn[0]).powi(2) + (p[1] - spawn[1]).powi(2) + (p[2] - spawn[2]).powi(2)).sqrt();
-            assert!(off_m < 0.02, "vehicle {} at {p:?}, spawned at {spawn:?}", index + 1);
+            let off_m = (p[0].powi(2) + p[1].powi(2) + p[2].powi(2)).sqrt();
+            assert!(
+                off_m < 0.02,
+                "vehicle {} at {p:?} locally, spawned at {:?}",
+                index + 1,
+                PAPER_VEHICLES[index].2
+            );
         }
         let alt = read_param(&watcher, addrs[0], 1, "MIS_TAKEOFF_ALT").await;
         assert_eq!(alt, Some(default_alt), "parameters back to their defaults");
