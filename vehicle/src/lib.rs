@@ -26,6 +26,7 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod local_origin;
 pub mod params;
 pub mod set_mode;
 pub mod setpoints;

@@ -1,10 +1,10 @@
-//! Telemetry: the world's geodetic origin, the stream schedule (docs/interop.md item 3) and the
+//! Telemetry: the stream schedule (docs/interop.md item 3) and the
 //! builders of every message the vehicle sends on its own (items 2, 4, 5, 9).
 //!
-//! Every timestamp is sim time. Positions on the wire are NED from the shared world origin
-//! (LOCAL_POSITION_NED) or geodetic from it (GLOBAL_POSITION_INT, GPS_RAW_INT,
-//! HOME_POSITION), so all vehicles of a run report in one frame. The ENU→NED and FLU→FRD
-//! conversions go through `common::frames`.
+//! Every timestamp is sim time. Positions on the wire are NED in the vehicle's local frame
+//! (LOCAL_POSITION_NED, HOME_POSITION's x, y, z) or geodetic about its origin
+//! (GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION), all through [`Snapshot::origin`]
+//! (`crate::local_origin`). The ENU→NED and FLU→FRD conversions go through `common::frames`.
 
 use mavlink::dialects::common::{
     ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, AUTOPILOT_VERSION_DATA, BATTERY_STATUS_DATA,
@@ -13,7 +13,6 @@ use mavlink::dialects::common::{
     MavBatteryType, MavMessage, MavProtocolCapability, MavSysStatusSensor, MavSysStatusSensorExtended,
     MavVtolState, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
-use nalgebra::Vector3;
 use rendezvous_common::frames::{attitude_enu_flu_to_ned_frd, enu_to_ned, flu_to_frd, yaw_enu_to_ned};
 use rendezvous_common::proto::Px4Mode;
 use rendezvous_common::proto::build::vehicle_heartbeat;
@@ -22,61 +21,9 @@ use rendezvous_common::time::{SimDuration, SimTime};
 use crate::autopilot::{BatteryLevel, Home, LandedState};
 use crate::battery::Battery;
 use crate::dynamics::State;
+use crate::local_origin::LocalOrigin;
 
-/// [m] Earth radius of PX4's local projection (`CONSTANTS_RADIUS_OF_EARTH`).
-pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
-
-/// The geodetic point at the world frame's origin. Every vehicle of a run shares it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GeoOrigin {
-    /// [deg] WGS-84.
-    pub latitude_deg: f64,
-    /// [deg] WGS-84.
-    pub longitude_deg: f64,
-    /// [m] AMSL.
-    pub altitude_m: f64,
-}
-
-impl Default for GeoOrigin {
-    /// PX4 SITL's default home (Zurich, 488 m AMSL).
-    fn default() -> Self {
-        GeoOrigin { latitude_deg: 47.397742, longitude_deg: 8.545594, altitude_m: 488.0 }
-    }
-}
-
-impl GeoOrigin {
-    /// (latitude [deg], longitude [deg], altitude [m] AMSL) of a point `enu_m` [m] from the
-    /// origin: PX4's azimuthal equidistant projection (`MapProjection::reproject`).
-    pub fn to_geodetic(&self, enu_m: &Vector3<f64>) -> (f64, f64, f64) {
-        let ned = enu_to_ned(enu_m);
-        let (lat0, lon0) = (self.latitude_deg.to_radians(), self.longitude_deg.to_radians());
-        let x = ned.x / EARTH_RADIUS_M;
-        let y = ned.y / EARTH_RADIUS_M;
-        let c = (x * x + y * y).sqrt();
-        let (lat, lon) = if c > 0.0 {
-            let (sin_c, cos_c) = c.sin_cos();
-            let lat = (cos_c * lat0.sin() + x * sin_c * lat0.cos() / c).asin();
-            let lon = lon0 + (y * sin_c).atan2(c * lat0.cos() * cos_c - x * lat0.sin() * sin_c);
-            (lat, lon)
-        } else {
-            (lat0, lon0)
-        };
-        (lat.to_degrees(), lon.to_degrees(), self.altitude_m + enu_m.z)
-    }
-
-    /// Inverse of [`GeoOrigin::to_geodetic`] (`MapProjection::project`): [m] ENU.
-    pub fn to_enu(&self, latitude_deg: f64, longitude_deg: f64, altitude_m: f64) -> Vector3<f64> {
-        let (lat0, lon0) = (self.latitude_deg.to_radians(), self.longitude_deg.to_radians());
-        let (lat, lon) = (latitude_deg.to_radians(), longitude_deg.to_radians());
-        let cos_dlon = (lon - lon0).cos();
-        let arg = (lat0.sin() * lat.sin() + lat0.cos() * lat.cos() * cos_dlon).clamp(-1.0, 1.0);
-        let c = arg.acos();
-        let k = if c.abs() > 0.0 { c / c.sin() } else { 1.0 };
-        let north = k * (lat0.cos() * lat.sin() - lat0.sin() * lat.cos() * cos_dlon) * EARTH_RADIUS_M;
-        let east = k * lat.cos() * (lon - lon0).sin() * EARTH_RADIUS_M;
-        Vector3::new(east, north, altitude_m - self.altitude_m)
-    }
-}
+pub use rendezvous_common::frames::{EARTH_RADIUS_M, GeoOrigin};
 
 /// Message ids the vehicle produces.
 pub mod ids {
@@ -84,6 +31,7 @@ pub mod ids {
     pub const SYS_STATUS: u32 = 1;
     pub const PING: u32 = 4;
     pub const GPS_RAW_INT: u32 = 24;
+    pub const GPS_GLOBAL_ORIGIN: u32 = 49;
     pub const ATTITUDE: u32 = 30;
     pub const ATTITUDE_QUATERNION: u32 = 31;
     pub const LOCAL_POSITION_NED: u32 = 32;
@@ -97,7 +45,7 @@ pub mod ids {
 }
 
 /// The streams and their default rates [Hz] (docs/interop.md item 3; VFR_HUD as PX4 sends it).
-pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
+pub const DEFAULT_RATES_HZ: [(u32, f64); 12] = [
     (ids::HEARTBEAT, 1.0),
     (ids::SYS_STATUS, 1.0),
     (ids::GPS_RAW_INT, 1.0),
@@ -109,6 +57,8 @@ pub const DEFAULT_RATES_HZ: [(u32, f64); 11] = [
     (ids::BATTERY_STATUS, 1.0),
     (ids::HOME_POSITION, 1.0),
     (ids::EXTENDED_SYS_STATE, 5.0),
+    // PX4's GCS-link rate; also sent at once whenever the origin changes.
+    (ids::GPS_GLOBAL_ORIGIN, 0.1),
 ];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -228,7 +178,8 @@ pub struct Snapshot<'a> {
     pub armed: bool,
     pub landed_state: LandedState,
     pub home: &'a Home,
-    pub origin: &'a GeoOrigin,
+    /// The local frame: positions go out through it (`to_local_enu`, `to_geodetic`).
+    pub origin: &'a LocalOrigin,
     pub battery: &'a Battery,
     pub battery_level: BatteryLevel,
     pub prearm_ok: bool,
@@ -317,7 +268,7 @@ pub fn autopilot_version(system_id: u8) -> MavMessage {
 pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
     let s = snap.state;
     let time_boot_ms = snap.now.time_boot_ms();
-    let ned = enu_to_ned(&s.position_m);
+    let ned = enu_to_ned(&snap.origin.to_local_enu(&s.position_m));
     let vel_ned = enu_to_ned(&s.velocity_mps);
     let q = attitude_enu_flu_to_ned_frd(&s.attitude);
     let rates_frd = flu_to_frd(&s.angular_velocity_radps);
@@ -467,7 +418,7 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
         ids::HOME_POSITION => {
             let h = snap.home.position_m;
             let (lat, lon, alt) = snap.origin.to_geodetic(&h);
-            let hn = enu_to_ned(&h);
+            let hn = enu_to_ned(&snap.origin.to_local_enu(&h));
             MavMessage::HOME_POSITION(HOME_POSITION_DATA {
                 latitude: e7(lat),
                 longitude: e7(lon),
@@ -482,6 +433,7 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
                 time_usec: snap.now.time_usec(),
             })
         }
+        ids::GPS_GLOBAL_ORIGIN => snap.origin.message(snap.now),
         _ => return None,
     })
 }
@@ -489,29 +441,6 @@ pub fn build(id: u32, snap: &Snapshot<'_>) -> Option<MavMessage> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn projection_round_trips_and_matches_a_small_angle_check() {
-        let o = GeoOrigin::default();
-        for p in [
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(100.0, 0.0, 5.0),
-            Vector3::new(-250.0, 400.0, -3.0),
-            Vector3::new(3000.0, -2000.0, 100.0),
-        ] {
-            let (lat, lon, alt) = o.to_geodetic(&p);
-            let back = o.to_enu(lat, lon, alt);
-            assert!((back - p).norm() < 1e-6, "{p} → {back}");
-        }
-        // 1000 m north is 1000/R rad of latitude; 1000 m east is that over cos(lat).
-        let (lat, lon, _) = o.to_geodetic(&Vector3::new(0.0, 1000.0, 0.0));
-        assert!((lat - o.latitude_deg - (1000.0 / EARTH_RADIUS_M).to_degrees()).abs() < 1e-9);
-        assert!((lon - o.longitude_deg).abs() < 1e-12);
-        let (lat, lon, _) = o.to_geodetic(&Vector3::new(1000.0, 0.0, 0.0));
-        let expected = (1000.0 / EARTH_RADIUS_M).to_degrees() / o.latitude_deg.to_radians().cos();
-        assert!((lon - o.longitude_deg - expected).abs() < 1e-7, "{}", lon - o.longitude_deg);
-        assert!((lat - o.latitude_deg).abs() < 1e-6);
-    }
 
     #[test]
     fn schedules_keep_their_rate_and_honour_changes() {
