@@ -39,7 +39,7 @@ pub mod ids {
 }
 
 /// Every message the vehicle can send on its own: each may be streamed and requested.
-pub const STREAMABLE: [u32; 19] = {
+pub const STREAMABLE: [u32; 20] = {
     use telemetry::ids as t;
     [
         t::HEARTBEAT,
@@ -61,6 +61,7 @@ pub const STREAMABLE: [u32; 19] = {
         t::EXTENDED_SYS_STATE,
         ids::PROTOCOL_VERSION,
         ids::ODOMETRY,
+        t::GPS_GLOBAL_ORIGIN,
     ]
 };
 
@@ -138,12 +139,12 @@ pub struct StreamInputs {
 
 /// [m] NED position in the vehicle's local frame, the one place new messages take it from.
 pub fn local_position_ned_m(snap: &Snapshot<'_>) -> Vector3<f64> {
-    enu_to_ned(&snap.state.position_m)
+    enu_to_ned(&snap.origin.to_local_enu(&snap.state.position_m))
 }
 
 /// [m] NED position of home in the vehicle's local frame.
 pub fn local_home_ned_m(snap: &Snapshot<'_>) -> Vector3<f64> {
-    enu_to_ned(&snap.home.position_m)
+    enu_to_ned(&snap.origin.to_local_enu(&snap.home.position_m))
 }
 
 /// [gauss] The Earth's field the magnetometer reads, NED: a fixed field of about 0.48 G,

@@ -688,11 +688,11 @@ fn away_from_the_world_origin_a_vehicle_reads_zero_and_names_its_spawn_point_as_
     let spawn = Vector3::new(150.0, -80.0, 4.0);
     let mut h = spawned_at(spawn, LocalOriginMode::Boot);
     let world = *h.sim.origin();
-    // Announced at boot, to everyone.
+    // Announced at boot, once on each of the vehicle's links (GCS and API).
     let first = h.tick(Vec::new());
     let announced = gps_global_origins(&first);
-    assert_eq!(announced.len(), 1, "{first:?}");
-    assert_eq!(announced[0].0, Destination::All);
+    let to: Vec<_> = announced.iter().map(|(to, _)| to.clone()).collect();
+    assert_eq!(to, [Destination::Link(0), Destination::Link(1)], "{first:?}");
     let g = announced[0].1.clone();
     // The spawn point 80 m south and 150 m east, 4 m up, by the great-circle formulas; rounded
     // to 1e-7 deg on the wire (and 1 mm).
@@ -726,7 +726,7 @@ fn away_from_the_world_origin_a_vehicle_reads_zero_and_names_its_spawn_point_as_
         (g.latitude, g.longitude, g.altitude)
     );
     // A stream, as PX4's: every 10 s by default, SET_MESSAGE_INTERVAL sets it (1 Hz here).
-    assert_eq!(h.sim.streams().interval_us(ids::GPS_GLOBAL_ORIGIN), Some(10_000_000));
+    assert_eq!(h.sim.link_streams(0).and_then(|s| s.interval_us(ids::GPS_GLOBAL_ORIGIN)), Some(10_000_000));
     let ack = h.ack_of(command(
         cmd::SET_MESSAGE_INTERVAL,
         [ids::GPS_GLOBAL_ORIGIN as f32, 1e6, 0.0, 0.0, 0.0, 0.0, 0.0],
