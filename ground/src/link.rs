@@ -174,6 +174,20 @@ pub const CMD_REQUEST_MESSAGE: u16 = 512;
 /// GPS_GLOBAL_ORIGIN's message id.
 pub const GPS_GLOBAL_ORIGIN_ID: u32 = 49;
 
+/// MAV_CMD_SET_MESSAGE_INTERVAL.
+pub const CMD_SET_MESSAGE_INTERVAL: u16 = 511;
+
+/// Streams PX4 sends an API ("onboard") link that the ground never reads: SYSTEM_TIME,
+/// HIGHRES_IMU, ALTITUDE, ESTIMATOR_STATUS, VIBRATION and ODOMETRY, about 90 messages/s per
+/// vehicle to receive, decode and drop. Rates are per link, so stopping them on the ground's
+/// link leaves every other client's.
+pub const UNREAD_STREAMS: [u32; 6] = [2, 105, 141, 230, 241, 331];
+
+/// SET_MESSAGE_INTERVAL −1 (off) for one message id.
+pub fn stop_stream(target: u8, message_id: u32) -> RawMessage {
+    command(target, CMD_SET_MESSAGE_INTERVAL, 0, [message_id as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
 /// REQUEST_MESSAGE of GPS_GLOBAL_ORIGIN, the vehicle's local origin.
 pub fn request_origin(target: u8) -> RawMessage {
     command(target, CMD_REQUEST_MESSAGE, 0, [GPS_GLOBAL_ORIGIN_ID as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

@@ -290,6 +290,12 @@ pub enum Action {
     RequestOrigin {
         vehicle: usize,
     },
+    /// SET_MESSAGE_INTERVAL −1 for the streams the ground never reads
+    /// ([`crate::link::UNREAD_STREAMS`]), once per vehicle when first heard: rates are per
+    /// link, so only the ground's own link goes quiet.
+    QuietUnreadStreams {
+        vehicle: usize,
+    },
 }
 
 /// What the CU and the TPs need to re-coordinate in flight.
@@ -501,6 +507,8 @@ struct VehicleState {
     frame_known: bool,
     /// When its GPS_GLOBAL_ORIGIN was last asked for. [s]
     origin_requested_s: Option<f64>,
+    /// Asked to stop the streams the ground does not read.
+    unread_streams_quieted: bool,
 }
 
 impl VehicleState {
@@ -586,6 +594,7 @@ impl Mission {
                 landing_after_loss: false,
                 frame_known: false,
                 origin_requested_s: None,
+                unread_streams_quieted: false,
             })
             .collect();
         Mission {
@@ -1257,6 +1266,10 @@ impl Mission {
                 // Asked of every vehicle heard, until its frame is known: PX4 streams the
                 // origin only every 10 s.
                 for (vehicle, v) in self.vehicles.iter_mut().enumerate() {
+                    if v.last_heartbeat_s.is_some() && !v.unread_streams_quieted {
+                        v.unread_streams_quieted = true;
+                        actions.push(Action::QuietUnreadStreams { vehicle });
+                    }
                     if v.last_heartbeat_s.is_some()
                         && !v.frame_known
                         && v.origin_requested_s.is_none_or(|at_s| now_s - at_s >= ORIGIN_RESEND_S)
@@ -1579,6 +1592,8 @@ mod tests {
         no_origin: Vec<bool>,
         /// Which vehicles were asked for their origin, and when.
         origin_requests: Vec<(f64, usize)>,
+        /// Which vehicles were asked to stop their unread streams, in order.
+        quieted: Vec<usize>,
         setpoints: Vec<Vec<(f64, SetpointEnu)>>,
         /// A following vehicle reports the setpoint it was sent this long ago as its state
         /// (an ideal tracker behind by that much); the others report a fixed position.
@@ -1608,6 +1623,7 @@ mod tests {
                 deaf: vec![false; n],
                 no_origin: vec![false; n],
                 origin_requests: Vec::new(),
+                quieted: Vec::new(),
                 setpoints: vec![Vec::new(); n],
                 follow_s: vec![None; n],
                 plan_s: 2.0,
@@ -1704,6 +1720,7 @@ mod tests {
                         replies.push(Event::Param { vehicle, name, value, integer });
                     }
                     Action::RequestOrigin { vehicle } => self.origin_requests.push((self.now_s, vehicle)),
+                    Action::QuietUnreadStreams { vehicle } => self.quieted.push(vehicle),
                 }
             }
             if !replies.is_empty() {
@@ -1897,6 +1914,16 @@ mod tests {
         let expected = (timeout_s / ORIGIN_RESEND_S) as usize;
         // The request ticks fall on DT steps: one either way.
         assert!(asked(1).abs_diff(expected) <= 1, "{} vs {expected}", asked(1));
+    }
+
+    #[test]
+    fn each_vehicle_is_asked_once_to_stop_its_unread_streams_when_first_heard() {
+        let mut team = Team::new(3);
+        team.run_until_done(120.0);
+        assert!(matches!(team.mission.ending(), Some(Ending::Completed)), "{:?}", team.mission.ending());
+        let mut quieted = team.quieted.clone();
+        quieted.sort_unstable();
+        assert_eq!(quieted, [0, 1, 2]);
     }
 
     #[test]

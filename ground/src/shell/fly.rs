@@ -514,6 +514,12 @@ pub async fn fly(options: FlyOptions, interrupt: impl Future<Output = ()>) -> Re
                     let peer = &peers[vehicle];
                     send(&links, peer, &link::request_origin(peer.id)).await;
                 }
+                Action::QuietUnreadStreams { vehicle } => {
+                    let peer = &peers[vehicle];
+                    for message_id in link::UNREAD_STREAMS {
+                        send(&links, peer, &link::stop_stream(peer.id, message_id)).await;
+                    }
+                }
                 Action::Command { vehicle, command, params, confirmation } => {
                     if command == CMD_ARM_DISARM {
                         update_run_file(&options, &links, &peers, &mut run_file_addresses);
