@@ -12,6 +12,7 @@
 //! - [`params`]: the parameter table (PX4 names, PARAM_* semantics, file overrides).
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
+//! - [`mission`]: the mission protocol and the mission, fence and rally stores.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
 //! - [`fuzzing`]: the hostile-input harness the fuzz targets and the tests share.
@@ -24,6 +25,7 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod mission;
 pub mod params;
 pub mod shell;
 pub mod sim;
