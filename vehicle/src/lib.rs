@@ -13,6 +13,7 @@
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
 //! - [`mission`]: the mission protocol and the mission, fence and rally stores.
+//! - [`geofence`]: the polygons and circles of the fence items.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
 //! - [`fuzzing`]: the hostile-input harness the fuzz targets and the tests share.
@@ -25,6 +26,7 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod geofence;
 pub mod mission;
 pub mod params;
 pub mod shell;
