@@ -34,8 +34,8 @@
 use std::collections::VecDeque;
 
 use mavlink::dialects::common::{
-    MESSAGE_INTERVAL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA, MavMessage, MavMissionResult,
-    MavMissionType, MavResult, MavSeverity, PARAM_VALUE_DATA,
+    MESSAGE_INTERVAL_DATA, MISSION_ITEM_INT_DATA, MavMessage, MavMissionType, MavResult, MavSeverity,
+    PARAM_VALUE_DATA,
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -55,6 +55,8 @@ use crate::autopilot::{Autopilot, Demand, Home, LandedState, Notice, Observation
 use crate::battery::Battery;
 use crate::control::{ConfigError, Controller, ControllerConfig};
 use crate::dynamics::{Quadrotor, State};
+use crate::geofence::Geofence;
+use crate::mission::{MissionOutput, MissionProtocol};
 use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
 use crate::telemetry::{self, GeoOrigin, IntervalError, Snapshot, Streams, ids};
@@ -312,6 +314,10 @@ pub struct Sim {
     signing_change: Option<SigningChange>,
     /// How many PARAM_REQUEST_LISTs may still be answered now.
     param_lists: RequestBudget,
+    /// The mission protocol and the mission, fence and rally stores.
+    missions: MissionProtocol,
+    /// The FENCE store generation the autopilot's geofence was built from.
+    geofence_generation: u64,
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
@@ -402,6 +408,8 @@ impl Sim {
             signing: config.signing,
             signing_change: None,
             param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
+            missions: MissionProtocol::new(),
+            geofence_generation: 0,
         })
     }
 
@@ -474,6 +482,16 @@ impl Sim {
         self.quad.battery()
     }
 
+    /// The stored items of `mission_type` (none for MAV_MISSION_TYPE_ALL).
+    pub fn mission_items(&self, mission_type: MavMissionType) -> &[MISSION_ITEM_INT_DATA] {
+        self.missions.items(mission_type)
+    }
+
+    /// Rises by one on every accepted change of the items of `mission_type`.
+    pub fn mission_generation(&self, mission_type: MavMissionType) -> u64 {
+        self.missions.generation(mission_type)
+    }
+
     /// A signing change accepted since the last call (SETUP_SIGNING), for the shell to apply.
     pub fn take_signing_change(&mut self) -> Option<SigningChange> {
         self.signing_change.take()
@@ -531,6 +549,9 @@ impl Sim {
         for incoming in inbox {
             self.handle(incoming, &mut out);
         }
+        let polled = self.missions.poll(self.now);
+        self.mission_output(polled, Destination::All, &mut out);
+        self.refresh_geofence();
         self.refresh_params();
 
         let obs = self.observation();
@@ -578,6 +599,31 @@ impl Sim {
             }
         }
         out
+    }
+
+    /// Replies of the mission protocol to `to`; its notices with the tick's STATUSTEXTs.
+    fn mission_output<P: Clone>(
+        &mut self,
+        output: MissionOutput,
+        to: Destination<P>,
+        out: &mut Vec<Outbound<P>>,
+    ) {
+        for m in output.replies {
+            out.push(Outbound { to: to.clone(), message: OutMessage::Mav(m) });
+        }
+        for n in output.notices {
+            self.pending_notice(n.severity, &n.text);
+        }
+    }
+
+    /// A new FENCE upload becomes the autopilot's geofence.
+    fn refresh_geofence(&mut self) {
+        let generation = self.missions.generation(MavMissionType::MAV_MISSION_TYPE_FENCE);
+        if generation != self.geofence_generation {
+            self.geofence_generation = generation;
+            let items = self.missions.items(MavMissionType::MAV_MISSION_TYPE_FENCE);
+            self.autopilot.set_geofence(Geofence::from_items(items, &self.origin));
+        }
     }
 
     /// The physics produced a non-finite state (it should not): put the vehicle back where
@@ -656,6 +702,14 @@ impl Sim {
                     self.autopilot
                         .refuse_setpoint(format!("Setpoint refused: frame {} unsupported", byte(52)));
                 }
+            }
+            // A mission item with a command or frame the dialect lacks still gets its answer.
+            if let Some(u) = crate::mission::raw::undecodable_item(f.message_id, &f.payload)
+                && self.address.accepts(u.target_system, u.target_component)
+            {
+                let sender = (f.system_id, f.component_id);
+                let output = self.missions.handle_undecodable_item(sender, u.seq, u.result, &u.reason);
+                self.mission_output(output, to_sender(), out);
             }
             return;
         };
@@ -745,41 +799,18 @@ impl Sim {
                     target_component: f.component_id,
                 })));
             }
-            MavMessage::MISSION_REQUEST_LIST(r) => {
-                out.push(reply(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                    count: 0,
-                    target_system: f.system_id,
-                    target_component: f.component_id,
-                    mission_type: r.mission_type,
-                    opaque_id: 0,
-                })));
-            }
-            MavMessage::MISSION_CLEAR_ALL(r) => {
-                out.push(reply(self.mission_ack(f, r.mission_type, MavMissionResult::MAV_MISSION_ACCEPTED)));
-            }
-            MavMessage::MISSION_COUNT(c) => {
-                // An upload: an empty one clears (accepted), anything else we cannot store.
-                let result = if c.count == 0 {
-                    MavMissionResult::MAV_MISSION_ACCEPTED
-                } else {
-                    MavMissionResult::MAV_MISSION_NO_SPACE
-                };
-                out.push(reply(self.mission_ack(f, c.mission_type, result)));
-            }
-            MavMessage::MISSION_REQUEST_INT(r) => {
-                out.push(reply(self.mission_ack(
-                    f,
-                    r.mission_type,
-                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
-                )));
-            }
+            // The mission protocol (docs/interop.md items 18 and 23).
             #[allow(deprecated)]
-            MavMessage::MISSION_REQUEST(r) => {
-                out.push(reply(self.mission_ack(
-                    f,
-                    r.mission_type,
-                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
-                )));
+            MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_CLEAR_ALL(_)
+            | MavMessage::MISSION_ACK(_) => {
+                let output = self.missions.handle(self.now, (f.system_id, f.component_id), message);
+                self.mission_output(output, to_sender(), out);
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(request) => {
                 // No files (docs/interop.md item 19): a NAK at once, so MAVFTP clients fall back
@@ -796,7 +827,7 @@ impl Sim {
                     ))
                 }));
             }
-            // MISSION_ACK (the end of a transfer), HEARTBEAT and the rest: nothing to do.
+            // HEARTBEAT and the rest: nothing to do.
             _ => {}
         }
     }
@@ -825,16 +856,6 @@ impl Sim {
         self.signing = matches!(change, SigningChange::Key { .. });
         self.signing_change = Some(change);
         self.pending_notice(MavSeverity::MAV_SEVERITY_NOTICE, text);
-    }
-
-    fn mission_ack(&self, f: &Frame, mission_type: MavMissionType, result: MavMissionResult) -> MavMessage {
-        MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-            target_system: f.system_id,
-            target_component: f.component_id,
-            mavtype: result,
-            mission_type,
-            opaque_id: 0,
-        })
     }
 
     /// PARAM_VALUE for parameter `index`.

@@ -22,6 +22,7 @@ use rendezvous_common::proto::{LocalSetpoint, Px4Mode};
 use rendezvous_common::time::{SimDuration, SimTime};
 
 use crate::control::Setpoint;
+use crate::geofence::Geofence;
 use crate::params::{FenceAction, OffboardLossAction, Settings};
 use offboard::{EnuSetpoint, OffboardStream, SenderId};
 
@@ -202,6 +203,8 @@ pub struct Autopilot {
     /// A landing failsafe holding in AUTO.LOITER until this time (COM_FAIL_ACT_T).
     failsafe_land_at: Option<SimTime>,
     fence_breached: bool,
+    /// The regions of the uploaded FENCE items, on top of the parameter fence.
+    geofence: Geofence,
     offboard: OffboardStream,
     battery: BatteryLevel,
     /// The last setpoint refusal announced, so a refused stream gives one STATUSTEXT.
@@ -227,6 +230,7 @@ impl Autopilot {
             fence_hold: None,
             failsafe_land_at: None,
             fence_breached: false,
+            geofence: Geofence::default(),
             offboard: OffboardStream::new(),
             battery: BatteryLevel::Ok,
             setpoint_refusal: None,
@@ -500,9 +504,16 @@ impl Autopilot {
         reason
     }
 
+    /// Replaces the regions of the FENCE items (enforced with GF_ACTION like the rest).
+    pub fn set_geofence(&mut self, geofence: Geofence) {
+        self.geofence = geofence;
+    }
+
     fn outside_fence(&self, p: &Vector3<f64>, s: &Settings) -> bool {
         let d = p - self.home.position_m;
-        s.fence_radius_m.is_some_and(|r| d.xy().norm() > r) || s.fence_height_m.is_some_and(|h| d.z > h)
+        s.fence_radius_m.is_some_and(|r| d.xy().norm() > r)
+            || s.fence_height_m.is_some_and(|h| d.z > h)
+            || self.geofence.breached(p)
     }
 
     /// One step: land detector, auto-disarm, failsafes, takeoff progress; then the demand.
@@ -713,6 +724,7 @@ impl Autopilot {
                         self.fence_hold = Some(Hold::here(obs));
                     }
                 }
+                // Return: GF_ACTION 3 holds here (FenceAction::from_param) until AUTO.RTL exists.
                 FenceAction::Hold => {
                     self.notify(warn, "Geofence breached: holding");
                     self.enter(Px4Mode::AutoLoiter, obs, s);
