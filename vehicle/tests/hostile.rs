@@ -554,3 +554,140 @@ fn a_flood_of_param_request_lists_is_answered_within_its_budget() {
     assert_eq!(h.sim.mode(), Px4Mode::Offboard, "the setpoint stream got through the flood");
     assert!(h.sim.state().is_finite());
 }
+
+/// One mission message with hostile fields: any count and seq, any type, coordinates and
+/// parameters that may be NaN, infinite or far out of range, from one of two clients.
+#[allow(deprecated)] // MISSION_ITEM: the float form old clients still send
+fn mission_message() -> impl Strategy<Value = (bool, MavMessage)> {
+    use mavlink::dialects::common::{
+        MISSION_COUNT_DATA, MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA, MavCmd,
+        MavFrame, MavMissionType,
+    };
+    let mission_type = prop_oneof![
+        Just(MavMissionType::MAV_MISSION_TYPE_MISSION),
+        Just(MavMissionType::MAV_MISSION_TYPE_FENCE),
+        Just(MavMissionType::MAV_MISSION_TYPE_RALLY),
+        Just(MavMissionType::MAV_MISSION_TYPE_ALL),
+    ];
+    let float =
+        prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(-1e30f32), -200.0f32..200.0, 0.0f32..10.0];
+    let command = prop_oneof![
+        Just(MavCmd::MAV_CMD_NAV_WAYPOINT),
+        Just(MavCmd::MAV_CMD_DO_JUMP),
+        Just(MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION),
+        Just(MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION),
+        Just(MavCmd::MAV_CMD_NAV_RALLY_POINT),
+    ];
+    #[allow(deprecated)]
+    let frame = prop_oneof![
+        Just(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT),
+        Just(MavFrame::MAV_FRAME_GLOBAL),
+        Just(MavFrame::MAV_FRAME_MISSION),
+        Just(MavFrame::MAV_FRAME_LOCAL_NED),
+    ];
+    let seq = prop_oneof![0u16..4, Just(u16::MAX)];
+    let item = (
+        seq.clone(),
+        command,
+        frame,
+        mission_type.clone(),
+        float.clone(),
+        float.clone(),
+        any::<i32>(),
+        any::<i32>(),
+    );
+    prop_oneof![
+        (mission_type.clone(), prop_oneof![0u16..5, Just(65), Just(501), Just(u16::MAX)]).prop_map(
+            |(t, count)| {
+                MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count,
+                    target_system: 1,
+                    target_component: 1,
+                    mission_type: t,
+                    opaque_id: 0,
+                })
+            }
+        ),
+        item.clone().prop_map(|(seq, command, frame, t, p1, z, x, y)| {
+            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                param1: p1,
+                z,
+                x,
+                y,
+                seq,
+                command,
+                frame,
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+                ..MISSION_ITEM_INT_DATA::DEFAULT
+            })
+        }),
+        item.prop_map(|(seq, command, frame, t, p1, z, x, y)| {
+            #[allow(deprecated)]
+            MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+                param1: p1,
+                z,
+                x: x as f32 * 1e-7,
+                y: y as f32 * 1e-7,
+                seq,
+                command,
+                frame,
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+                ..MISSION_ITEM_DATA::DEFAULT
+            })
+        }),
+        (mission_type.clone(), seq).prop_map(|(t, seq)| {
+            MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            })
+        }),
+        mission_type.prop_map(|t| {
+            MavMessage::MISSION_REQUEST_LIST(mavlink::dialects::common::MISSION_REQUEST_LIST_DATA {
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            })
+        }),
+    ]
+    .prop_flat_map(|m| (any::<bool>(), Just(m)))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    #[test]
+    fn hostile_mission_traffic_never_panics_and_stores_only_checked_items(
+        messages in proptest::collection::vec(mission_message(), 1..40)
+    ) {
+        use mavlink::dialects::common::MavMissionType;
+        let mut h = Harness::default_vehicle();
+        for (second_client, m) in &messages {
+            let incoming = if *second_client { msg_from(9, 254, 1, m) } else { msg(m) };
+            h.send(incoming);
+        }
+        h.run_for(6.0);
+        for (t, capacity) in [
+            (MavMissionType::MAV_MISSION_TYPE_MISSION, 500),
+            (MavMissionType::MAV_MISSION_TYPE_FENCE, 64),
+            (MavMissionType::MAV_MISSION_TYPE_RALLY, 32),
+        ] {
+            let items = h.sim.mission_items(t);
+            prop_assert!(items.len() <= capacity);
+            for i in items {
+                prop_assert!(i.mission_type == t);
+                prop_assert!(i.z.is_finite());
+                prop_assert!((f64::from(i.x) * 1e-7).abs() <= 90.0 || i.frame == mavlink::dialects::common::MavFrame::MAV_FRAME_MISSION);
+            }
+        }
+        // Whatever came before, the protocol is free again after its 5 s timeout.
+        let t = MavMissionType::MAV_MISSION_TYPE_RALLY;
+        let rally = global_item(0, mavlink::dialects::common::MavCmd::MAV_CMD_NAV_RALLY_POINT, t, 0.0, [1.0, 2.0, 3.0]);
+        let ack = upload_items(&mut h, t, &[rally]);
+        prop_assert_eq!(ack.mavtype, mavlink::dialects::common::MavMissionResult::MAV_MISSION_ACCEPTED);
+    }
+}

@@ -596,6 +596,49 @@ fn geofence_breach_applies_gf_action() {
 }
 
 #[test]
+fn flying_into_an_uploaded_exclusion_polygon_applies_gf_action() {
+    use mavlink::dialects::common::{MavCmd, MavMissionResult, MavMissionType};
+    // GF_ACTION 2 (the default): hold in AUTO.LOITER at the polygon's edge.
+    let mut h = Harness::default_vehicle();
+    h.hover_offboard(2.0);
+    // A 2 m × 4 m exclusion box 3 m to 5 m east of home, across the path east.
+    let corners = [[3.0, -2.0, 0.0], [5.0, -2.0, 0.0], [5.0, 2.0, 0.0], [3.0, 2.0, 0.0]];
+    let fence: Vec<_> = corners
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let exclusion = MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION;
+            global_item(i as u16, exclusion, MavMissionType::MAV_MISSION_TYPE_FENCE, 4.0, c)
+        })
+        .collect();
+    let ack = upload_items(&mut h, MavMissionType::MAV_MISSION_TYPE_FENCE, &fence);
+    assert_eq!(ack.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+    let before = h.sim.now();
+    // 8 m east (NED y): outside the box, so the setpoint itself is taken; the path is not.
+    h.stream(50.0, |t| hold_ned(t.time_boot_ms(), [0.0, 8.0, -2.0]));
+    assert!(h.run_until(10.0, |s| s.mode() != Px4Mode::Offboard), "the breach ends OFFBOARD");
+    assert_eq!(h.sim.mode(), Px4Mode::AutoLoiter);
+    let at_breach = h.sim.position_enu_m();
+    // Checked every 1 ms step at under 3 m/s: the breach is within 1 cm of the edge at
+    // x = 3 m, plus the 1e-7° vertex rounding (about 1 cm); 5 cm leaves room for both.
+    assert!((at_breach.x - 3.0).abs() < 0.05 && at_breach.y.abs() < 0.05, "breached at {at_breach}");
+    let texts = h.statustexts_since(before);
+    assert!(texts.iter().any(|(_, t)| t == "Geofence breached: holding"), "{texts:?}");
+    // Clearing the fence lifts it: the vehicle may fly on.
+    let out =
+        h.send(msg(&MavMessage::MISSION_CLEAR_ALL(mavlink::dialects::common::MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        })));
+    assert_eq!(mav(&out).iter().filter(|m| matches!(m, MavMessage::MISSION_ACK(_))).count(), 1);
+    h.send(mode_cmd(Px4Mode::Offboard));
+    h.run_for(6.0);
+    let p = h.sim.position_enu_m();
+    assert!((p - Vector3::new(8.0, 0.0, 2.0)).norm() < 0.1, "flew on to {p}");
+}
+
+#[test]
 fn low_and_critical_battery() {
     // COM_LOW_BAT_ACT 2: land at critical.
     let mut h = with_params(&[("COM_LOW_BAT_ACT", 2.0)]);

@@ -339,6 +339,110 @@ fn missions_are_empty_per_type() {
 }
 
 #[test]
+fn a_mission_uploads_downloads_and_refuses_through_the_sim() {
+    use mavlink::dialects::common::{MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA};
+    let mission = MavMissionType::MAV_MISSION_TYPE_MISSION;
+    let mut h = Harness::default_vehicle();
+    let items: Vec<_> = (0..3)
+        .map(|i| global_item(i, MavCmd::MAV_CMD_NAV_WAYPOINT, mission, 0.0, [10.0 * f64::from(i), 5.0, 10.0]))
+        .collect();
+    let ack = upload_items(&mut h, mission, &items);
+    assert_eq!(
+        (ack.mavtype, ack.target_system, ack.target_component),
+        (MavMissionResult::MAV_MISSION_ACCEPTED, GCS_SYS, GCS_COMP)
+    );
+    assert_eq!(h.sim.mission_generation(mission), 1);
+    let stored = h.sim.mission_items(mission);
+    assert_eq!(
+        stored.iter().map(|i| (i.seq, i.x, i.y, i.z)).collect::<Vec<_>>(),
+        items.iter().map(|i| (i.seq, i.x, i.y, i.z)).collect::<Vec<_>>()
+    );
+
+    // Download: every answer goes to the one that asked.
+    let out = h.send(msg(&MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+        mission_type: mission,
+    })));
+    let counts = of_id(&out, MISSION_COUNT_DATA::ID);
+    let [(Destination::Peer(GCS), MavMessage::MISSION_COUNT(c))] = counts.as_slice() else {
+        panic!("{counts:?}")
+    };
+    assert_eq!((c.count, c.opaque_id), (3, ack.opaque_id));
+    for seq in 0..3u16 {
+        let out = h.send(msg(&MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+            mission_type: mission,
+        })));
+        let got = of_id(&out, MISSION_ITEM_INT_DATA::ID);
+        let [(Destination::Peer(GCS), MavMessage::MISSION_ITEM_INT(i))] = got.as_slice() else {
+            panic!("{got:?}")
+        };
+        assert_eq!(
+            (i.seq, i.x, i.y, i.target_system),
+            (seq, items[usize::from(seq)].x, items[usize::from(seq)].y, GCS_SYS)
+        );
+    }
+    h.send(msg(&MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+        target_system: 1,
+        target_component: 1,
+        mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
+        mission_type: mission,
+        opaque_id: 0,
+    })));
+
+    // An upload for another system is not ours; one to us starts, and its lost request is
+    // sent again after PX4's 500 ms to every peer.
+    let count_to = |target_system, count| {
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count,
+            target_system,
+            target_component: 1,
+            mission_type: mission,
+            opaque_id: 0,
+        })
+    };
+    assert!(mav(&h.send(msg(&count_to(2, 2)))).is_empty());
+    let first = h.send(msg(&count_to(1, 2)));
+    assert_eq!(of_id(&first, MISSION_REQUEST_INT_DATA::ID).len(), 1);
+    let mut retries = Vec::new();
+    for _ in 0..600 {
+        retries.extend(of_id(&h.tick(Vec::new()), MISSION_REQUEST_INT_DATA::ID));
+    }
+    let [(Destination::All, MavMessage::MISSION_REQUEST_INT(r))] = retries.as_slice() else {
+        panic!("{retries:?}")
+    };
+    assert_eq!((r.seq, r.target_system), (0, GCS_SYS));
+    // A second client meanwhile: MAV_MISSION_ERROR, to it.
+    let other = msg_from(9, 254, 1, &count_to(1, 1));
+    let refused = of_id(&h.send(other), MISSION_ACK_DATA::ID);
+    let [(Destination::Peer(9), MavMessage::MISSION_ACK(a))] = refused.as_slice() else {
+        panic!("{refused:?}")
+    };
+    assert_eq!((a.mavtype, a.target_system), (MavMissionResult::MAV_MISSION_ERROR, 254));
+    // An item whose command the dialect lacks (12345): MAV_MISSION_UNSUPPORTED, and the old
+    // plan stays.
+    let mut payload = vec![0u8; 38];
+    payload[30..32].copy_from_slice(&12_345u16.to_le_bytes());
+    payload[32] = 1;
+    payload[33] = 1;
+    payload[34] = 6;
+    let out = h.send(raw(MISSION_ITEM_INT_DATA::ID, payload));
+    let acks = of_id(&out, MISSION_ACK_DATA::ID);
+    let [(Destination::Peer(GCS), MavMessage::MISSION_ACK(a))] = acks.as_slice() else { panic!("{acks:?}") };
+    assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    assert!(
+        statustexts(&out).iter().any(|t| t.contains("command 12345 unsupported")),
+        "{:?}",
+        statustexts(&out)
+    );
+    assert_eq!(h.sim.mission_items(mission).len(), 3);
+    assert_eq!(h.sim.mission_generation(mission), 1);
+}
+
+#[test]
 #[allow(deprecated)]
 fn ping_with_target_zero_is_answered() {
     use mavlink::dialects::common::PING_DATA;

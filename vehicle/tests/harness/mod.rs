@@ -5,15 +5,17 @@
 #![allow(dead_code)]
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA,
-    PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    COMMAND_LONG_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavCmd, MavFrame,
+    MavMessage, MavMissionType, MavParamType, MavSeverity, PARAM_SET_DATA, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
+use nalgebra::Vector3;
 use rendezvous_common::proto::command::COMMAND_LONG_ID;
 use rendezvous_common::proto::mask::masks;
 use rendezvous_common::proto::{CommandAck, CommandLong, Encoder, Px4Mode, RawMessage, decode_datagram};
 use rendezvous_common::time::SimTime;
 use rendezvous_vehicle::sim::{FORCE_ARM_MAGIC, cmd};
-use rendezvous_vehicle::{Destination, Incoming, OutMessage, Outbound, Sim, SimConfig};
+use rendezvous_vehicle::{Destination, GeoOrigin, Incoming, OutMessage, Outbound, Sim, SimConfig};
 
 pub type Peer = u32;
 /// The peer handle of the test's ground station.
@@ -301,4 +303,64 @@ pub mod result {
     pub const TEMPORARILY_REJECTED: u8 = MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u8;
     pub const DENIED: u8 = MavResult::MAV_RESULT_DENIED as u8;
     pub const UNSUPPORTED: u8 = MavResult::MAV_RESULT_UNSUPPORTED as u8;
+}
+
+/// An item in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT at `enu_m` (world ENU [m], placed through
+/// the default geodetic origin's inverse projection), `param1` as given.
+#[allow(deprecated)] // the _INT frames: what PX4 and QGroundControl still send
+pub fn global_item(
+    seq: u16,
+    command: MavCmd,
+    mission_type: MavMissionType,
+    param1: f32,
+    enu_m: [f64; 3],
+) -> MISSION_ITEM_INT_DATA {
+    let origin = GeoOrigin::default();
+    let (lat, lon, _) = origin.to_geodetic(&Vector3::new(enu_m[0], enu_m[1], 0.0));
+    MISSION_ITEM_INT_DATA {
+        param1,
+        param2: 0.0,
+        param3: 0.0,
+        param4: 0.0,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: enu_m[2] as f32,
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: 0,
+        autocontinue: 1,
+        mission_type,
+    }
+}
+
+/// Uploads `items` as a GCS does (MISSION_COUNT, then each item the vehicle requests) and
+/// returns the vehicle's final MISSION_ACK.
+pub fn upload_items(
+    h: &mut Harness,
+    mission_type: MavMissionType,
+    items: &[MISSION_ITEM_INT_DATA],
+) -> MISSION_ACK_DATA {
+    let mut out = h.send(msg(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        mission_type,
+        opaque_id: 0,
+    })));
+    for _ in 0..=items.len() {
+        let mut next = None;
+        for m in mav(&out) {
+            match m {
+                MavMessage::MISSION_ACK(a) => return a.clone(),
+                MavMessage::MISSION_REQUEST_INT(r) => next = Some(usize::from(r.seq)),
+                _ => {}
+            }
+        }
+        let seq = next.expect("a MISSION_REQUEST_INT or a MISSION_ACK");
+        out = h.send(msg(&MavMessage::MISSION_ITEM_INT(items[seq].clone())));
+    }
+    panic!("no MISSION_ACK after {} items", items.len());
 }
