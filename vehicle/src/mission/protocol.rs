@@ -194,7 +194,7 @@ impl MissionProtocol {
             let mission_type = *mission_type;
             out.notice(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
-                format!("Mission upload refused: item {seq}: {reason}"),
+                format!("{} item {seq}: {reason}", store::store_label(mission_type)),
             );
             out.replies.push(ack(from, mission_type, result, 0));
             self.state = State::Idle;
@@ -224,6 +224,17 @@ impl MissionProtocol {
         out
     }
 
+    /// A download whose last item went out counts as finished once something else starts:
+    /// MAVProxy never acknowledges a download, and PX4 too lets a new list request through
+    /// then.
+    fn end_sent_download(&mut self) {
+        if let State::Sending { count, next, .. } = self.state
+            && next == count
+        {
+            self.state = State::Idle;
+        }
+    }
+
     fn on_count(
         &mut self,
         now: SimTime,
@@ -233,6 +244,7 @@ impl MissionProtocol {
         out: &mut MissionOutput,
     ) {
         use MavMissionResult::*;
+        self.end_sent_download();
         match &mut self.state {
             State::Idle => {}
             State::Receiving { partner, items, int_form, requested_at, heard_at, .. }
@@ -264,7 +276,7 @@ impl MissionProtocol {
         if count > capacity {
             out.notice(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
-                format!("Mission upload refused: {count} items, room for {capacity}"),
+                format!("{} upload: {count} items, room for {capacity}", store::store_label(mission_type)),
             );
             out.replies.push(ack(from, mission_type, MAV_MISSION_NO_SPACE, 0));
             return;
@@ -362,7 +374,10 @@ impl MissionProtocol {
         let checked = match checked {
             Ok(i) => i,
             Err(e) => {
-                out.notice(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Mission upload refused: {e}"));
+                out.notice(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    format!("{} item {}: {e}", store::store_label(mission_type), e.seq()),
+                );
                 out.replies.push(ack(from, mission_type, e.result(), 0));
                 self.state = State::Idle;
                 return;
@@ -379,7 +394,7 @@ impl MissionProtocol {
         if mission_type == MavMissionType::MAV_MISSION_TYPE_FENCE
             && let Err(e) = store::check_fence(&items)
         {
-            out.notice(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Fence upload refused: {e}"));
+            out.notice(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Fence item {}: {e}", e.seq()));
             out.replies.push(ack(from, mission_type, e.result(), 0));
             return;
         }
@@ -446,7 +461,7 @@ impl MissionProtocol {
         if *partner != from {
             out.notice(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
-                "Mission request ignored: another client's transfer",
+                "Mission request ignored: other client's transfer",
             );
             return;
         }
@@ -459,7 +474,7 @@ impl MissionProtocol {
         } else if seq.wrapping_add(1) != *next {
             out.notice(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
-                format!("Mission request for item {seq} unexpected: aborting the download"),
+                format!("Mission request for item {seq} unexpected"),
             );
             out.replies.push(ack(from, mission_type, MavMissionResult::MAV_MISSION_ERROR, 0));
             self.state = State::Idle;
@@ -507,6 +522,7 @@ impl MissionProtocol {
     }
 
     fn on_clear(&mut self, from: Partner, mission_type: MavMissionType, out: &mut MissionOutput) {
+        self.end_sent_download();
         if self.busy() {
             out.notice(MavSeverity::MAV_SEVERITY_CRITICAL, "Mission clear ignored: transfer in progress");
             return;

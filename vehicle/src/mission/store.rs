@@ -41,32 +41,50 @@ pub fn capacity(mission_type: MavMissionType) -> u16 {
 }
 
 /// Why an uploaded item (or a whole upload) is refused; [`ItemError::result`] is the
-/// MAV_MISSION_RESULT the MISSION_ACK carries, the message goes out as a STATUSTEXT.
+/// MAV_MISSION_RESULT the MISSION_ACK carries, the message (with [`ItemError::seq`]) goes
+/// out as a STATUSTEXT, so it is kept short (50 bytes in all).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ItemError {
-    #[error("item {seq}: frame {frame} unsupported")]
+    #[error("frame {frame} unsupported")]
     Frame { seq: u16, frame: u8 },
-    #[error("item {seq}: command {command} unsupported in a {store} upload")]
-    Command { seq: u16, command: u16, store: &'static str },
-    #[error("item {seq}: a fence or rally command does not belong in a mission")]
-    WrongStore { seq: u16 },
-    #[error("item {seq}: latitude {value} is not within ±90°")]
+    #[error("command {command} unsupported")]
+    Command { seq: u16, command: u16 },
+    #[error("fence or rally command {command}")]
+    WrongStore { seq: u16, command: u16 },
+    #[error("latitude {value} out of range")]
     Latitude { seq: u16, value: f64 },
-    #[error("item {seq}: longitude {value} is not within ±180°")]
+    #[error("longitude {value} out of range")]
     Longitude { seq: u16, value: f64 },
-    #[error("item {seq}: altitude {value} is not a finite number")]
+    #[error("altitude {value} not finite")]
     Altitude { seq: u16, value: f32 },
-    #[error("item {seq}: x/y {value} is not a finite 32-bit number")]
+    #[error("x/y {value} not a 32-bit integer")]
     LocalCoordinate { seq: u16, value: f32 },
-    #[error("item {seq}: {what} {value} is invalid (param1)")]
+    #[error("{what} {value} invalid (param1)")]
     Param1 { seq: u16, what: &'static str, value: f32 },
-    #[error("item {seq}: {what} {value} is invalid (param2)")]
+    #[error("{what} {value} invalid (param2)")]
     Param2 { seq: u16, what: &'static str, value: f32 },
-    #[error("fence polygon from item {first}: {declared} vertices declared, {found} given")]
-    VertexCount { first: u16, declared: f32, found: u16 },
+    /// `seq` is the polygon's first vertex.
+    #[error("{declared} vertices declared, {found} given")]
+    VertexCount { seq: u16, declared: f32, found: u16 },
 }
 
 impl ItemError {
+    /// The item refused.
+    pub fn seq(&self) -> u16 {
+        match *self {
+            ItemError::Frame { seq, .. }
+            | ItemError::Command { seq, .. }
+            | ItemError::WrongStore { seq, .. }
+            | ItemError::Latitude { seq, .. }
+            | ItemError::Longitude { seq, .. }
+            | ItemError::Altitude { seq, .. }
+            | ItemError::LocalCoordinate { seq, .. }
+            | ItemError::Param1 { seq, .. }
+            | ItemError::Param2 { seq, .. }
+            | ItemError::VertexCount { seq, .. } => seq,
+        }
+    }
+
     pub fn result(&self) -> MavMissionResult {
         use MavMissionResult::*;
         match self {
@@ -145,12 +163,13 @@ fn command_allowed(mission_type: MavMissionType, command: MavCmd, frame: MavFram
     }
 }
 
-fn store_name(mission_type: MavMissionType) -> &'static str {
+/// "Mission", "Fence", "Rally": how a STATUSTEXT names a store.
+pub fn store_label(mission_type: MavMissionType) -> &'static str {
     match mission_type {
-        MavMissionType::MAV_MISSION_TYPE_MISSION => "mission",
-        MavMissionType::MAV_MISSION_TYPE_FENCE => "fence",
-        MavMissionType::MAV_MISSION_TYPE_RALLY => "rally",
-        MavMissionType::MAV_MISSION_TYPE_ALL => "all",
+        MavMissionType::MAV_MISSION_TYPE_MISSION => "Mission",
+        MavMissionType::MAV_MISSION_TYPE_FENCE => "Fence",
+        MavMissionType::MAV_MISSION_TYPE_RALLY => "Rally",
+        MavMissionType::MAV_MISSION_TYPE_ALL => "Mission",
     }
 }
 
@@ -169,14 +188,10 @@ pub fn check_item(
     if mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION
         && (is_fence_command(item.command) || item.command == MavCmd::MAV_CMD_NAV_RALLY_POINT)
     {
-        return Err(ItemError::WrongStore { seq });
+        return Err(ItemError::WrongStore { seq, command: item.command as u16 });
     }
     if !command_allowed(mission_type, item.command, item.frame) {
-        return Err(ItemError::Command {
-            seq,
-            command: item.command as u16,
-            store: store_name(mission_type),
-        });
+        return Err(ItemError::Command { seq, command: item.command as u16 });
     }
     if global {
         let latitude_deg = f64::from(item.x) * 1e-7;
@@ -222,7 +237,7 @@ fn check_params(item: &MISSION_ITEM_INT_DATA, count: u16) -> Result<(), ItemErro
         MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION | MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
             if !(item.param1.is_finite() && item.param1 > 0.0) =>
         {
-            Err(ItemError::Param1 { seq, what: "circle radius [m]", value: item.param1 })
+            Err(ItemError::Param1 { seq, what: "circle radius", value: item.param1 })
         }
         MAV_CMD_DO_JUMP if !(whole(item.param1) && item.param1 >= 0.0 && item.param1 < f32::from(count)) => {
             Err(ItemError::Param1 { seq, what: "jump target", value: item.param1 })
@@ -250,7 +265,7 @@ pub fn check_fence(items: &[MISSION_ITEM_INT_DATA]) -> Result<(), ItemError> {
         // `check_item` made `declared` a whole number of at least 3.
         let want = declared as usize;
         if run < want {
-            return Err(ItemError::VertexCount { first: first.seq, declared, found: run as u16 });
+            return Err(ItemError::VertexCount { seq: first.seq, declared, found: run as u16 });
         }
         i += want;
     }

@@ -414,6 +414,27 @@ fn an_abandoned_download_times_out_and_a_finished_one_may_start_over() {
 }
 
 #[test]
+fn an_unacknowledged_download_of_every_item_does_not_block_the_next_upload_or_clear() {
+    let mut p = MissionProtocol::new();
+    upload(&mut p, GCS, MAV_MISSION_TYPE_MISSION, &mission(2));
+    // As MAVProxy downloads: every item asked for, no MISSION_ACK.
+    p.handle(at_ms(0), GCS, &request_list(MAV_MISSION_TYPE_MISSION));
+    p.handle(at_ms(10), GCS, &request_int(MAV_MISSION_TYPE_MISSION, 0));
+    p.handle(at_ms(20), GCS, &request_int(MAV_MISSION_TYPE_MISSION, 1));
+    let out = p.handle(at_ms(30), GCS, &count(MAV_MISSION_TYPE_FENCE, 3));
+    assert_eq!(the_request_int(&out), (0, MAV_MISSION_TYPE_FENCE, GCS));
+    // A download cut short still blocks (until its timeout).
+    let mut p = MissionProtocol::new();
+    upload(&mut p, GCS, MAV_MISSION_TYPE_MISSION, &mission(2));
+    p.handle(at_ms(0), GCS, &request_list(MAV_MISSION_TYPE_MISSION));
+    p.handle(at_ms(10), GCS, &request_int(MAV_MISSION_TYPE_MISSION, 0));
+    assert_eq!(the_ack(&p.handle(at_ms(20), GCS, &count(MAV_MISSION_TYPE_FENCE, 3))).0, MAV_MISSION_ERROR);
+    assert!(p.handle(at_ms(30), GCS, &clear(MAV_MISSION_TYPE_ALL)).replies.is_empty());
+    p.handle(at_ms(40), GCS, &request_int(MAV_MISSION_TYPE_MISSION, 1));
+    assert_eq!(the_ack(&p.handle(at_ms(50), GCS, &clear(MAV_MISSION_TYPE_ALL))).0, MAV_MISSION_ACCEPTED);
+}
+
+#[test]
 fn an_empty_store_downloads_as_count_zero_without_a_transfer() {
     let mut p = MissionProtocol::new();
     for t in [MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY, MAV_MISSION_TYPE_ALL]
