@@ -75,6 +75,7 @@ class Session:
         mavproxy = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
         env = dict(os.environ, HOME=workdir, PYTHONUNBUFFERED="1")
         env.pop("DISPLAY", None)
+        self.workdir = workdir
         self.started = time.monotonic()
         self.proc = subprocess.Popen(
             [sys.executable, mavproxy, f"--master={master}", f"--state-basedir={workdir}",
@@ -220,6 +221,68 @@ def run(s, checks):
                 raise CheckFailed(f"param show after set: {shown.group(0)}")
             time.sleep(0.2)
 
+    def home_lat_lon():
+        m = s.command("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{.*?lat : (-?\d+), lon : (-?\d+)")
+        return int(m.group(1)) * 1e-7, int(m.group(2)) * 1e-7
+
+    def write_wpl(name, rows):
+        """A QGC WPL 110 file: seq current frame command p1 p2 p3 p4 x y z autocontinue."""
+        path = os.path.join(s.workdir, name)
+        with open(path, "w") as f:
+            f.write("QGC WPL 110\n")
+            for seq, (frame, command, params, x, y, z) in enumerate(rows):
+                f.write("\t".join(str(v) for v in [seq, 0, frame, command, *params, f"{x:.7f}", f"{y:.7f}", z, 1]) + "\n")
+        return path
+
+    def load_then_list(module, mission_type, rows, filename):
+        """`MODULE load FILE` until the vehicle's MISSION_ACK, then `MODULE list`: the items
+        listed must be the file's (x, y to the 1e-7 degree of the integer form; a global
+        frame may come back as its _INT twin, 3 as 6 and 0 as 5, as PX4 reports them)."""
+        path = write_wpl(filename, rows)
+        since = s.mark()
+        s.send(f"{module} load {path}")
+        s.wait(rf"Loaded {len(rows)} ", 3.0, since)
+        s.wait(rf"Got MISSION_ACK: TYPE_{mission_type}: ACCEPTED", 5.0, since)
+        since = s.mark()
+        s.send(f"{module} list")
+        line = r"^(\d+) (\d+) (-?[\d.]+) (-?[\d.]+) (-?[\d.]+) p1=(-?[\d.]+) p2=(-?[\d.]+) p3=(-?[\d.]+) p4=(-?[\d.]+) cur=\d+ auto=\d+"
+        s.wait(r"^Saved ", 5.0, since)
+        with s.lock:
+            listed = [re.match(line, l) for _, l in s.lines[since:]]
+        listed = [m for m in listed if m]
+        if len(listed) != len(rows):
+            raise CheckFailed(f"{module} list showed {len(listed)} items for {len(rows)} loaded")
+        int_twin = {0: 5, 3: 6}
+        for m, (frame, command, params, x, y, z) in zip(listed, rows):
+            got_command, got_frame = int(m.group(1)), int(m.group(2))
+            gx, gy, gz = float(m.group(3)), float(m.group(4)), float(m.group(5))
+            p1 = float(m.group(6))
+            if (got_command != command or got_frame not in (frame, int_twin.get(frame))
+                    or abs(gx - x) > 2e-7 or abs(gy - y) > 2e-7 or abs(gz - z) > 1e-3 or abs(p1 - params[0]) > 0.05):
+                raise CheckFailed(f"listed {m.group(0)!r} for loaded {(frame, command, params, x, y, z)}")
+        return [m.group(0) for m in listed]
+
+    def wp_load_and_list():
+        lat, lon = home_lat_lon()
+        # Takeoff, two waypoints (hold 1 s, acceptance 2 m), return: frames 3 and 2 (MISSION).
+        rows = [
+            (3, 22, (0, 0, 0, 0), lat, lon, 5.0),
+            (3, 16, (1, 2, 0, 0), lat + 1e-4, lon, 10.0),
+            (3, 16, (0, 2, 0, 0), lat + 1e-4, lon + 1e-4, 12.5),
+            (2, 20, (0, 0, 0, 0), 0.0, 0.0, 0.0),
+        ]
+        return load_then_list("wp", "MISSION", rows, "mission.txt")
+
+    def fence_load_and_list():
+        lat, lon = home_lat_lon()
+        # A square inclusion polygon of about 220 m around home and an exclusion circle of
+        # 5 m about 55 m north: nowhere near the flight that follows.
+        d = 1e-3
+        square = [(lat - d, lon - d), (lat - d, lon + d), (lat + d, lon + d), (lat + d, lon - d)]
+        rows = [(3, 5001, (4, 0, 0, 0), a, b, 0.0) for a, b in square]
+        rows.append((3, 5004, (5, 0, 0, 0), lat + 5e-4, lon, 0.0))
+        return load_then_list("fence", "FENCE", rows, "fence.txt")
+
     def offboard_refused_without_setpoints():
         s.command("long DO_SET_MODE 1 6 0", ack("DO_SET_MODE", "TEMPORARILY_REJECTED"))
         return "TEMPORARILY_REJECTED"
@@ -294,6 +357,8 @@ def run(s, checks):
     check("connects_and_reports_posctl", connects)
     check("receives_every_parameter", parameters)
     check("param_set_and_show", param_set)
+    check("wp_load_then_list_returns_the_items", wp_load_and_list)
+    check("fence_load_then_list_returns_the_items", fence_load_and_list)
     check("offboard_refused_without_setpoints", offboard_refused_without_setpoints)
     check("arm_throttle", arm)
     check("do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt", takeoff)
@@ -460,7 +525,7 @@ def main():
         host = ARGS.gcs.rsplit(":", 1)[0]
         if host not in ("127.0.0.1", "localhost"):
             raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
-        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 8
+        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 10
     else:
         master, target, expected = f"udpin:127.0.0.1:{ARGS.listen}", 1, 4
     observer = Observer(ARGS.observe) if ARGS.listen is not None else None

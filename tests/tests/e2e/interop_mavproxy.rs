@@ -3,7 +3,9 @@
 //! `--out`, state and home in a temporary folder) and reads what it prints: the vehicle
 //! detected, every parameter received within seconds of its start (its MAVFTP request gets
 //! a NAK at once and it falls back to the parameter protocol),
-//! `param set`/`param show`, OFFBOARD refused without setpoints, `arm throttle`,
+//! `param set`/`param show`, `wp load` of a QGC WPL 110 mission and `fence load` of a polygon
+//! and a circle, each listed back (`wp list`, `fence list`) as loaded, OFFBOARD refused
+//! without setpoints, `arm throttle`,
 //! `long DO_SET_MODE 1 4 2` then `long NAV_TAKEOFF` to LOITER at MIS_TAKEOFF_ALT,
 //! `long DO_SET_MODE 1 6 0` with MAVProxy's own `velocity` setpoints typed at 5 Hz and the
 //! vehicle flying along its heading, `long NAV_LAND` to the ground and automatic disarm.
@@ -24,10 +26,12 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
 const SPEED: &str = "2";
 /// What the session checks, in order; all must pass.
-const CHECKS: [&str; 8] = [
+const CHECKS: [&str; 10] = [
     "connects_and_reports_posctl",
     "receives_every_parameter",
     "param_set_and_show",
+    "wp_load_then_list_returns_the_items",
+    "fence_load_then_list_returns_the_items",
     "offboard_refused_without_setpoints",
     "arm_throttle",
     "do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt",
