@@ -21,6 +21,16 @@ import traceback
 
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.geofence import (
+    Circle,
+    FenceType,
+    GeofenceAsync,
+    GeofenceData,
+    GeofenceError,
+    Point,
+    Polygon,
+)
+from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
     OffboardAsync,
@@ -68,6 +78,8 @@ class Drone:
         self.telemetry = TelemetryAsync(system)
         self.param = ParamAsync(system)
         self.offboard = OffboardAsync(system)
+        self.mission_raw = MissionRawAsync(system)
+        self.geofence = GeofenceAsync(system)
         self.modes = []
         self.landed = []
         self.ned = None
@@ -171,6 +183,63 @@ async def check_takeoff_altitude_param(ctx):
         d.takeoff_alt = alt
         out[d.sysid] = alt
     return {"MIS_TAKEOFF_ALT": out}
+
+
+async def home_deg(d):
+    """The vehicle's position (degrees), from Telemetry, while it stands at home."""
+    async for p in d.telemetry.subscribe_position():
+        return p.latitude_deg, p.longitude_deg
+
+
+async def check_mission_raw_round_trip(ctx):
+    """MissionRaw.upload_mission of four items (takeoff, two waypoints, return: frames
+    GLOBAL_RELATIVE_ALT_INT and MISSION), then download_mission: the same items back."""
+    out = {}
+    for d in ctx["drones"]:
+        lat, lon = await home_deg(d)
+        x, y = round(lat * 1e7), round(lon * 1e7)
+        nan = float("nan")
+        sent = [
+            MissionItem(0, 6, 22, 1, 1, 0.0, 0.0, 0.0, nan, x, y, 5.0, 0),
+            MissionItem(1, 6, 16, 0, 1, 1.0, 2.0, 0.0, nan, x + 1000, y, 10.0, 0),
+            MissionItem(2, 6, 16, 0, 1, 0.0, 2.0, 0.0, nan, x + 1000, y + 1000, 12.5, 0),
+            MissionItem(3, 2, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0),
+        ]
+        await d.mission_raw.upload_mission(sent)
+        got = await d.mission_raw.download_mission()
+
+        def key(i):
+            params = tuple("nan" if math.isnan(p) else round(p, 4) for p in (i.param1, i.param2, i.param3, i.param4))
+            return (i.seq, i.frame, i.command, i.autocontinue, params, i.x, i.y, round(i.z, 3), i.mission_type)
+
+        expect([key(i) for i in got] == [key(i) for i in sent],
+               f"sysid {d.sysid}: sent {[key(i) for i in sent]}, downloaded {[key(i) for i in got]}")
+        out[d.sysid] = {"items": len(got), "commands": [i.command for i in got]}
+    return out
+
+
+async def check_geofence_upload(ctx):
+    """Geofence.upload_geofence of an inclusion polygon (about 440 m across, home inside) and
+    an exclusion circle 110 m north, far from every flight that follows; the FENCE items
+    downloaded by MissionRaw are those two regions."""
+    out = {}
+    for d in ctx["drones"]:
+        lat, lon = await home_deg(d)
+        r = 2e-3
+        corners = [(lat - r, lon - r), (lat - r, lon + r), (lat + r, lon + r), (lat + r, lon - r)]
+        polygon = Polygon([Point(a, b) for a, b in corners], FenceType.INCLUSION)
+        circle = Circle(Point(lat + 1e-3, lon), 10.0, FenceType.EXCLUSION)
+        await d.geofence.upload_geofence(GeofenceData([polygon], [circle]))
+        items = await d.mission_raw.download_geofence()
+        commands = [i.command for i in items]
+        expect(commands == [5001, 5001, 5001, 5001, 5004], f"sysid {d.sysid}: fence items {commands}")
+        expect(all(round(i.param1) == 4 for i in items[:4]) and abs(items[4].param1 - 10.0) < 1e-3,
+               f"sysid {d.sysid}: params {[i.param1 for i in items]}")
+        for i, (a, b) in zip(items, corners + [(lat + 1e-3, lon)]):
+            expect(abs(i.x * 1e-7 - a) < 2e-7 and abs(i.y * 1e-7 - b) < 2e-7, f"sysid {d.sysid}: item {i.seq} at "
+                   f"{i.x}, {i.y} for {a}, {b}")
+        out[d.sysid] = {"items": len(items), "commands": commands}
+    return out
 
 
 async def check_arm_takeoff_hold_land(ctx):
@@ -325,6 +394,8 @@ GROUPS = {
         ("discovered", check_discovered),
         ("health_all_ok_within_5s", check_health_all_ok),
         ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("mission_raw_upload_download_round_trip", check_mission_raw_round_trip),
+        ("geofence_upload", check_geofence_upload),
         ("arm_takeoff_hold_land", check_arm_takeoff_hold_land),
         ("offboard_pos_vel_acc_pattern", check_offboard_pattern),
     ],
@@ -368,7 +439,7 @@ async def main():
                 detail, ok = await check(ctx), True
             except CheckFailed as err:
                 detail, ok = str(err), False
-            except (ActionError, OffboardError) as err:
+            except (ActionError, OffboardError, MissionRawError, GeofenceError) as err:
                 detail, ok = f"{type(err).__name__}: {err}", False
             except Exception:
                 detail, ok = traceback.format_exc(), False

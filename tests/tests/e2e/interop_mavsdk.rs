@@ -72,7 +72,9 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 }
 
 /// One vehicle: discovered as a PX4 multicopter, `health_all_ok` within 5 s, MIS_TAKEOFF_ALT
-/// by Param and Action, arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
+/// by Param and Action, a MissionRaw upload and download of four items (the same items back)
+/// and a Geofence upload (an inclusion polygon and an exclusion circle, five FENCE items),
+/// arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
 /// (LAND, on the ground, disarmed); then offboard: start() refused without a setpoint, an
 /// initial pos+vel+acc setpoint, OFFBOARD, a climb and a 1.5 m square of held corners, and a
 /// circle streamed with velocity and acceleration feed-forward, followed within 22 cm.
@@ -80,6 +82,10 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 fn mavsdk_flies_takeoff_land_and_offboard() {
     let _light = load::light();
     let results = run_group("flight", &[0]);
+    let mission = &check(&results, "mission_raw_upload_download_round_trip")["detail"]["1"];
+    assert_eq!(mission["commands"], serde_json::json!([22, 16, 16, 20]), "{mission}");
+    let fence = &check(&results, "geofence_upload")["detail"]["1"];
+    assert_eq!(fence["commands"], serde_json::json!([5001, 5001, 5001, 5001, 5004]), "{fence}");
     let flight = &check(&results, "arm_takeoff_hold_land")["detail"]["1"];
     let modes: Vec<&str> = flight["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
     assert!(modes.ends_with(&["TAKEOFF", "HOLD", "LAND"]), "{flight}");
