@@ -750,6 +750,66 @@ def missions(v):
     return detail
 
 
+# -- Mission transfers (item 23) ----------------------------------------------------------------
+@check(23, "float_mission_item_upload_and_download")
+def float_mission_items(v):
+    """An old client's upload: MISSION_ITEM (float degrees) answering whatever request the
+    vehicle sends; after the first float item it asks with MISSION_REQUEST. A download with
+    MISSION_REQUEST gets MISSION_ITEM back, with the degrees as sent (to float precision)."""
+    gp = v.latest.get("GLOBAL_POSITION_INT") or v.wait(1.0, "GLOBAL_POSITION_INT")
+    lat, lon = gp.lat * 1e-7, gp.lon * 1e-7
+    items = [
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_TAKEOFF, lat, lon, 5.0),
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_WAYPOINT, lat + 1e-4, lon, 10.0),
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_WAYPOINT, lat + 1e-4, lon + 1e-4, 10.0),
+    ]
+    v.conn.mav.mission_count_send(v.sysid, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+    requests = []
+    ack = None
+    deadline = time.monotonic() + 3.0
+    while ack is None and time.monotonic() < deadline:
+        m = v.run(1.0, lambda m: m.get_type() in ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"))
+        expect(m is not None, f"no request or MISSION_ACK after {requests}")
+        if m.get_type() == "MISSION_ACK":
+            ack = m
+            break
+        requests.append((m.get_type(), m.seq))
+        frame, command, x, y, z = items[m.seq]
+        v.conn.mav.mission_item_send(v.sysid, 1, m.seq, frame, command, 0, 1, 0, 2.0, 0, float("nan"), x, y, z,
+                                     mavlink.MAV_MISSION_TYPE_MISSION)
+    expect(ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED, f"upload: {ack}")
+    expect(requests == [("MISSION_REQUEST_INT", 0), ("MISSION_REQUEST", 1), ("MISSION_REQUEST", 2)],
+           f"requests {requests}")
+    expect((ack.target_system, ack.target_component) == (GCS_SYSID, GCS_COMPID), f"ack to {ack.target_system}")
+    # The download, in the float form.
+    v.conn.mav.mission_request_list_send(v.sysid, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+    count = v.wait(1.0, "MISSION_COUNT")
+    expect(count is not None and count.count == len(items), f"MISSION_COUNT {count}")
+    got = []
+    for seq in range(len(items)):
+        v.conn.mav.mission_request_send(v.sysid, 1, seq, mavlink.MAV_MISSION_TYPE_MISSION)
+        m = v.wait(1.0, "MISSION_ITEM", lambda m: m.seq == seq)
+        expect(m is not None, f"no MISSION_ITEM {seq}")
+        frame, command, x, y, z = items[seq]
+        # f32 degrees near 47° resolve to about 4e-6°; the vehicle keeps 1e-7° integers.
+        expect((m.frame, m.command) == (frame, command) and abs(m.x - x) < 1e-5 and abs(m.y - y) < 1e-5
+               and abs(m.z - z) < 1e-3 and math.isnan(m.param4), f"item {seq}: {m} for {items[seq]}")
+        got.append([m.frame, m.command, round(m.x, 5), round(m.y, 5), m.z])
+    v.conn.mav.mission_ack_send(v.sysid, 1, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION)
+    # NaN latitude in the float form: refused with INVALID_PARAM5_X, the mission kept.
+    v.conn.mav.mission_count_send(v.sysid, 1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+    expect(v.wait(1.0, "MISSION_REQUEST_INT") is not None, "no request for the NaN upload")
+    v.conn.mav.mission_item_send(v.sysid, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_WAYPOINT,
+                                 0, 1, 0, 0, 0, 0, float("nan"), lon, 5.0, mavlink.MAV_MISSION_TYPE_MISSION)
+    nack = v.wait(1.0, "MISSION_ACK")
+    expect(nack is not None and nack.type == mavlink.MAV_MISSION_INVALID_PARAM5_X, f"NaN latitude: {nack}")
+    v.conn.mav.mission_request_list_send(v.sysid, 1, mavlink.MAV_MISSION_TYPE_MISSION)
+    kept = v.wait(1.0, "MISSION_COUNT")
+    expect(kept is not None and kept.count == len(items), f"after the refused upload: {kept}")
+    v.conn.mav.mission_ack_send(v.sysid, 1, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION)
+    return {"requests": requests, "downloaded": got, "opaque_id": getattr(ack, "opaque_id", None), "nan_latitude": nack.type}
+
+
 # -- Flight: arming, modes, takeoff and landing (items 4, 5, 10, 11, 12) ------------------------
 def hold_here(v, mask=POSITION_YAW):
     lp = v.latest.get("LOCAL_POSITION_NED") or v.wait(1.0, "LOCAL_POSITION_NED")
@@ -1257,6 +1317,7 @@ ITEMS = {
     ],
     18: ["mission_protocol_per_mission_type"],
     19: ["mavftp_requests_get_a_nak_at_once"],
+    23: ["float_mission_item_upload_and_download"],
 }
 
 

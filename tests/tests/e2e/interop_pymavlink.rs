@@ -1,11 +1,12 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks every docs/interop.md item that can be seen from outside (1 to 19), one test per item,
-//! each against a vehicle of its own on free ports, so the items run in parallel;
+//! checks every docs/interop.md item that can be seen from outside (1 to 19, and 23), one
+//! test per item, each against a vehicle of its own on free ports, so the items run in
+//! parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
 //! without ours.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
-//! one to finish also prints how many of the 19 items the run checked. The venv
+//! one to finish also prints how many of the 20 items the run checked. The venv
 //! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
 //! these tests fail with pip's output rather than skip.
 
@@ -23,8 +24,8 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 /// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
-/// docs/interop.md items 1 to 19, all checked here.
-const ITEMS: usize = 19;
+/// docs/interop.md items 1 to 19 and 23, all checked here.
+const ITEMS: usize = 20;
 /// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
@@ -100,7 +101,7 @@ fn check_item(item: Item) {
         summary.join("; ")
     );
     if done == ITEMS {
-        eprintln!("interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19)");
+        eprintln!("interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19, 23)");
     }
 }
 
@@ -207,6 +208,11 @@ item!(
     /// No FTP capability; every MAVFTP request for us answered at once with a NAK that says
     /// why, others ignored.
     item_19_mavftp_nak, 19, "no MAVFTP: a NAK at once", &[1], "1"
+);
+item!(
+    /// An old client's upload in float MISSION_ITEMs (asked for with MISSION_REQUEST once it
+    /// sends them), downloaded the same way; a NaN latitude refused with INVALID_PARAM5_X.
+    item_23_float_mission_items, 23, "mission transfers in the float form", &[2], "1"
 );
 
 /// A user's own pymavlink ground flies instances 0 and 1 (system ids 1 and 2): arms both in
