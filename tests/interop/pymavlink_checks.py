@@ -864,14 +864,13 @@ def landed_states(frames):
 def takeoff_land(v):
     nan = float("nan")
     detail = {}
-    ack, _ = v.ack(mavlink.MAV_CMD_NAV_TAKEOFF, (nan,) * 7)
-    expect(ack is not None and ack.result == TEMPORARILY_REJECTED, f"takeoff disarmed: {ack}")
     alt = v.param("MIS_TAKEOFF_ALT").param_value
+    # QGroundControl's Takeoff: NAV_TAKEOFF while disarmed (AUTO.TAKEOFF, item 22), then arm.
+    ack, _ = v.ack(mavlink.MAV_CMD_NAV_TAKEOFF, (nan,) * 7)
+    expect(ack is not None and ack.result == ACCEPTED, f"takeoff disarmed: {ack}")
+    t0 = time.monotonic()
     ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
     expect(ack is not None and ack.result == ACCEPTED, f"arm: {ack}")
-    t0 = time.monotonic()
-    ack, _ = v.ack(mavlink.MAV_CMD_NAV_TAKEOFF, (nan,) * 7)
-    expect(ack is not None and ack.result == ACCEPTED, f"takeoff: {ack}")
     seen_modes, frames = [], []
 
     def until_loiter(m):

@@ -349,7 +349,6 @@ fn commands_with_nan_or_absurd_params_get_one_ack_and_change_nothing() {
         (cmd::DO_SET_MODE, nan, result::DENIED),
         (cmd::DO_SET_MODE, huge, result::DENIED),
         (cmd::DO_SET_MODE, [1.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0], result::DENIED),
-        (cmd::NAV_TAKEOFF, nan, result::TEMPORARILY_REJECTED),
         (cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, f32::NAN, 8.5, 488.0], result::DENIED),
         (cmd::DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 47.0, f32::INFINITY, 488.0], result::DENIED),
         (cmd::SET_MESSAGE_INTERVAL, nan, result::DENIED),
@@ -378,6 +377,13 @@ fn commands_with_nan_or_absurd_params_get_one_ack_and_change_nothing() {
         assert_eq!(*h.sim.autopilot().home(), home, "command {c}");
         assert!(h.sim.state().is_finite() && h.sim.position_enu_m().norm() < 1e-6, "command {c}");
     }
+    // NAV_TAKEOFF with every parameter NaN on the ground, disarmed: MIS_TAKEOFF_ALT is the
+    // altitude, AUTO.TAKEOFF the mode (docs/interop.md item 22), and nothing moves unarmed.
+    let mut h = Harness::default_vehicle();
+    assert_eq!(h.ack_of(command(cmd::NAV_TAKEOFF, nan, 0)).result, result::ACCEPTED);
+    h.run_for(0.5);
+    assert_eq!((h.sim.mode(), h.sim.armed()), (Px4Mode::AutoTakeoff, false));
+    assert!(h.sim.state().is_finite() && h.sim.position_enu_m().norm() < 1e-6);
 }
 
 #[test]

@@ -95,13 +95,21 @@ fn a_higher_mis_takeoff_alt_hovers_higher() {
 }
 
 #[test]
-fn takeoff_while_disarmed_is_temporarily_rejected() {
+fn takeoff_while_disarmed_selects_auto_takeoff_and_arming_climbs() {
+    // QGroundControl's Takeoff button: NAV_TAKEOFF (here to 494 m AMSL: 6 m above the
+    // 488 m home), then ARM (docs/interop.md item 22).
     let mut h = Harness::default_vehicle();
-    let ack = h.ack_of(takeoff_cmd());
-    assert_eq!((ack.command, ack.result), (cmd::NAV_TAKEOFF, result::TEMPORARILY_REJECTED));
-    assert_eq!(h.sim.mode(), Px4Mode::Posctl);
+    let ack =
+        h.ack_of(command(cmd::NAV_TAKEOFF, [f32::NAN, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, 494.0], 0));
+    assert_eq!((ack.command, ack.result), (cmd::NAV_TAKEOFF, result::ACCEPTED));
+    assert_eq!((h.sim.mode(), h.sim.armed()), (Px4Mode::AutoTakeoff, false));
     h.run_for(1.0);
-    assert_eq!(h.sim.position_enu_m().z, 0.0);
+    assert_eq!(h.sim.position_enu_m().z, 0.0, "no climb while disarmed");
+    assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
+    assert!(h.run_until(15.0, |s| s.mode() == Px4Mode::AutoLoiter), "takeoff completes");
+    h.run_for(2.0);
+    let z = h.sim.position_enu_m().z;
+    assert!((z - 6.0).abs() < 0.1, "hover at the commanded 6 m, got {z}");
 }
 
 #[test]

@@ -169,7 +169,7 @@ item!(
     item_11_every_mode_by_do_set_mode, 11, "every PX4 mode by DO_SET_MODE", &[2], FAST
 );
 item!(
-    /// NAV_TAKEOFF refused disarmed, then AUTO.TAKEOFF to AUTO.LOITER at MIS_TAKEOFF_ALT;
+    /// NAV_TAKEOFF while disarmed, then arming: AUTO.TAKEOFF to AUTO.LOITER at MIS_TAKEOFF_ALT;
     /// NAV_LAND through LANDING to ON_GROUND and an automatic disarm.
     item_12_takeoff_land_and_auto_disarm, 12, "takeoff, land, auto-disarm", &[2], FAST
 );

@@ -133,8 +133,9 @@ async fn arms_takes_off_to_the_takeoff_altitude_lands_and_disarms() {
     let to = vehicle.gcs;
     let id = vehicle.system_id;
 
+    // QGroundControl's order: NAV_TAKEOFF while disarmed selects AUTO.TAKEOFF, arming climbs.
     let ack = gcs.command(to, id, TAKEOFF, nan7()).await.expect("takeoff acknowledged");
-    assert_eq!(ack.result, TEMPORARILY_REJECTED, "takeoff while disarmed");
+    assert_eq!(ack.result, ACCEPTED, "takeoff while disarmed");
     let ack = gcs.command(to, id, ARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await.expect("arm acknowledged");
     assert_eq!(ack.result, ACCEPTED);
     assert_eq!(
@@ -142,8 +143,6 @@ async fn arms_takes_off_to_the_takeoff_altitude_lands_and_disarms() {
         (GROUND_SYSTEM_ID, GROUND_COMPONENT_ID),
         "the ACK is addressed to its sender"
     );
-    let ack = gcs.command(to, id, TAKEOFF, nan7()).await.expect("takeoff acknowledged");
-    assert_eq!(ack.result, ACCEPTED);
 
     // AUTO.LOITER at MIS_TAKEOFF_ALT (2.5 m) within 20 s of sim time.
     let hovering = gcs

@@ -195,6 +195,8 @@ pub struct Autopilot {
     /// POSCTL / AUTO.LOITER target; captured lazily when `None`.
     hold: Option<Hold>,
     takeoff: Option<TakeoffPlan>,
+    /// [m] above home: the altitude a NAV_TAKEOFF asked for while disarmed, flown on arming.
+    takeoff_altitude_m: Option<f64>,
     /// AUTO.LAND x/y and heading.
     land: Option<Hold>,
     /// OFFBOARD holding here because setpoints were refused by the geofence.
@@ -223,6 +225,7 @@ impl Autopilot {
             home,
             hold: None,
             takeoff: None,
+            takeoff_altitude_m: None,
             land: None,
             fence_hold: None,
             failsafe_land_at: None,
@@ -339,7 +342,7 @@ impl Autopilot {
         self.hold = None;
         self.land = None;
         if self.mode == Px4Mode::AutoTakeoff {
-            self.takeoff = Some(self.plan_takeoff(obs, s, None));
+            self.takeoff = Some(self.plan_takeoff(obs, s, self.takeoff_altitude_m));
         }
         self.notify(MavSeverity::MAV_SEVERITY_INFO, "Armed by external command");
         Ok(())
@@ -404,6 +407,7 @@ impl Autopilot {
         self.land = None;
         self.fence_hold = None;
         self.takeoff = None;
+        self.takeoff_altitude_m = None;
         if mode == Px4Mode::AutoTakeoff && self.armed {
             self.takeoff = Some(self.plan_takeoff(obs, s, None));
         }
@@ -425,17 +429,22 @@ impl Autopilot {
     }
 
     /// MAV_CMD_NAV_TAKEOFF: `altitude_m` [m] above home if the command gave one (PX4 never
-    /// takes off lower than MIS_TAKEOFF_ALT), otherwise MIS_TAKEOFF_ALT.
+    /// takes off lower than MIS_TAKEOFF_ALT), otherwise MIS_TAKEOFF_ALT. Disarmed on the
+    /// ground it selects AUTO.TAKEOFF and keeps the altitude for the climb that arming starts,
+    /// as PX4 does (QGroundControl's Takeoff sends the command first, then arms).
     pub fn takeoff(
         &mut self,
         obs: &Observation,
         s: &Settings,
         altitude_m: Option<f64>,
     ) -> Result<(), Refusal> {
-        if !self.armed {
+        if !self.armed && !self.landed {
             return Err(self.refuse(
                 MavSeverity::MAV_SEVERITY_WARNING,
-                Refusal::new(MavResult::MAV_RESULT_TEMPORARILY_REJECTED, "Takeoff denied: vehicle not armed"),
+                Refusal::new(
+                    MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                    "Takeoff denied: disarmed and not landed",
+                ),
             ));
         }
         if let Some(a) = altitude_m.filter(|a| !(a.is_finite() && *a <= MAX_TAKEOFF_ALTITUDE_M)) {
@@ -448,7 +457,11 @@ impl Autopilot {
             ));
         }
         self.enter(Px4Mode::AutoTakeoff, obs, s);
-        self.takeoff = Some(self.plan_takeoff(obs, s, altitude_m));
+        if self.armed {
+            self.takeoff = Some(self.plan_takeoff(obs, s, altitude_m));
+        } else {
+            self.takeoff_altitude_m = altitude_m;
+        }
         Ok(())
     }
 

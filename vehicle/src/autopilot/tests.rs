@@ -204,10 +204,6 @@ fn arming_checks_say_why() {
 fn takeoff_ramps_at_mpc_tko_speed_and_hands_over_to_loiter() {
     let s = Settings { takeoff_altitude_m: 3.0, takeoff_speed_mps: 1.5, ..Settings::default() };
     let mut ap = Autopilot::new(home(), true);
-    assert_eq!(
-        ap.takeoff(&ground(0), &s, None).unwrap_err().result,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
-    );
     ap.arm(&ground(0), &s, false).unwrap();
     ap.takeoff(&ground(0), &s, None).unwrap();
     let z_sp = |d: Demand| match d {
@@ -378,4 +374,31 @@ fn a_landing_failsafe_holds_for_com_fail_act_t_first() {
     assert_eq!(ap.mode(), Px4Mode::Posctl);
     // Without a delay (the default) the action is immediate, as before.
     assert_eq!(Settings::default().failsafe_delay_s, 0.0);
+}
+
+#[test]
+fn takeoff_while_disarmed_on_the_ground_selects_auto_takeoff_and_arming_climbs_to_its_altitude() {
+    let s = Settings { takeoff_altitude_m: 2.5, takeoff_speed_mps: 1.5, ..Settings::default() };
+    let mut ap = Autopilot::new(home(), true);
+    ap.takeoff(&ground(0), &s, Some(4.0)).unwrap();
+    assert_eq!((ap.mode(), ap.armed()), (Px4Mode::AutoTakeoff, false));
+    assert_eq!(ap.update(&ground(10), &s), Demand::Off, "nothing spins before arming");
+    ap.arm(&ground(1000), &s, false).unwrap();
+    // 2 s after arming at 1.5 m/s: 3 m up the ramp, bound for 4 m (not MIS_TAKEOFF_ALT).
+    let Demand::Track(sp) = ap.update(&air(3000, 2.9), &s) else { panic!("climbs once armed") };
+    assert!((sp.position_m[2].unwrap() - 3.0).abs() < 1e-9, "{sp:?}");
+    let Demand::Track(sp) = ap.update(&air(5000, 3.9), &s) else { panic!() };
+    assert_eq!(sp.position_m[2], Some(4.0));
+    // Disarmed and falling (not landed): still refused.
+    let mut falling = Autopilot::new(home(), false);
+    let r = falling.takeoff(&air(0, 3.0), &s, None).unwrap_err();
+    assert_eq!(r.result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // A mode chosen in between forgets the requested altitude, as a new takeoff would.
+    let mut ap = Autopilot::new(home(), true);
+    ap.takeoff(&ground(0), &s, Some(4.0)).unwrap();
+    ap.set_mode(&ground(0), &s, Px4Mode::AutoLoiter).unwrap();
+    ap.set_mode(&ground(0), &s, Px4Mode::AutoTakeoff).unwrap();
+    ap.arm(&ground(0), &s, false).unwrap();
+    let Demand::Track(sp) = ap.update(&air(10_000, 2.5), &s) else { panic!() };
+    assert_eq!(sp.position_m[2], Some(2.5));
 }
