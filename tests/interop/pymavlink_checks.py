@@ -811,12 +811,12 @@ def arm_refused(v):
 
 
 # (name, main, sub): every PX4 mode a ground can ask for, and what a PX4 multicopter with
-# GPS but no RC, no mission and no RTL support does with each.
+# GPS but no RC and no mission does with each.
 MODES = [
     ("POSCTL", 3, 0, True), ("AUTO.LOITER", 4, 3, True), ("AUTO.TAKEOFF", 4, 2, True),
-    ("AUTO.LAND", 4, 6, True),
+    ("AUTO.LAND", 4, 6, True), ("AUTO.RTL", 4, 5, True),
     ("MANUAL", 1, 0, False), ("ALTCTL", 2, 0, False), ("ACRO", 5, 0, False), ("STABILIZED", 7, 0, False),
-    ("AUTO.MISSION", 4, 4, False), ("AUTO.RTL", 4, 5, False), ("AUTO.READY", 4, 1, False),
+    ("AUTO.MISSION", 4, 4, False), ("AUTO.READY", 4, 1, False),
     ("RATTITUDE", 8, 0, False),
 ]
 

@@ -9,6 +9,7 @@
 //! - [`battery`]: charge, voltage and current from the power the rotors draw.
 //! - [`control`]: the paper's tracking controller TT (PD + feedforward), differential
 //!   flatness, geometric attitude control on SO(3) and the X mixer.
+//! - [`nav_commands`]: DO_REPOSITION and DO_CHANGE_SPEED read into the world frame.
 //! - [`params`]: the parameter table (PX4 names, PARAM_* semantics, file overrides).
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
@@ -24,6 +25,7 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod nav_commands;
 pub mod params;
 pub mod shell;
 pub mod sim;

@@ -22,6 +22,7 @@ use mavlink::dialects::common::MavParamType;
 use rendezvous_common::px4::{MAX_VEHICLE_SYSTEM_ID, MIN_VEHICLE_SYSTEM_ID};
 use thiserror::Error;
 
+use crate::autopilot::navigator::NavSettings;
 use crate::control::ControllerConfig;
 
 /// The longest parameter name MAVLink carries (`param_id` is 16 bytes, NUL-padded).
@@ -283,16 +284,16 @@ param_table! {
         "Auto-disarm this long after landing (<= 0: never)";
     COM_DISARM_PRFLT: "COM_DISARM_PRFLT", Real32, 10.0, [-1.0, 20.0], "s", [],
         "Auto-disarm this long after arming when the vehicle has not taken off (<= 0: never)";
-    COM_LOW_BAT_ACT: "COM_LOW_BAT_ACT", Int32, 0.0, [0.0, 2.0], "", [0, 2],
-        "Critical battery action: 0 warning only, 2 land";
-    COM_OBL_RC_ACT: "COM_OBL_RC_ACT", Int32, 0.0, [0.0, 7.0], "", [0, 4, 5, 7],
-        "Offboard loss action: 0 position hold, 4 land, 5 hold (AUTO.LOITER), 7 disarm if landed (else land)";
+    COM_LOW_BAT_ACT: "COM_LOW_BAT_ACT", Int32, 0.0, [0.0, 3.0], "", [0, 2, 3],
+        "Critical battery action: 0 warning only, 2 land, 3 return (AUTO.RTL)";
+    COM_OBL_RC_ACT: "COM_OBL_RC_ACT", Int32, 0.0, [0.0, 7.0], "", [0, 3, 4, 5, 7],
+        "Offboard loss action: 0 position hold, 3 return (AUTO.RTL), 4 land, 5 hold (AUTO.LOITER), 7 disarm if landed (else land)";
     COM_FAIL_ACT_T: "COM_FAIL_ACT_T", Real32, 0.0, [0.0, 25.0], "s", [],
         "A landing failsafe (offboard loss with COM_OBL_RC_ACT 4 or 7) holds this long first (PX4's default: 5)";
     COM_OF_LOSS_T: "COM_OF_LOSS_T", Real32, 1.0, [0.0, 60.0], "s", [],
         "Offboard setpoints missing this long in OFFBOARD trigger COM_OBL_RC_ACT";
-    GF_ACTION: "GF_ACTION", Int32, 2.0, [0.0, 5.0], "", [0, 1, 2, 5],
-        "Geofence: 0 off, 1 warn and hold in OFFBOARD, 2 hold (AUTO.LOITER), 5 land";
+    GF_ACTION: "GF_ACTION", Int32, 2.0, [0.0, 5.0], "", [0, 1, 2, 3, 5],
+        "Geofence: 0 off, 1 warn and hold in OFFBOARD, 2 hold (AUTO.LOITER), 3 return (AUTO.RTL), 5 land";
     GF_MAX_HOR_DIST: "GF_MAX_HOR_DIST", Real32, 0.0, [0.0, 10000.0], "m", [],
         "Geofence radius around home (0: no limit)";
     GF_MAX_VER_DIST: "GF_MAX_VER_DIST", Real32, 0.0, [0.0, 10000.0], "m", [],
@@ -329,6 +330,22 @@ param_table! {
         "Vertical velocity gain kd of the tracking law";
     SYS_AUTOSTART: "SYS_AUTOSTART", Int32, 10015.0, [1.0, 9999999.0], "", [],
         "Airframe id (PX4's SITL quadrotor); non-zero tells QGroundControl the airframe is set up";
+    MPC_XY_CRUISE: "MPC_XY_CRUISE", Real32, 5.0, [3.0, 20.0], "m/s", [],
+        "Horizontal speed of the auto modes (RTL, reposition, mission), at most MPC_XY_VEL_MAX";
+    MPC_Z_V_AUTO_UP: "MPC_Z_V_AUTO_UP", Real32, 3.0, [0.5, 8.0], "m/s", [],
+        "Climb speed of the auto modes, at most MPC_Z_VEL_MAX_UP";
+    MPC_Z_V_AUTO_DN: "MPC_Z_V_AUTO_DN", Real32, 1.5, [0.5, 4.0], "m/s", [],
+        "Descent speed of the auto modes, at most MPC_Z_VEL_MAX_DN";
+    NAV_ACC_RAD: "NAV_ACC_RAD", Real32, 10.0, [0.05, 200.0], "m", [],
+        "Horizontal acceptance radius of a mission waypoint that sets none";
+    NAV_MC_ALT_RAD: "NAV_MC_ALT_RAD", Real32, 0.8, [0.05, 200.0], "m", [],
+        "Vertical acceptance radius of a mission waypoint";
+    RTL_RETURN_ALT: "RTL_RETURN_ALT", Real32, 60.0, [0.0, 1000.0], "m", [],
+        "AUTO.RTL climbs to at least this above the return destination before flying there";
+    RTL_DESCEND_ALT: "RTL_DESCEND_ALT", Real32, 30.0, [2.0, 500.0], "m", [],
+        "AUTO.RTL descends to this above the destination, waits RTL_LAND_DELAY, then lands";
+    RTL_LAND_DELAY: "RTL_LAND_DELAY", Real32, 0.0, [-1.0, 300.0], "s", [],
+        "AUTO.RTL waits this long at RTL_DESCEND_ALT before landing (-1: loiter there, no landing)";
 }
 
 /// Offboard-loss action (`COM_OBL_RC_ACT`, docs/interop.md item 16).
@@ -342,6 +359,8 @@ pub enum OffboardLossAction {
     Hold,
     /// 7: disarm if landed, land otherwise.
     DisarmWhenLanded,
+    /// 3: AUTO.RTL.
+    Return,
 }
 
 impl OffboardLossAction {
@@ -350,6 +369,7 @@ impl OffboardLossAction {
             4 => OffboardLossAction::Land,
             5 => OffboardLossAction::Hold,
             7 => OffboardLossAction::DisarmWhenLanded,
+            3 => OffboardLossAction::Return,
             _ => OffboardLossAction::PositionHold,
         }
     }
@@ -366,6 +386,8 @@ pub enum FenceAction {
     Hold,
     /// 5: AUTO.LAND.
     Land,
+    /// 3: AUTO.RTL.
+    Return,
 }
 
 impl FenceAction {
@@ -374,6 +396,7 @@ impl FenceAction {
             0 => FenceAction::Off,
             1 => FenceAction::Warn,
             5 => FenceAction::Land,
+            3 => FenceAction::Return,
             _ => FenceAction::Hold,
         }
     }
@@ -409,6 +432,10 @@ pub struct Settings {
     pub battery_critical: f64,
     /// COM_LOW_BAT_ACT = 2.
     pub land_on_critical_battery: bool,
+    /// COM_LOW_BAT_ACT = 3.
+    pub return_on_critical_battery: bool,
+    /// The auto modes' speeds, acceptance radii and return settings.
+    pub nav: NavSettings,
 }
 
 impl Default for Settings {
@@ -549,6 +576,23 @@ impl ParamTable {
             battery_low: self.f64(Param::BAT_LOW_THR),
             battery_critical: self.f64(Param::BAT_CRIT_THR),
             land_on_critical_battery: self.i32(Param::COM_LOW_BAT_ACT) == 2,
+            return_on_critical_battery: self.i32(Param::COM_LOW_BAT_ACT) == 3,
+            nav: NavSettings {
+                cruise_speed_mps: self.f64(Param::MPC_XY_CRUISE).min(self.f64(Param::MPC_XY_VEL_MAX)),
+                climb_speed_mps: self.f64(Param::MPC_Z_V_AUTO_UP).min(self.f64(Param::MPC_Z_VEL_MAX_UP)),
+                descent_speed_mps: self.f64(Param::MPC_Z_V_AUTO_DN).min(self.f64(Param::MPC_Z_VEL_MAX_DN)),
+                max_speed_xy_mps: self.f64(Param::MPC_XY_VEL_MAX),
+                max_climb_mps: self.f64(Param::MPC_Z_VEL_MAX_UP),
+                max_descent_mps: self.f64(Param::MPC_Z_VEL_MAX_DN),
+                accel_xy_mps2: self.f64(Param::MPC_ACC_HOR),
+                accel_up_mps2: self.f64(Param::MPC_ACC_UP_MAX),
+                accel_down_mps2: self.f64(Param::MPC_ACC_DOWN_MAX),
+                acceptance_radius_m: self.f64(Param::NAV_ACC_RAD),
+                altitude_acceptance_m: self.f64(Param::NAV_MC_ALT_RAD),
+                rtl_return_altitude_m: self.f64(Param::RTL_RETURN_ALT),
+                rtl_descend_altitude_m: self.f64(Param::RTL_DESCEND_ALT),
+                rtl_land_delay_s: Some(self.f64(Param::RTL_LAND_DELAY)).filter(|d| *d >= 0.0),
+            },
         }
     }
 
@@ -835,7 +879,7 @@ mod tests {
         assert_eq!(t.f64(Param::MIS_TAKEOFF_ALT), 4.0);
         assert_eq!(t.i32(Param::COM_OBL_RC_ACT), 4);
 
-        let bad = "{\n  \"MIS_TAKEOFF_ALT\": 4.0,\n  \"COM_OBL_RC_ACT\": 3\n}\n";
+        let bad = "{\n  \"MIS_TAKEOFF_ALT\": 4.0,\n  \"COM_OBL_RC_ACT\": 2\n}\n";
         let e = parse_overrides(bad, "p.json").unwrap_err().to_string();
         assert!(e.starts_with("p.json:3: parameter COM_OBL_RC_ACT:"), "{e}");
         let unknown = "{\"MIS_TAKEOF_ALT\": 4.0}";

@@ -76,10 +76,13 @@ pub const RESEND_WINDOW: SimDuration = SimDuration::from_millis(5_000);
 /// Command numbers handled here (`MAV_CMD_*`).
 pub mod cmd {
     pub const NAV_LOITER_UNLIM: u16 = 17;
+    pub const NAV_RETURN_TO_LAUNCH: u16 = 20;
     pub const NAV_LAND: u16 = 21;
     pub const NAV_TAKEOFF: u16 = 22;
     pub const DO_SET_MODE: u16 = 176;
+    pub const DO_CHANGE_SPEED: u16 = 178;
     pub const DO_SET_HOME: u16 = 179;
+    pub const DO_REPOSITION: u16 = 192;
     pub const COMPONENT_ARM_DISARM: u16 = 400;
     pub const GET_MESSAGE_INTERVAL: u16 = 510;
     pub const SET_MESSAGE_INTERVAL: u16 = 511;
@@ -482,6 +485,17 @@ impl Sim {
     /// Whether the vehicle's links sign and check, as far as the sim knows.
     pub fn signing(&self) -> bool {
         self.signing
+    }
+
+    /// Rally points as uploaded (mission type RALLY): AUTO.RTL lands at the closest of them
+    /// and home. Items in frames other than the global ones are left out.
+    pub fn set_rally_points(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let points = items
+            .iter()
+            .filter_map(|i| crate::nav_commands::item_position_enu(i, &self.origin, home_z_m))
+            .collect();
+        self.autopilot.set_rally_points_enu(points);
     }
 
     /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
@@ -923,6 +937,27 @@ impl Sim {
             }
             cmd::NAV_LAND => done(self.autopilot.land(&obs, &s)),
             cmd::NAV_LOITER_UNLIM => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoLoiter)),
+            cmd::NAV_RETURN_TO_LAUNCH => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoRtl)),
+            cmd::DO_REPOSITION => {
+                let home_z_m = self.autopilot.home().position_m.z;
+                match crate::nav_commands::reposition(c, &self.origin, home_z_m) {
+                    Ok(r) => done(self.autopilot.reposition(&obs, &s, &r)),
+                    Err(e) => {
+                        self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                        e.result()
+                    }
+                }
+            }
+            cmd::DO_CHANGE_SPEED => match crate::nav_commands::change_speed(c) {
+                Ok((kind, speed_mps)) => {
+                    self.autopilot.change_speed(kind, speed_mps);
+                    MAV_RESULT_ACCEPTED
+                }
+                Err(e) => {
+                    self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                    e.result()
+                }
+            },
             cmd::DO_SET_HOME => self.set_home(c, &obs),
             cmd::SET_MESSAGE_INTERVAL => {
                 let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };

@@ -136,7 +136,7 @@ fn set_mode_follows_px4() {
         (Px4Mode::Altctl, result::TEMPORARILY_REJECTED),
         (Px4Mode::Acro, result::TEMPORARILY_REJECTED),
         (Px4Mode::AutoMission, result::DENIED),
-        (Px4Mode::AutoRtl, result::DENIED),
+        (Px4Mode::AutoRtl, result::ACCEPTED),
         (Px4Mode::Offboard, result::TEMPORARILY_REJECTED),
     ] {
         let before = h.sim.mode();

@@ -8,13 +8,17 @@
 //! - AUTO.TAKEOFF: climb at MPC_TKO_SPEED to MIS_TAKEOFF_ALT above home, then AUTO.LOITER.
 //! - AUTO.LAND: hold x/y, descend at MPC_LAND_SPEED, land, auto-disarm after COM_DISARM_LAND.
 //! - OFFBOARD: follow the setpoint stream ([`offboard`]), entry only while it is alive.
+//! - AUTO.RTL: climb, return home (or to the closest rally point), descend, land ([`rtl`]).
+//! - AUTO.LOITER after a DO_REPOSITION: fly to the new hold point ([`navigator`]).
 //! - MANUAL, ALTCTL, STABILIZED, ACRO need manual control: TEMPORARILY_REJECTED.
-//!   AUTO.MISSION (no mission), AUTO.RTL and AUTO.READY: DENIED.
+//!   AUTO.MISSION (no mission) and AUTO.READY: DENIED.
 //!
 //! On the ground and armed, hold modes spin the motors at idle (PX4 will not take off from
 //! a centred stick); OFFBOARD and AUTO.TAKEOFF fly whatever their setpoint says.
 
+pub mod navigator;
 pub mod offboard;
+pub mod rtl;
 
 use mavlink::dialects::common::{MavLandedState, MavResult, MavSeverity};
 use nalgebra::Vector3;
@@ -23,7 +27,9 @@ use rendezvous_common::time::{SimDuration, SimTime};
 
 use crate::control::Setpoint;
 use crate::params::{FenceAction, OffboardLossAction, Settings};
+use navigator::{Leg, LegSpeeds, SpeedOverrides};
 use offboard::{EnuSetpoint, OffboardStream, SenderId};
+use rtl::{Rtl, RtlPhase};
 
 /// Continuous ground contact this long means landed (debounces touchdown).
 pub const LAND_DETECT_TIME: SimDuration = SimDuration::from_millis(250);
@@ -85,6 +91,31 @@ impl Refusal {
     fn new(result: MavResult, reason: impl Into<String>) -> Self {
         Refusal { result, reason: reason.into() }
     }
+}
+
+/// A DO_REPOSITION in the world frame (ENU, SI units); `None` keeps the current value, as a
+/// NaN field does on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Reposition {
+    /// [m] ENU x, y.
+    pub xy_m: Option<[f64; 2]>,
+    /// [m] ENU z.
+    pub z_m: Option<f64>,
+    /// [rad] ENU heading.
+    pub yaw_rad: Option<f64>,
+    /// [m/s] Horizontal speed for this move (param1 > 0); `None`: the cruise speed.
+    pub ground_speed_mps: Option<f64>,
+}
+
+/// Which speed a DO_CHANGE_SPEED sets (its param1, SPEED_TYPE).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpeedType {
+    /// 0 airspeed, 1 ground speed: the horizontal cruise speed of a multicopter.
+    Horizontal,
+    /// 2: climb speed.
+    Climb,
+    /// 3: descent speed.
+    Descent,
 }
 
 /// A STATUSTEXT to send.
@@ -197,6 +228,14 @@ pub struct Autopilot {
     takeoff: Option<TakeoffPlan>,
     /// [m] above home: the altitude a NAV_TAKEOFF asked for while disarmed, flown on arming.
     takeoff_altitude_m: Option<f64>,
+    /// AUTO.RTL in progress; started lazily on its first step in the air.
+    rtl: Option<Rtl>,
+    /// [m] ENU rally points, where AUTO.RTL may land instead of home.
+    rally_points_m: Vec<Vector3<f64>>,
+    /// AUTO.LOITER flying to a DO_REPOSITION target, with that move's own speed [m/s].
+    reposition: Option<(Leg, Option<f64>)>,
+    /// DO_CHANGE_SPEED values, for every auto mode until reset.
+    speed_overrides: SpeedOverrides,
     /// AUTO.LAND x/y and heading.
     land: Option<Hold>,
     /// OFFBOARD holding here because setpoints were refused by the geofence.
@@ -226,6 +265,10 @@ impl Autopilot {
             hold: None,
             takeoff: None,
             takeoff_altitude_m: None,
+            rtl: None,
+            rally_points_m: Vec::new(),
+            reposition: None,
+            speed_overrides: SpeedOverrides::default(),
             land: None,
             fence_hold: None,
             failsafe_land_at: None,
@@ -257,6 +300,7 @@ impl Autopilot {
             match self.mode {
                 Px4Mode::AutoTakeoff => LandedState::Takeoff,
                 Px4Mode::AutoLand => LandedState::Landing,
+                Px4Mode::AutoRtl if self.rtl_phase() == Some(RtlPhase::Land) => LandedState::Landing,
                 _ => LandedState::InAir,
             }
         }
@@ -268,6 +312,21 @@ impl Autopilot {
 
     pub fn set_home(&mut self, home: Home) {
         self.home = home;
+    }
+
+    /// Where AUTO.RTL is, while it flies.
+    pub fn rtl_phase(&self) -> Option<RtlPhase> {
+        self.rtl.as_ref().filter(|_| self.mode == Px4Mode::AutoRtl).map(Rtl::phase)
+    }
+
+    /// The current DO_CHANGE_SPEED values (`None`: the parameter's).
+    pub fn speed_overrides(&self) -> SpeedOverrides {
+        self.speed_overrides
+    }
+
+    /// Rally points [m, ENU]: AUTO.RTL goes to the closest of them and home.
+    pub fn set_rally_points_enu(&mut self, points_m: Vec<Vector3<f64>>) {
+        self.rally_points_m = points_m;
     }
 
     pub fn battery_level(&self) -> BatteryLevel {
@@ -367,6 +426,9 @@ impl Autopilot {
     fn disarm_now(&mut self, why: &str) {
         self.armed = false;
         self.takeoff = None;
+        self.rtl = None;
+        self.reposition = None;
+        self.speed_overrides = SpeedOverrides::default();
         self.notify(MavSeverity::MAV_SEVERITY_INFO, why);
     }
 
@@ -378,7 +440,7 @@ impl Autopilot {
             return Ok(());
         }
         let refusal = match mode {
-            Posctl | AutoLoiter | AutoLand | AutoTakeoff => None,
+            Posctl | AutoLoiter | AutoLand | AutoTakeoff | AutoRtl => None,
             Offboard if self.offboard.ready_for_entry(obs.now) => None,
             Offboard => {
                 Some(Refusal::new(MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD denied: no setpoints at 2 Hz"))
@@ -388,9 +450,7 @@ impl Autopilot {
                 format!("{} denied: no manual control input", mode.name()),
             )),
             AutoMission => Some(Refusal::new(MAV_RESULT_DENIED, "AUTO.MISSION denied: no mission")),
-            AutoRtl | AutoReady => {
-                Some(Refusal::new(MAV_RESULT_DENIED, format!("{} not supported", mode.name())))
-            }
+            AutoReady => Some(Refusal::new(MAV_RESULT_DENIED, format!("{} not supported", mode.name()))),
         };
         if let Some(r) = refusal {
             return Err(self.refuse(MavSeverity::MAV_SEVERITY_WARNING, r));
@@ -408,6 +468,8 @@ impl Autopilot {
         self.fence_hold = None;
         self.takeoff = None;
         self.takeoff_altitude_m = None;
+        self.rtl = None;
+        self.reposition = None;
         if mode == Px4Mode::AutoTakeoff && self.armed {
             self.takeoff = Some(self.plan_takeoff(obs, s, None));
         }
@@ -471,6 +533,72 @@ impl Autopilot {
             self.enter(Px4Mode::AutoLand, obs, s);
         }
         Ok(())
+    }
+
+    /// MAV_CMD_DO_REPOSITION (with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE): AUTO.LOITER at the
+    /// new point, flown there along a [`Leg`]. A field left `None` keeps the current target's
+    /// (the hold point, or where the vehicle is); all of them `None` is a pause: stop where
+    /// braking at MPC_ACC_HOR ends. Refused on the ground: there is no flight to redirect.
+    pub fn reposition(&mut self, obs: &Observation, s: &Settings, r: &Reposition) -> Result<(), Refusal> {
+        if self.landed || !self.armed {
+            return Err(self.refuse(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                Refusal::new(MavResult::MAV_RESULT_TEMPORARILY_REJECTED, "Reposition denied: not flying"),
+            ));
+        }
+        let pause = r.xy_m.is_none() && r.z_m.is_none() && r.yaw_rad.is_none();
+        let (base, base_yaw) = match (self.mode, self.reposition, self.hold) {
+            (Px4Mode::AutoLoiter, Some((leg, _)), _) => (leg.target_m(), leg.yaw_rad()),
+            (Px4Mode::AutoLoiter | Px4Mode::Posctl, None, Some(h)) => (h.position_m, h.yaw_rad),
+            _ => (obs.position_m, obs.yaw_rad),
+        };
+        let target = if pause {
+            // Where a stop at MPC_ACC_HOR from the current velocity ends, at this altitude.
+            let v = obs.velocity_mps.xy();
+            let stop = obs.position_m.xy() + v * (v.norm() / (2.0 * s.nav.accel_xy_mps2));
+            Vector3::new(stop.x, stop.y, obs.position_m.z)
+        } else {
+            let [x, y] = r.xy_m.unwrap_or([base.x, base.y]);
+            Vector3::new(x, y, r.z_m.unwrap_or(base.z))
+        };
+        let yaw = if pause { obs.yaw_rad } else { r.yaw_rad.unwrap_or(base_yaw) };
+        if !target.iter().all(|v| v.is_finite()) || !yaw.is_finite() {
+            return Err(self.refuse(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                Refusal::new(MavResult::MAV_RESULT_DENIED, "Reposition denied: position not finite"),
+            ));
+        }
+        if self.mode != Px4Mode::AutoLoiter {
+            self.enter(Px4Mode::AutoLoiter, obs, s);
+        }
+        let speed = r.ground_speed_mps.filter(|v| v.is_finite() && *v > 0.0);
+        self.reposition = Some((Leg::redirect(obs.position_m, obs.velocity_mps, target, yaw), speed));
+        Ok(())
+    }
+
+    /// MAV_CMD_DO_CHANGE_SPEED: `speed_mps` [m/s] for `kind`, a non-positive or non-finite
+    /// one (−1) back to the parameter's, as PX4 does. Every auto mode flies it from the next
+    /// step on, and it stays until changed again or the vehicle disarms.
+    pub fn change_speed(&mut self, kind: SpeedType, speed_mps: f64) {
+        let value = Some(speed_mps).filter(|v| v.is_finite() && *v > 0.0);
+        match kind {
+            SpeedType::Horizontal => self.speed_overrides.horizontal_mps = value,
+            SpeedType::Climb => self.speed_overrides.climb_mps = value,
+            SpeedType::Descent => self.speed_overrides.descent_mps = value,
+        }
+    }
+
+    fn leg_speeds(&self, s: &Settings) -> LegSpeeds {
+        self.speed_overrides.speeds(&s.nav)
+    }
+
+    /// Home or the closest rally point, horizontally, as PX4's RTL_TYPE 0 picks.
+    fn return_destination(&self, obs: &Observation) -> Vector3<f64> {
+        let d = |p: &Vector3<f64>| (p.xy() - obs.position_m.xy()).norm();
+        self.rally_points_m
+            .iter()
+            .copied()
+            .fold(self.home.position_m, |best, p| if d(&p) < d(&best) { p } else { best })
     }
 
     /// A valid SET_POSITION_TARGET_LOCAL_NED addressed to us. `Err` carries the refusal,
@@ -558,6 +686,25 @@ impl Autopilot {
                 }
                 Demand::Track(sp)
             }
+            Px4Mode::AutoRtl => {
+                if self.landed {
+                    return Demand::Idle;
+                }
+                let destination = self.return_destination(obs);
+                let speeds = self.leg_speeds(s);
+                let rtl = self.rtl.get_or_insert_with(|| {
+                    Rtl::start(obs.position_m, obs.velocity_mps, obs.yaw_rad, destination, &s.nav)
+                });
+                Demand::Track(rtl.step(now, &obs.position_m, &speeds, &s.nav, s.land_speed_mps))
+            }
+            Px4Mode::AutoLoiter if self.reposition.is_some() && !self.landed => {
+                let mut speeds = self.leg_speeds(s);
+                let Some((leg, speed)) = self.reposition.as_mut() else { return Demand::Idle };
+                if let Some(v) = speed {
+                    speeds.horizontal_mps = v.min(s.nav.max_speed_xy_mps);
+                }
+                Demand::Track(leg.step(now, &speeds, &s.nav))
+            }
             Px4Mode::AutoLand => {
                 if self.landed {
                     return Demand::Idle;
@@ -605,6 +752,7 @@ impl Autopilot {
             // A landed vehicle holds nothing from the flight.
             self.hold = None;
             self.fence_hold = None;
+            self.reposition = None;
         }
     }
 
@@ -637,6 +785,10 @@ impl Autopilot {
             OffboardLossAction::Hold => {
                 self.notify(warn, "Offboard lost: hold (AUTO.LOITER)");
                 self.enter(Px4Mode::AutoLoiter, obs, s);
+            }
+            OffboardLossAction::Return => {
+                self.notify(warn, "Offboard lost: return (AUTO.RTL)");
+                self.enter(Px4Mode::AutoRtl, obs, s);
             }
             OffboardLossAction::Land => self.land_by_failsafe("Offboard lost", obs, s),
             OffboardLossAction::DisarmWhenLanded if self.landed => {
@@ -697,7 +849,12 @@ impl Autopilot {
             BatteryLevel::Low => self.notify(MavSeverity::MAV_SEVERITY_WARNING, "Low battery level"),
             BatteryLevel::Critical => {
                 let flying = self.armed && !self.landed;
-                if s.land_on_critical_battery && flying {
+                if s.return_on_critical_battery && flying {
+                    self.notify(MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level: returning");
+                    if !matches!(self.mode, Px4Mode::AutoRtl | Px4Mode::AutoLand) {
+                        self.enter(Px4Mode::AutoRtl, obs, s);
+                    }
+                } else if s.land_on_critical_battery && flying {
                     self.notify(MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level: landing");
                     if self.mode != Px4Mode::AutoLand {
                         self.enter(Px4Mode::AutoLand, obs, s);
@@ -733,6 +890,10 @@ impl Autopilot {
                 FenceAction::Land => {
                     self.notify(warn, "Geofence breached: landing");
                     self.enter(Px4Mode::AutoLand, obs, s);
+                }
+                FenceAction::Return => {
+                    self.notify(warn, "Geofence breached: returning");
+                    self.enter(Px4Mode::AutoRtl, obs, s);
                 }
             }
         }

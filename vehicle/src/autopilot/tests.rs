@@ -325,13 +325,14 @@ fn mode_requests_as_px4_answers_them() {
         (Px4Mode::Acro, MAV_RESULT_TEMPORARILY_REJECTED),
         (Px4Mode::Offboard, MAV_RESULT_TEMPORARILY_REJECTED),
         (Px4Mode::AutoMission, MAV_RESULT_DENIED),
-        (Px4Mode::AutoRtl, MAV_RESULT_DENIED),
         (Px4Mode::AutoReady, MAV_RESULT_DENIED),
     ] {
         assert_eq!(ap.set_mode(&ground(0), &s, mode).unwrap_err().result, want, "{mode}");
     }
     assert_eq!(ap.mode(), Px4Mode::Posctl);
-    for mode in [Px4Mode::AutoLoiter, Px4Mode::AutoLand, Px4Mode::AutoTakeoff, Px4Mode::Posctl] {
+    for mode in
+        [Px4Mode::AutoLoiter, Px4Mode::AutoLand, Px4Mode::AutoTakeoff, Px4Mode::AutoRtl, Px4Mode::Posctl]
+    {
         ap.set_mode(&ground(0), &s, mode).unwrap();
         assert_eq!(ap.mode(), mode);
     }
@@ -401,4 +402,49 @@ fn takeoff_while_disarmed_on_the_ground_selects_auto_takeoff_and_arming_climbs_t
     ap.arm(&ground(0), &s, false).unwrap();
     let Demand::Track(sp) = ap.update(&air(10_000, 2.5), &s) else { panic!() };
     assert_eq!(sp.position_m[2], Some(2.5));
+}
+
+#[test]
+fn return_is_a_failsafe_action_for_the_fence_and_the_critical_battery() {
+    // GF_ACTION 3: a breach enters AUTO.RTL.
+    let s = Settings { fence_height_m: Some(5.0), fence_action: FenceAction::Return, ..Settings::default() };
+    let mut ap = flying_offboard(&s, 100);
+    ap.update(&air(120, 5.01), &s);
+    assert_eq!(ap.mode(), Px4Mode::AutoRtl);
+    assert!(ap.drain_notices().iter().any(|n| n.text == "Geofence breached: returning"));
+    // The return climbs straight up from where the vehicle is, toward RTL_RETURN_ALT (60 m).
+    let Demand::Track(sp) = ap.update(&air(121, 5.01), &s) else { panic!("flies") };
+    let [x, y, z] = sp.position_m.map(Option::unwrap);
+    assert!(x == 0.0 && y == 0.0 && z > 5.01, "{sp:?}");
+    assert_eq!(ap.rtl_phase(), Some(RtlPhase::Climb));
+    // COM_LOW_BAT_ACT 3: the critical level returns, once.
+    let s = Settings { return_on_critical_battery: true, ..Settings::default() };
+    let mut ap = Autopilot::new(home(), true);
+    ap.arm(&ground(0), &s, false).unwrap();
+    ap.set_mode(&air(0, 2.0), &s, Px4Mode::AutoLoiter).unwrap();
+    ap.update(&Observation { battery_soc: 0.06, ..air(10, 2.0) }, &s);
+    assert_eq!(ap.mode(), Px4Mode::AutoRtl);
+    let n = ap.drain_notices();
+    assert!(n.iter().any(|n| n.text == "Critical battery level: returning"), "{n:?}");
+    // On the ground it only warns.
+    let mut ap = Autopilot::new(home(), true);
+    ap.arm(&ground(0), &s, false).unwrap();
+    ap.update(&Observation { battery_soc: 0.06, ..ground(10) }, &s);
+    assert_eq!(ap.mode(), Px4Mode::Posctl);
+}
+
+#[test]
+fn rtl_on_the_ground_idles_and_a_disarm_forgets_the_speed_change() {
+    let s = Settings::default();
+    let mut ap = Autopilot::new(home(), true);
+    ap.arm(&ground(0), &s, false).unwrap();
+    ap.set_mode(&ground(0), &s, Px4Mode::AutoRtl).unwrap();
+    assert_eq!(ap.update(&ground(1), &s), Demand::Idle, "PX4 does not take off to return");
+    assert_eq!(ap.rtl_phase(), None);
+    ap.change_speed(SpeedType::Horizontal, 1.0);
+    ap.change_speed(SpeedType::Climb, f64::NAN);
+    assert_eq!(ap.speed_overrides().horizontal_mps, Some(1.0));
+    assert_eq!(ap.speed_overrides().climb_mps, None, "NaN is the default");
+    ap.disarm(&ground(2), false).unwrap();
+    assert_eq!(ap.speed_overrides(), SpeedOverrides::default());
 }
