@@ -37,7 +37,7 @@ def parse_args():
     parser.add_argument("--port", type=int, required=True, help="the UDP port MAVSDK listens on")
     parser.add_argument("--sysid", type=int, action="append", required=True, help="a vehicle's system id (repeatable)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
-    parser.add_argument("--group", choices=["flight", "several"], required=True)
+    parser.add_argument("--group", choices=["flight", "several", "navigation"], required=True)
     return parser.parse_args()
 
 
@@ -71,6 +71,8 @@ class Drone:
         self.modes = []
         self.landed = []
         self.ned = None
+        self.vel = None
+        self.position = None
         self.armed = None
         self.tasks = []
 
@@ -88,12 +90,17 @@ class Drone:
         async def ned():
             async for pv in self.telemetry.subscribe_position_velocity_ned():
                 self.ned = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+                self.vel = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+
+        async def position():
+            async for p in self.telemetry.subscribe_position():
+                self.position = (p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
 
         async def armed():
             async for a in self.telemetry.subscribe_armed():
                 self.armed = a
 
-        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed)]
+        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed, position)]
 
     def stop_recording(self):
         for t in self.tasks:
@@ -314,6 +321,90 @@ async def check_several_fly_at_once(ctx):
     return {d.sysid: names(d.modes) for d in drones}
 
 
+# [m] PX4's Earth radius (CONSTANTS_RADIUS_OF_EARTH), for offsets a few tens of metres long.
+EARTH_RADIUS_M = 6371000.0
+
+
+def offset_deg(lat_deg, north_m, east_m):
+    """(dlat, dlon) [deg] of a small north/east offset on a sphere: a flat approximation,
+    independent of the vehicle's projection, good to millimetres over 30 m."""
+    dlat = math.degrees(north_m / EARTH_RADIUS_M)
+    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat_deg))))
+    return dlat, dlon
+
+
+async def check_takeoff_disarmed_then_arm(ctx):
+    """QGroundControl's Takeoff order with MAVSDK's calls: Action.takeoff while disarmed is
+    accepted (TAKEOFF mode), then Action.arm climbs to MIS_TAKEOFF_ALT and HOLDs (item 22)."""
+    d = ctx["drones"][0]
+    await d.action.takeoff()
+    await d.wait_for("TAKEOFF mode while disarmed", lambda: d.modes and d.modes[-1] == FlightMode.TAKEOFF
+                     and d.armed is False, 3.0)
+    await d.action.arm()
+    await d.wait_for("HOLD at altitude", lambda: d.modes[-1] == FlightMode.HOLD and d.ned is not None
+                     and abs(-d.ned[2] - d.takeoff_alt) < 0.3, wall(30.0))
+    return {"modes": names(d.modes), "ned": [round(x, 2) for x in d.ned]}
+
+
+async def check_goto_location(ctx):
+    """Action.goto_location (DO_REPOSITION, AMSL) 15 m north and 10 m east at 3 m above the
+    takeoff altitude: HOLD there within 0.3 m (item 26)."""
+    d = ctx["drones"][0]
+    await d.wait_for("a position", lambda: d.position is not None and d.ned is not None, 3.0)
+    lat, lon, alt = d.position
+    n0, e0, down0 = d.ned
+    dlat, dlon = offset_deg(lat, 15.0, 10.0)
+    await d.action.goto_location(lat + dlat, lon + dlon, alt + 3.0, float("nan"))
+    target = (n0 + 15.0, e0 + 10.0, down0 - 3.0)
+    started = time.monotonic()
+    await d.wait_for(f"at {target}", lambda: dist(d.ned, target) < 0.3, wall(30.0))
+    expect(d.modes[-1] == FlightMode.HOLD, f"not HOLD: {names(d.modes)}")
+    return {"target_ned": [round(x, 2) for x in target], "reached_ned": [round(x, 2) for x in d.ned],
+            "sim_s": round((time.monotonic() - started) * ARGS.speed, 1)}
+
+
+async def check_set_current_speed(ctx):
+    """Action.set_current_speed(1.5) (DO_CHANGE_SPEED), then a 25 m goto: the flown speed
+    settles at 1.5 m/s, not the 3 m/s cruise (item 26)."""
+    d = ctx["drones"][0]
+    await d.action.set_current_speed(1.5)
+    lat, lon, alt = d.position
+    dlat, dlon = offset_deg(lat, -25.0, 0.0)
+    await d.action.goto_location(lat + dlat, lon + dlon, alt, float("nan"))
+    # Let it reach cruise (1.5 m/s at 3 m/s² takes 0.5 s), then sample for 5 sim seconds.
+    await asyncio.sleep(wall(3.0))
+    speeds = []
+    deadline = time.monotonic() + wall(5.0)
+    while time.monotonic() < deadline:
+        speeds.append(math.hypot(d.vel[0], d.vel[1]))
+        await asyncio.sleep(0.05)
+    mean = sum(speeds) / len(speeds)
+    expect(abs(mean - 1.5) < 0.1 and max(speeds) < 1.6, f"flown at {mean:.2f} m/s (max {max(speeds):.2f})")
+    return {"mean_mps": round(mean, 3), "max_mps": round(max(speeds), 3)}
+
+
+async def check_return_to_launch(ctx):
+    """Action.set_return_to_launch_altitude (RTL_RETURN_ALT), Action.return_to_launch: the
+    RETURN_TO_LAUNCH mode, then on the ground within 0.5 m of where it took off, disarmed by
+    itself (item 25)."""
+    d = ctx["drones"][0]
+    await d.action.set_return_to_launch_altitude(6.0)
+    await d.param.set_param_float("RTL_DESCEND_ALT", 3.0)
+    top = 0.0
+    await d.action.return_to_launch()
+    await d.wait_for("RETURN_TO_LAUNCH mode", lambda: FlightMode.RETURN_TO_LAUNCH in d.modes, 3.0)
+    deadline = time.monotonic() + wall(60.0)
+    while time.monotonic() < deadline and not (d.landed[-1] == LandedState.ON_GROUND and d.armed is False):
+        top = max(top, -d.ned[2])
+        await asyncio.sleep(0.02)
+    expect(d.landed[-1] == LandedState.ON_GROUND and d.armed is False,
+           f"not landed and disarmed: {names(d.landed)}, armed {d.armed}, ned {d.ned}")
+    expect(math.hypot(d.ned[0], d.ned[1]) < 0.5, f"landed at {d.ned}, not home")
+    expect(abs(top - 6.0) < 0.5, f"returned at {top:.2f} m, RTL_RETURN_ALT 6 m")
+    return {"landed_ned": [round(x, 2) for x in d.ned], "top_m": round(top, 2), "modes": names(d.modes),
+            "landed_states": names(d.landed)}
+
+
 def dist(a, b):
     if a is None:
         return math.inf
@@ -327,6 +418,14 @@ GROUPS = {
         ("takeoff_altitude_param", check_takeoff_altitude_param),
         ("arm_takeoff_hold_land", check_arm_takeoff_hold_land),
         ("offboard_pos_vel_acc_pattern", check_offboard_pattern),
+    ],
+    "navigation": [
+        ("discovered", check_discovered),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("takeoff_disarmed_then_arm", check_takeoff_disarmed_then_arm),
+        ("goto_location", check_goto_location),
+        ("set_current_speed", check_set_current_speed),
+        ("return_to_launch", check_return_to_launch),
     ],
     "several": [
         ("discovered_each_under_its_sysid", check_discovered),

@@ -66,6 +66,7 @@ OFFBOARD = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
 AUTO_TAKEOFF = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF)
 AUTO_LOITER = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER)
 AUTO_LAND = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND)
+AUTO_RTL = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL)
 # SET_POSITION_TARGET_LOCAL_NED type masks (docs/interop.md item 15) from pymavlink's
 # POSITION_TARGET_TYPEMASK_* bits, a set bit ignoring its field; named by what they use, as
 # MAVSDK's setters send them.
@@ -1223,6 +1224,120 @@ def setpoint_loss(v):
     return {"after_s_sim": round(after, 2), "warning": warning.text, "then": landed_states(frames)}
 
 
+# [m] PX4's Earth radius (CONSTANTS_RADIUS_OF_EARTH), for offsets a few tens of metres long.
+EARTH_RADIUS_M = 6371000.0
+
+
+def offset_1e7(lat_1e7, lon_1e7, north_m, east_m):
+    """(lat, lon) [1e-7 deg] of a small north/east offset on a sphere: a flat approximation,
+    independent of the vehicle's projection, good to millimetres over 30 m."""
+    lat = lat_1e7 * 1e-7
+    dlat = math.degrees(north_m / EARTH_RADIUS_M)
+    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
+    return round(lat_1e7 + dlat * 1e7), round(lon_1e7 + dlon * 1e7)
+
+
+def take_off_as_qgc(v):
+    """NAV_TAKEOFF while disarmed, then arm (QGroundControl's order, item 22): hovering in
+    AUTO.LOITER at MIS_TAKEOFF_ALT. Returns the GLOBAL_POSITION_INT there."""
+    nan = float("nan")
+    alt = v.param("MIS_TAKEOFF_ALT").param_value
+    ack, _ = v.ack(mavlink.MAV_CMD_NAV_TAKEOFF, (nan,) * 7)
+    expect(ack is not None and ack.result == ACCEPTED, f"takeoff disarmed: {ack}")
+    ack, _ = v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+    expect(ack is not None and ack.result == ACCEPTED, f"arm: {ack}")
+    expect(v.wait_mode(AUTO_LOITER, v.wall(20.0)) is not None, "never AUTO.LOITER after the takeoff")
+    v.run(v.wall(1.0))
+    g = v.wait(1.0, "GLOBAL_POSITION_INT")
+    expect(g is not None and abs(g.relative_alt / 1000.0 - alt) < 0.15, f"hovering at {g}")
+    return g
+
+
+def reposition_int(v, lat_1e7, lon_1e7, relative_alt_m, ground_speed=-1.0, flags=1):
+    """DO_REPOSITION by COMMAND_INT in GLOBAL_RELATIVE_ALT_INT, as MAVSDK and QGC send it."""
+    sent = time.monotonic()
+    v.conn.mav.command_int_send(
+        v.sysid, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+        ground_speed, flags, 0, float("nan"), lat_1e7, lon_1e7, relative_alt_m,
+    )
+    ack = v.run(1.0, lambda m: m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_REPOSITION)
+    return ack, time.monotonic() - sent
+
+
+@check(26, "reposition_change_speed_and_pause")
+def reposition_and_speed(v):
+    nan = float("nan")
+    g = take_off_as_qgc(v)
+    here = v.wait(1.0, "LOCAL_POSITION_NED")
+    # Without the change-mode flag PX4 answers UNSUPPORTED.
+    ack, _ = reposition_int(v, g.lat, g.lon, 4.0, flags=0)
+    expect(ack is not None and ack.result == UNSUPPORTED, f"no change-mode flag: {ack}")
+    ack, _ = v.ack(mavlink.MAV_CMD_DO_CHANGE_SPEED, (1, 2.0, -1))
+    expect(ack is not None and ack.result == ACCEPTED, f"DO_CHANGE_SPEED: {ack}")
+    lat, lon = offset_1e7(g.lat, g.lon, 20.0, 0.0)
+    ack, _ = reposition_int(v, lat, lon, 4.0)
+    expect(ack is not None and ack.result == ACCEPTED, f"DO_REPOSITION: {ack}")
+    # 2 m/s reached within 1 s at MPC_ACC_HOR; sampled over the next 4 sim seconds.
+    v.run(v.wall(3.0))
+    speeds = [math.hypot(m.vx, m.vy) for _, m in v.collect(v.wall(4.0), ["LOCAL_POSITION_NED"])]
+    mean = sum(speeds) / len(speeds)
+    expect(abs(mean - 2.0) < 0.1, f"flown at {mean:.2f} m/s after DO_CHANGE_SPEED 2")
+    target = (here.x + 20.0, here.y, -4.0)
+
+    def there(m):
+        return m.get_type() == "LOCAL_POSITION_NED" and math.dist((m.x, m.y, m.z), target) < 0.3
+
+    expect(v.run(v.wall(20.0), there) is not None, f"never within 0.3 m of {target}")
+    expect(v.heartbeat().custom_mode == AUTO_LOITER, "not AUTO.LOITER at the reposition target")
+    # Back to the cruise speed, and a pause (every field NaN) while flying back.
+    ack, _ = v.ack(mavlink.MAV_CMD_DO_CHANGE_SPEED, (1, -1, -1))
+    expect(ack is not None and ack.result == ACCEPTED, f"DO_CHANGE_SPEED -1: {ack}")
+    ack, _ = reposition_int(v, g.lat, g.lon, 4.0)
+    expect(ack is not None and ack.result == ACCEPTED, f"DO_REPOSITION back: {ack}")
+    v.run(v.wall(3.0))
+    ack, _ = v.ack(mavlink.MAV_CMD_DO_REPOSITION, (-1, 1, 0, nan, nan, nan, nan))
+    expect(ack is not None and ack.result == ACCEPTED, f"pause: {ack}")
+    v.run(v.wall(3.0))
+    still = [math.hypot(m.vx, m.vy) for _, m in v.collect(v.wall(1.0), ["LOCAL_POSITION_NED"])]
+    m = v.latest["LOCAL_POSITION_NED"]
+    expect(max(still) < 0.05 and m.x > here.x + 2.0, f"paused at {m.x:.2f} m north moving {max(still):.3f} m/s")
+    return {"speed_after_change_mps": round(mean, 3), "paused_north_m": round(m.x - here.x, 2)}
+
+
+@check(25, "return_to_launch_lands_at_home_and_disarms")
+def return_to_launch(v):
+    for name, value in [("RTL_RETURN_ALT", 6.0), ("RTL_DESCEND_ALT", 3.0), ("RTL_LAND_DELAY", 1.0)]:
+        echo = v.set_param(name, value, mavlink.MAV_PARAM_TYPE_REAL32)
+        expect(echo is not None and abs(echo.param_value - value) < 1e-6, f"{name}: {echo}")
+    g = take_off_as_qgc(v)
+    home = v.wait(1.0, "LOCAL_POSITION_NED")
+    lat, lon = offset_1e7(g.lat, g.lon, 0.0, 15.0)
+    ack, _ = reposition_int(v, lat, lon, 2.5)
+    expect(ack is not None and ack.result == ACCEPTED, f"DO_REPOSITION: {ack}")
+    away = v.run(v.wall(20.0), lambda m: m.get_type() == "LOCAL_POSITION_NED" and abs(m.y - home.y - 15.0) < 0.3)
+    expect(away is not None, "never 15 m east")
+    ack, _ = v.ack(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    expect(ack is not None and ack.result == ACCEPTED, f"NAV_RETURN_TO_LAUNCH: {ack}")
+    expect(v.wait_mode(AUTO_RTL, v.wall(1.0) + 0.5) is not None, "HEARTBEAT never showed AUTO.RTL")
+    top, frames = 0.0, []
+
+    def until_disarmed(m):
+        nonlocal top
+        frames.append((0, m))
+        if m.get_type() == "GLOBAL_POSITION_INT":
+            top = max(top, m.relative_alt / 1000.0)
+        return m.get_type() == "HEARTBEAT" and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+    expect(v.run(v.wall(60.0), until_disarmed) is not None, f"never disarmed; landed states {landed_states(frames)}")
+    end = v.latest["LOCAL_POSITION_NED"]
+    expect(math.hypot(end.x - home.x, end.y - home.y) < 0.5, f"landed at {end.x:.2f}, {end.y:.2f}, not home")
+    expect(abs(top - 6.0) < 0.3, f"returned at {top:.2f} m, RTL_RETURN_ALT 6 m")
+    states = landed_states(frames)
+    expect(LANDING in states and states[-1] == ON_GROUND, f"landed states {states}")
+    return {"top_m": round(top, 2), "landed_at_m": [round(end.x - home.x, 2), round(end.y - home.y, 2)],
+            "landed_states": states}
+
+
 # What each docs/interop.md item runs, in order: its own checks, after the ones it builds on.
 ITEMS = {
     1: ["input_in_our_protocol_version_is_accepted", "wire_mavlink2_from_s_c_with_sequence"],
@@ -1256,6 +1371,8 @@ ITEMS = {
     ],
     18: ["mission_protocol_per_mission_type"],
     19: ["mavftp_requests_get_a_nak_at_once"],
+    25: ["return_to_launch_lands_at_home_and_disarms"],
+    26: ["reposition_change_speed_and_pause"],
 }
 
 

@@ -92,6 +92,19 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
     assert!(offboard["modes"].as_array().unwrap().iter().any(|m| m == "OFFBOARD"), "{offboard}");
 }
 
+/// MAVSDK's Action calls for PX4's navigation modes (docs/interop.md items 22, 25, 26):
+/// takeoff before arming, goto_location, set_current_speed, return_to_launch.
+#[test]
+fn mavsdk_flies_goto_speed_change_and_return_to_launch() {
+    let _light = load::light();
+    let results = run_group("navigation", &[0]);
+    let rtl = &check(&results, "return_to_launch")["detail"];
+    let modes: Vec<&str> = rtl["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["RETURN_TO_LAUNCH"]), "{rtl}");
+    let speed = check(&results, "set_current_speed")["detail"]["mean_mps"].as_f64().unwrap();
+    assert!((speed - 1.5).abs() < 0.1, "{speed}");
+}
+
 /// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and
 /// takes commands meant for it alone (system 2 arms and takes off while 1 and 3, armed, stay
 /// on the ground by their own telemetry; then they follow, and all land).

@@ -208,6 +208,16 @@ item!(
     /// why, others ignored.
     item_19_mavftp_nak, 19, "no MAVFTP: a NAK at once", &[1], "1"
 );
+item!(
+    /// NAV_TAKEOFF disarmed then arm; a DO_REPOSITION 15 m away; NAV_RETURN_TO_LAUNCH: AUTO.RTL
+    /// climbs to RTL_RETURN_ALT, lands at home (LANDING, then ON_GROUND) and disarms.
+    item_25_return_to_launch, 25, "AUTO.RTL", &[2], FAST
+);
+item!(
+    /// DO_REPOSITION (COMMAND_INT, relative altitude) refused without the change-mode flag,
+    /// flown at a DO_CHANGE_SPEED speed to the point, then a pause with every field NaN.
+    item_26_reposition_and_change_speed, 26, "DO_REPOSITION, DO_CHANGE_SPEED", &[2], FAST
+);
 
 /// A user's own pymavlink ground flies instances 0 and 1 (system ids 1 and 2): arms both in
 /// OFFBOARD, streams each its setpoints, reads their telemetry, lands them.
