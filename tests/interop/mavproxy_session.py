@@ -291,6 +291,28 @@ def run(s, checks):
             raise CheckFailed(f"disarmed at z {z}")
         return {"landed_ned": [x, y, z]}
 
+    def return_to_launch():
+        # A low return altitude keeps the flight short; the offboard leg left the vehicle
+        # about a metre and a half from home.
+        s.send("param set RTL_RETURN_ALT 4.0")
+        s.send("param set RTL_DESCEND_ALT 3.0")
+        start = s.local_position()
+        since = s.mark()
+        s.send("arm throttle")
+        s.wait(r"^ARMED", 3.0, since)
+        s.command("long NAV_TAKEOFF 0 0 0 0 0 0 0", ack("NAV_TAKEOFF"))
+        s.wait(r"^Mode LOITER", wall(30.0) + MODE_ANNOUNCE, since)
+        # MAVProxy 1.8.75's `rtl` (like `mode RTL`) hands pymavlink's PX4 mode tuple to
+        # DO_SET_MODE's float field and fails before sending; `long` sends the command itself.
+        since = s.mark()
+        s.command("long NAV_RETURN_TO_LAUNCH 0 0 0 0 0 0 0", ack("NAV_RETURN_TO_LAUNCH"))
+        s.wait(r"^Mode RTL", MODE_ANNOUNCE, since)
+        s.wait(r"^DISARMED", wall(60.0), since)
+        x, y, z = s.local_position()
+        if math.hypot(x, y) > 0.5 or abs(z) > 0.15:
+            raise CheckFailed(f"RTL from {start} ended at {(x, y, z)}, not home")
+        return {"from_ned": start, "landed_ned": [x, y, z]}
+
     check("connects_and_reports_posctl", connects)
     check("receives_every_parameter", parameters)
     check("param_set_and_show", param_set)
@@ -299,6 +321,7 @@ def run(s, checks):
     check("do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt", takeoff)
     check("offboard_by_do_set_mode_with_velocity_stream", offboard)
     check("nav_land_lands_and_disarms", lands_and_disarms)
+    check("rtl_returns_home_lands_and_disarms", return_to_launch)
 
 
 class Observer:
@@ -460,7 +483,7 @@ def main():
         host = ARGS.gcs.rsplit(":", 1)[0]
         if host not in ("127.0.0.1", "localhost"):
             raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
-        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 8
+        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 9
     else:
         master, target, expected = f"udpin:127.0.0.1:{ARGS.listen}", 1, 4
     observer = Observer(ARGS.observe) if ARGS.listen is not None else None

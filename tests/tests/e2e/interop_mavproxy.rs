@@ -20,11 +20,11 @@ use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
 use std::time::Duration;
 
-/// The session takes about 15 s.
+/// The session takes about 24 s.
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
 const SPEED: &str = "2";
 /// What the session checks, in order; all must pass.
-const CHECKS: [&str; 8] = [
+const CHECKS: [&str; 9] = [
     "connects_and_reports_posctl",
     "receives_every_parameter",
     "param_set_and_show",
@@ -33,6 +33,7 @@ const CHECKS: [&str; 8] = [
     "do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt",
     "offboard_by_do_set_mode_with_velocity_stream",
     "nav_land_lands_and_disarms",
+    "rtl_returns_home_lands_and_disarms",
 ];
 
 /// What the several-vehicle session checks, in order.
