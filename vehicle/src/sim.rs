@@ -83,6 +83,7 @@ pub mod cmd {
     pub const DO_CHANGE_SPEED: u16 = 178;
     pub const DO_SET_HOME: u16 = 179;
     pub const DO_REPOSITION: u16 = 192;
+    pub const DO_SET_MISSION_CURRENT: u16 = 224;
     pub const COMPONENT_ARM_DISARM: u16 = 400;
     pub const GET_MESSAGE_INTERVAL: u16 = 510;
     pub const SET_MESSAGE_INTERVAL: u16 = 511;
@@ -315,6 +316,7 @@ pub struct Sim {
     signing_change: Option<SigningChange>,
     /// How many PARAM_REQUEST_LISTs may still be answered now.
     param_lists: RequestBudget,
+    mission_report: crate::autopilot::mission_exec::MissionReport,
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
@@ -405,6 +407,7 @@ impl Sim {
             signing: config.signing,
             signing_change: None,
             param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
+            mission_report: Default::default(),
         })
     }
 
@@ -498,6 +501,14 @@ impl Sim {
         self.autopilot.set_rally_points_enu(points);
     }
 
+    /// A mission as uploaded (mission type MISSION), for AUTO.MISSION; its order is its
+    /// sequence. Positions are read against home as it is now.
+    pub fn set_mission(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let plan = crate::autopilot::mission_exec::MissionPlan::from_items(&items, &self.origin, home_z_m);
+        self.autopilot.set_mission(plan);
+    }
+
     /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
     pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), crate::params::ParamError> {
         self.params.set_f64(name, value)?;
@@ -581,6 +592,9 @@ impl Sim {
                 to: Destination::All,
                 message: OutMessage::Mav(statustext(severity, &text)),
             });
+        }
+        for m in self.mission_report.messages(self.now, &mut self.autopilot) {
+            out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
         }
         let due = self.streams.due(self.now);
         if !due.is_empty() {
@@ -732,6 +746,12 @@ impl Sim {
                 }
             }
             MavMessage::SETUP_SIGNING(setup) => self.setup_signing(f, setup),
+            // Answered by the MISSION_CURRENT the change sends; a refusal by STATUSTEXT.
+            // Superseded upstream by DO_SET_MISSION_CURRENT, still what QGroundControl sends.
+            #[allow(deprecated)]
+            MavMessage::MISSION_SET_CURRENT(m) => {
+                let _ = self.autopilot.set_mission_current(m.seq);
+            }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
@@ -948,6 +968,10 @@ impl Sim {
                     }
                 }
             }
+            cmd::DO_SET_MISSION_CURRENT => match param_id(p1).and_then(|seq| u16::try_from(seq).ok()) {
+                Some(seq) => done(self.autopilot.set_mission_current(seq)),
+                None => MAV_RESULT_DENIED,
+            },
             cmd::DO_CHANGE_SPEED => match crate::nav_commands::change_speed(c) {
                 Ok((kind, speed_mps)) => {
                     self.autopilot.change_speed(kind, speed_mps);

@@ -6,7 +6,7 @@
 mod harness;
 
 use harness::*;
-use mavlink::dialects::common::{MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMissionType};
+use mavlink::dialects::common::{MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMessage, MavMissionType};
 use nalgebra::Vector3;
 use rendezvous_common::proto::command::COMMAND_INT_ID;
 use rendezvous_common::proto::{CommandInt, Px4Mode};
@@ -291,4 +291,171 @@ fn offboard_loss_with_com_obl_rc_act_3_returns_and_lands_at_home() {
     assert_eq!(seen.last().map(|(p, _)| *p), Some(RtlPhase::Land), "{seen:?}");
     let end = h.sim.position_enu_m();
     assert!(end.xy().norm() < 0.3 && end.z.abs() < 0.05, "landed at {end:?}");
+}
+
+/// A mission item at ENU `enu_m` [m] (z above home), as QGroundControl uploads it.
+#[allow(deprecated)] // MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, as clients still send it
+fn item(
+    sim: &Sim,
+    seq: u16,
+    command: MavCmd,
+    params: [f32; 4],
+    enu_m: Vector3<f64>,
+) -> MISSION_ITEM_INT_DATA {
+    let (lat, lon, _) = sim.origin().to_geodetic(&enu_m);
+    let frame = if command as u32 >= 176 {
+        MavFrame::MAV_FRAME_MISSION
+    } else {
+        MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    };
+    MISSION_ITEM_INT_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: enu_m.z as f32,
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }
+}
+
+/// (sim time [s], seq) of a logged message.
+type Stamped = Vec<(f64, u16)>;
+
+/// Every MISSION_ITEM_REACHED, and every MISSION_CURRENT, logged.
+fn mission_messages(h: &Harness) -> (Stamped, Stamped) {
+    let (mut reached, mut current) = (Vec::new(), Vec::new());
+    for (t, o) in &h.log {
+        match &o.message {
+            rendezvous_vehicle::OutMessage::Mav(MavMessage::MISSION_ITEM_REACHED(r)) => {
+                reached.push((t.as_secs_f64(), r.seq))
+            }
+            rendezvous_vehicle::OutMessage::Mav(MavMessage::MISSION_CURRENT(c)) => {
+                current.push((t.as_secs_f64(), c.seq))
+            }
+            _ => {}
+        }
+    }
+    (reached, current)
+}
+
+#[test]
+fn a_mission_runs_its_items_in_order_with_holds_jumps_speed_and_a_landing() {
+    let mut h = Harness::default_vehicle();
+    let v = |x, y, z| Vector3::new(x, y, z);
+    let s = &h.sim;
+    let nan = f32::NAN;
+    // Acceptance radius 1 m on every waypoint (param2), NAV_ACC_RAD's 10 m otherwise.
+    let items = vec![
+        item(s, 0, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, nan], v(0.0, 0.0, 5.0)),
+        item(s, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [2.0, 1.0, 0.0, nan], v(20.0, 0.0, 5.0)),
+        item(s, 2, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 1.0, 0.0, nan], v(20.0, 12.0, 5.0)),
+        item(s, 3, MavCmd::MAV_CMD_DO_JUMP, [1.0, 1.0, 0.0, 0.0], v(0.0, 0.0, 0.0)),
+        item(s, 4, MavCmd::MAV_CMD_DO_CHANGE_SPEED, [1.0, 2.0, -1.0, 0.0], v(0.0, 0.0, 0.0)),
+        item(s, 5, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 1.0, 0.0, nan], v(0.0, 12.0, 5.0)),
+        item(s, 6, MavCmd::MAV_CMD_NAV_LAND, [0.0, 0.0, 0.0, nan], v(0.0, 0.0, 0.0)),
+    ];
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::AutoMission)).result, result::DENIED, "no mission yet");
+    h.sim.set_mission(items);
+    h.run_for(1.5);
+    let (_, current) = mission_messages(&h);
+    assert!(current.len() >= 2 && current.iter().all(|(_, s)| *s == 0), "1 Hz while set: {current:?}");
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::AutoMission)).result, result::ACCEPTED);
+    assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
+    let mut fastest_to_c = 0.0f64;
+    let mut first_within_a = None;
+    let disarmed = h.run_until(150.0, |s| {
+        let p = s.position_enu_m();
+        if first_within_a.is_none() && (p - v(20.0, 0.0, 5.0)).norm() < 1.0 {
+            first_within_a = Some(s.now().as_secs_f64());
+        }
+        // The leg to item 5 runs from x = 20 m to 0; from x = 12 m the turn at item 2 (entered
+        // still braking, 1 m short) has settled (2.14 m/s at x = 15 m, 2.00 from x = 13 m).
+        if s.autopilot().mission().is_some_and(|m| m.current_seq() == 5) && (4.0..12.0).contains(&p.x) {
+            fastest_to_c = fastest_to_c.max(horizontal_speed_mps(s));
+        }
+        !s.armed()
+    });
+    assert!(
+        disarmed,
+        "mission never ended in a landing: at {:?}, mode {}",
+        h.sim.position_enu_m(),
+        h.sim.mode()
+    );
+    let (reached, current) = mission_messages(&h);
+    let seqs: Vec<u16> = reached.iter().map(|(_, s)| *s).collect();
+    // The jump (item 3) repeats 1 → 2 once (PX4's count), is never itself reached.
+    assert_eq!(seqs, [0, 1, 2, 1, 2, 4, 5, 6], "{reached:?}");
+    // MISSION_CURRENT follows among its periodic repeats; DO items pass within a step, so
+    // only navigation items are ever current; the last stays current once landed.
+    let mut changes: Vec<u16> = current.iter().map(|(_, s)| *s).collect();
+    changes.dedup();
+    assert_eq!(changes, [0, 1, 2, 1, 2, 5, 6], "{current:?}");
+    // Item 1's 2 s hold began when the vehicle came within its 1 m (the reached event
+    // comes 2 s later, within the step).
+    let hold = reached[1].0 - first_within_a.unwrap();
+    assert!((hold - 2.0).abs() < 0.01, "held {hold} s");
+    // DO_CHANGE_SPEED 2 m/s (below the 3 m/s cruise) on the leg to item 5: measured 2.00.
+    assert!((fastest_to_c - 2.0).abs() < 0.05, "{fastest_to_c}");
+    let end = h.sim.position_enu_m();
+    assert!(end.xy().norm() < 0.2 && end.z.abs() < 0.05, "landed at {end:?}");
+    assert_eq!(h.sim.mode(), Px4Mode::AutoMission);
+}
+
+#[test]
+fn pause_by_auto_loiter_resume_by_auto_mission_and_set_current() {
+    let mut h = Harness::default_vehicle();
+    let v = |x, y, z| Vector3::new(x, y, z);
+    let s = &h.sim;
+    let nan = f32::NAN;
+    let items = vec![
+        item(s, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 1.0, 0.0, nan], v(30.0, 0.0, 2.5)),
+        item(s, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 1.0, 0.0, nan], v(0.0, 10.0, 2.5)),
+        item(s, 2, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, [0.0, 0.0, 0.0, nan], v(-10.0, 0.0, 2.5)),
+    ];
+    h.sim.set_mission(items);
+    airborne(&mut h);
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::AutoMission)).result, result::ACCEPTED);
+    assert!(h.run_until(10.0, |s| s.position_enu_m().x > 10.0));
+    // Pause: AUTO.LOITER holds short of item 0; the mission keeps it current.
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::AutoLoiter)).result, result::ACCEPTED);
+    h.run_for(4.0);
+    let paused = h.sim.position_enu_m();
+    assert!(paused.x < 25.0 && h.sim.state().velocity_mps.norm() < 0.05, "holding at {paused:?}");
+    assert_eq!(h.sim.autopilot().mission().map(|m| m.current_seq()), Some(0));
+    // Resume: on to item 0, then 1.
+    h.clear_log();
+    assert_eq!(h.ack_of(mode_cmd(Px4Mode::AutoMission)).result, result::ACCEPTED);
+    assert!(h.run_until(30.0, |s| s.autopilot().mission().is_some_and(|m| m.current_seq() == 1)));
+    assert!((h.sim.position_enu_m() - v(30.0, 0.0, 2.5)).norm() < 1.0, "item 0 reached");
+    assert_eq!(mission_messages(&h).0.first().map(|(_, s)| *s), Some(0));
+    // DO_SET_MISSION_CURRENT to item 2 (the unlimited loiter), then MISSION_SET_CURRENT to 1.
+    h.clear_log();
+    let set = command(cmd::DO_SET_MISSION_CURRENT, [2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+    assert_eq!(h.ack_of(set).result, result::ACCEPTED);
+    let bad = command(cmd::DO_SET_MISSION_CURRENT, [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+    assert_eq!(h.ack_of(bad).result, result::DENIED, "no item 3");
+    assert!(h.run_until(40.0, |s| (s.position_enu_m() - v(-10.0, 0.0, 2.5)).norm() < 0.1));
+    h.run_for(5.0);
+    assert_eq!(h.sim.mode(), Px4Mode::AutoMission, "an unlimited loiter never ends");
+    assert!((h.sim.position_enu_m() - v(-10.0, 0.0, 2.5)).norm() < 0.1);
+    let (_, current) = mission_messages(&h);
+    assert_eq!(current.first().map(|(_, s)| *s), Some(2), "MISSION_CURRENT at once: {current:?}");
+    #[allow(deprecated)] // superseded upstream, still what QGroundControl sends
+    let msc = MavMessage::MISSION_SET_CURRENT(mavlink::dialects::common::MISSION_SET_CURRENT_DATA {
+        seq: 1,
+        target_system: 1,
+        target_component: 1,
+    });
+    h.send(msg(&msc));
+    assert!(h.run_until(30.0, |s| (s.position_enu_m() - v(0.0, 10.0, 2.5)).norm() < 1.0));
+    assert!(h.run_until(30.0, |s| s.autopilot().mission().is_some_and(|m| m.current_seq() == 2)));
 }

@@ -10,12 +10,15 @@
 //! - OFFBOARD: follow the setpoint stream ([`offboard`]), entry only while it is alive.
 //! - AUTO.RTL: climb, return home (or to the closest rally point), descend, land ([`rtl`]).
 //! - AUTO.LOITER after a DO_REPOSITION: fly to the new hold point ([`navigator`]).
+//! - AUTO.MISSION: run the mission set by [`Autopilot::set_mission`] ([`mission_exec`]);
+//!   without one: DENIED.
 //! - MANUAL, ALTCTL, STABILIZED, ACRO need manual control: TEMPORARILY_REJECTED.
-//!   AUTO.MISSION (no mission) and AUTO.READY: DENIED.
+//!   AUTO.READY: DENIED.
 //!
 //! On the ground and armed, hold modes spin the motors at idle (PX4 will not take off from
 //! a centred stick); OFFBOARD and AUTO.TAKEOFF fly whatever their setpoint says.
 
+pub mod mission_exec;
 pub mod navigator;
 pub mod offboard;
 pub mod rtl;
@@ -27,6 +30,7 @@ use rendezvous_common::time::{SimDuration, SimTime};
 
 use crate::control::Setpoint;
 use crate::params::{FenceAction, OffboardLossAction, Settings};
+use mission_exec::{MissionAction, MissionEvent, MissionPlan, MissionRun};
 use navigator::{Leg, LegSpeeds, SpeedOverrides};
 use offboard::{EnuSetpoint, OffboardStream, SenderId};
 use rtl::{Rtl, RtlPhase};
@@ -236,6 +240,8 @@ pub struct Autopilot {
     reposition: Option<(Leg, Option<f64>)>,
     /// DO_CHANGE_SPEED values, for every auto mode until reset.
     speed_overrides: SpeedOverrides,
+    /// The mission AUTO.MISSION runs, with its progress.
+    mission: Option<MissionRun>,
     /// AUTO.LAND x/y and heading.
     land: Option<Hold>,
     /// OFFBOARD holding here because setpoints were refused by the geofence.
@@ -269,6 +275,7 @@ impl Autopilot {
             rally_points_m: Vec::new(),
             reposition: None,
             speed_overrides: SpeedOverrides::default(),
+            mission: None,
             land: None,
             fence_hold: None,
             failsafe_land_at: None,
@@ -322,6 +329,38 @@ impl Autopilot {
     /// The current DO_CHANGE_SPEED values (`None`: the parameter's).
     pub fn speed_overrides(&self) -> SpeedOverrides {
         self.speed_overrides
+    }
+
+    /// A mission for AUTO.MISSION (an empty plan clears it); it starts at its first item.
+    pub fn set_mission(&mut self, plan: MissionPlan) {
+        self.mission = (!plan.steps.is_empty()).then(|| MissionRun::new(plan));
+    }
+
+    /// The mission, if one is set: its current item and progress.
+    pub fn mission(&self) -> Option<&MissionRun> {
+        self.mission.as_ref()
+    }
+
+    /// MISSION_CURRENT and MISSION_ITEM_REACHED events since the last call.
+    pub fn drain_mission_events(&mut self) -> Vec<MissionEvent> {
+        self.mission.as_mut().map(MissionRun::drain_events).unwrap_or_default()
+    }
+
+    /// MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: item `seq` becomes the current one.
+    pub fn set_mission_current(&mut self, seq: u16) -> Result<(), Refusal> {
+        let refusal = match self.mission.as_mut() {
+            None => Refusal::new(MavResult::MAV_RESULT_DENIED, "Mission current denied: no mission"),
+            Some(m) => {
+                if m.set_current(seq) {
+                    return Ok(());
+                }
+                Refusal::new(
+                    MavResult::MAV_RESULT_DENIED,
+                    format!("Mission current denied: item {seq} of {} does not exist", m.count()),
+                )
+            }
+        };
+        Err(self.refuse(MavSeverity::MAV_SEVERITY_WARNING, refusal))
     }
 
     /// Rally points [m, ENU]: AUTO.RTL goes to the closest of them and home.
@@ -441,6 +480,7 @@ impl Autopilot {
         }
         let refusal = match mode {
             Posctl | AutoLoiter | AutoLand | AutoTakeoff | AutoRtl => None,
+            AutoMission if self.mission.is_some() => None,
             Offboard if self.offboard.ready_for_entry(obs.now) => None,
             Offboard => {
                 Some(Refusal::new(MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD denied: no setpoints at 2 Hz"))
@@ -454,6 +494,10 @@ impl Autopilot {
         };
         if let Some(r) = refusal {
             return Err(self.refuse(MavSeverity::MAV_SEVERITY_WARNING, r));
+        }
+        // A finished mission selected again runs from its start.
+        if let Some(m) = self.mission.as_mut().filter(|m| mode == AutoMission && m.finished()) {
+            m.set_current(0);
         }
         self.enter(mode, obs, s);
         Ok(())
@@ -470,6 +514,10 @@ impl Autopilot {
         self.takeoff_altitude_m = None;
         self.rtl = None;
         self.reposition = None;
+        // Leaving or entering AUTO.MISSION: the current item starts again on resumption.
+        if let Some(m) = self.mission.as_mut() {
+            m.pause();
+        }
         if mode == Px4Mode::AutoTakeoff && self.armed {
             self.takeoff = Some(self.plan_takeoff(obs, s, None));
         }
@@ -697,6 +745,7 @@ impl Autopilot {
                 });
                 Demand::Track(rtl.step(now, &obs.position_m, &speeds, &s.nav, s.land_speed_mps))
             }
+            Px4Mode::AutoMission if self.mission.is_some() => self.fly_mission(obs, s),
             Px4Mode::AutoLoiter if self.reposition.is_some() && !self.landed => {
                 let mut speeds = self.leg_speeds(s);
                 let Some((leg, speed)) = self.reposition.as_mut() else { return Demand::Idle };
@@ -722,6 +771,43 @@ impl Autopilot {
                     return Demand::Idle;
                 }
                 Demand::Track(self.hold_here(obs).setpoint())
+            }
+        }
+    }
+
+    fn fly_mission(&mut self, obs: &Observation, s: &Settings) -> Demand {
+        let vehicle = mission_exec::Vehicle {
+            position_m: obs.position_m,
+            velocity_mps: obs.velocity_mps,
+            yaw_rad: obs.yaw_rad,
+            landed: self.landed,
+            takeoff_z_m: self.home.position_m.z + s.takeoff_altitude_m,
+        };
+        let mut speeds = self.speed_overrides;
+        let Some(action) = self.mission.as_mut().map(|m| m.step(obs.now, &vehicle, &mut speeds, &s.nav))
+        else {
+            return Demand::Idle;
+        };
+        self.speed_overrides = speeds;
+        match action {
+            MissionAction::Fly(sp) => Demand::Track(sp),
+            MissionAction::Land { .. } if self.landed => Demand::Idle,
+            MissionAction::Land { xy_m: [x, y], yaw_rad } => Demand::Track(Setpoint {
+                position_m: [Some(x), Some(y), None],
+                velocity_mps: [Some(0.0), Some(0.0), Some(-s.land_speed_mps)],
+                yaw_rad: Some(yaw_rad),
+                ..Default::default()
+            }),
+            MissionAction::Return => {
+                self.enter(Px4Mode::AutoRtl, obs, s);
+                Demand::Track(self.hold_here(obs).setpoint())
+            }
+            MissionAction::Finished { hold_m, yaw_rad } => {
+                self.notify(MavSeverity::MAV_SEVERITY_INFO, "Mission finished, loitering");
+                self.enter(Px4Mode::AutoLoiter, obs, s);
+                let hold = Hold { position_m: hold_m, yaw_rad };
+                self.hold = Some(hold);
+                Demand::Track(hold.setpoint())
             }
         }
     }
