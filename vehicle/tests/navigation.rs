@@ -372,8 +372,10 @@ fn a_mission_runs_its_items_in_order_with_holds_jumps_speed_and_a_landing() {
     assert_eq!(h.ack_of(arm_cmd()).result, result::ACCEPTED);
     let mut fastest_to_c = 0.0f64;
     let mut first_within_a = None;
+    let mut landing_seen = false;
     let disarmed = h.run_until(150.0, |s| {
         let p = s.position_enu_m();
+        landing_seen |= s.landed_state() == LandedState::Landing;
         if first_within_a.is_none() && (p - v(20.0, 0.0, 5.0)).norm() < 1.0 {
             first_within_a = Some(s.now().as_secs_f64());
         }
@@ -407,6 +409,7 @@ fn a_mission_runs_its_items_in_order_with_holds_jumps_speed_and_a_landing() {
     assert!((fastest_to_c - 2.0).abs() < 0.05, "{fastest_to_c}");
     let end = h.sim.position_enu_m();
     assert!(end.xy().norm() < 0.2 && end.z.abs() < 0.05, "landed at {end:?}");
+    assert!(landing_seen, "LANDING while the land item came down");
     assert_eq!(h.sim.mode(), Px4Mode::AutoMission);
 }
 

@@ -200,6 +200,11 @@ impl MissionRun {
         self.current >= self.count()
     }
 
+    /// A landing item is coming down (EXTENDED_SYS_STATE shows LANDING).
+    pub fn landing(&self) -> bool {
+        self.progress.is_some_and(|p| p.landing)
+    }
+
     /// Events since the last call.
     pub fn drain_events(&mut self) -> Vec<MissionEvent> {
         std::mem::take(&mut self.events)

@@ -308,6 +308,9 @@ impl Autopilot {
                 Px4Mode::AutoTakeoff => LandedState::Takeoff,
                 Px4Mode::AutoLand => LandedState::Landing,
                 Px4Mode::AutoRtl if self.rtl_phase() == Some(RtlPhase::Land) => LandedState::Landing,
+                Px4Mode::AutoMission if self.mission.as_ref().is_some_and(MissionRun::landing) => {
+                    LandedState::Landing
+                }
                 _ => LandedState::InAir,
             }
         }
