@@ -1,11 +1,12 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks every docs/interop.md item that can be seen from outside (1 to 19), one test per item,
+//! checks every docs/interop.md item that can be seen from outside (1 to 19, 25 and 26), one
+//! test per item,
 //! each against a vehicle of its own on free ports, so the items run in parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
 //! without ours.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
-//! one to finish also prints how many of the 19 items the run checked. The venv
+//! one to finish also prints how many of the 21 items the run checked. The venv
 //! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
 //! these tests fail with pip's output rather than skip.
 
@@ -23,8 +24,8 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 /// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
-/// docs/interop.md items 1 to 19, all checked here.
-const ITEMS: usize = 19;
+/// docs/interop.md items 1 to 19, 25 and 26, all checked here.
+const ITEMS: usize = 21;
 /// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
@@ -100,7 +101,9 @@ fn check_item(item: Item) {
         summary.join("; ")
     );
     if done == ITEMS {
-        eprintln!("interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19)");
+        eprintln!(
+            "interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19, 25, 26)"
+        );
     }
 }
 
