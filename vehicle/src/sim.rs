@@ -78,10 +78,14 @@ pub const RESEND_WINDOW: SimDuration = SimDuration::from_millis(5_000);
 /// Command numbers handled here (`MAV_CMD_*`).
 pub mod cmd {
     pub const NAV_LOITER_UNLIM: u16 = 17;
+    pub const NAV_RETURN_TO_LAUNCH: u16 = 20;
     pub const NAV_LAND: u16 = 21;
     pub const NAV_TAKEOFF: u16 = 22;
     pub const DO_SET_MODE: u16 = 176;
+    pub const DO_CHANGE_SPEED: u16 = 178;
     pub const DO_SET_HOME: u16 = 179;
+    pub const DO_REPOSITION: u16 = 192;
+    pub const DO_SET_MISSION_CURRENT: u16 = 224;
     pub const COMPONENT_ARM_DISARM: u16 = 400;
     pub const GET_MESSAGE_INTERVAL: u16 = 510;
     pub const SET_MESSAGE_INTERVAL: u16 = 511;
@@ -318,6 +322,7 @@ pub struct Sim {
     missions: MissionProtocol,
     /// The FENCE store generation the autopilot's geofence was built from.
     geofence_generation: u64,
+    mission_report: crate::autopilot::mission_exec::MissionReport,
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
@@ -410,6 +415,7 @@ impl Sim {
             param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
             missions: MissionProtocol::new(),
             geofence_generation: 0,
+            mission_report: Default::default(),
         })
     }
 
@@ -502,6 +508,25 @@ impl Sim {
         self.signing
     }
 
+    /// Rally points as uploaded (mission type RALLY): AUTO.RTL lands at the closest of them
+    /// and home. Items in frames other than the global ones are left out.
+    pub fn set_rally_points(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let points = items
+            .iter()
+            .filter_map(|i| crate::nav_commands::item_position_enu(i, &self.origin, home_z_m))
+            .collect();
+        self.autopilot.set_rally_points_enu(points);
+    }
+
+    /// A mission as uploaded (mission type MISSION), for AUTO.MISSION; its order is its
+    /// sequence. Positions are read against home as it is now.
+    pub fn set_mission(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let plan = crate::autopilot::mission_exec::MissionPlan::from_items(&items, &self.origin, home_z_m);
+        self.autopilot.set_mission(plan);
+    }
+
     /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
     pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), crate::params::ParamError> {
         self.params.set_f64(name, value)?;
@@ -588,6 +613,9 @@ impl Sim {
                 to: Destination::All,
                 message: OutMessage::Mav(statustext(severity, &text)),
             });
+        }
+        for m in self.mission_report.messages(self.now, &mut self.autopilot) {
+            out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
         }
         let due = self.streams.due(self.now);
         if !due.is_empty() {
@@ -772,6 +800,12 @@ impl Sim {
                 }
             }
             MavMessage::SETUP_SIGNING(setup) => self.setup_signing(f, setup),
+            // Answered by the MISSION_CURRENT the change sends; a refusal by STATUSTEXT.
+            // Superseded upstream by DO_SET_MISSION_CURRENT, still what QGroundControl sends.
+            #[allow(deprecated)]
+            MavMessage::MISSION_SET_CURRENT(m) => {
+                let _ = self.autopilot.set_mission_current(m.seq);
+            }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) | MavMessage::SET_ATTITUDE_TARGET(_) => {
                 self.autopilot
                     .refuse_setpoint(format!("{} not supported", mavlink::Message::message_name(message)));
@@ -944,6 +978,31 @@ impl Sim {
             }
             cmd::NAV_LAND => done(self.autopilot.land(&obs, &s)),
             cmd::NAV_LOITER_UNLIM => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoLoiter)),
+            cmd::NAV_RETURN_TO_LAUNCH => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoRtl)),
+            cmd::DO_REPOSITION => {
+                let home_z_m = self.autopilot.home().position_m.z;
+                match crate::nav_commands::reposition(c, &self.origin, home_z_m) {
+                    Ok(r) => done(self.autopilot.reposition(&obs, &s, &r)),
+                    Err(e) => {
+                        self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                        e.result()
+                    }
+                }
+            }
+            cmd::DO_SET_MISSION_CURRENT => match param_id(p1).and_then(|seq| u16::try_from(seq).ok()) {
+                Some(seq) => done(self.autopilot.set_mission_current(seq)),
+                None => MAV_RESULT_DENIED,
+            },
+            cmd::DO_CHANGE_SPEED => match crate::nav_commands::change_speed(c) {
+                Ok((kind, speed_mps)) => {
+                    self.autopilot.change_speed(kind, speed_mps);
+                    MAV_RESULT_ACCEPTED
+                }
+                Err(e) => {
+                    self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                    e.result()
+                }
+            },
             cmd::DO_SET_HOME => self.set_home(c, &obs),
             cmd::SET_MESSAGE_INTERVAL => {
                 let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };

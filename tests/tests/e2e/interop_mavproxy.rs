@@ -22,11 +22,11 @@ use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
 use std::time::Duration;
 
-/// The session takes about 15 s.
+/// The session takes about 24 s.
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
 const SPEED: &str = "2";
 /// What the session checks, in order; all must pass.
-const CHECKS: [&str; 10] = [
+const CHECKS: [&str; 11] = [
     "connects_and_reports_posctl",
     "receives_every_parameter",
     "param_set_and_show",
@@ -37,6 +37,7 @@ const CHECKS: [&str; 10] = [
     "do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt",
     "offboard_by_do_set_mode_with_velocity_stream",
     "nav_land_lands_and_disarms",
+    "rtl_returns_home_lands_and_disarms",
 ];
 
 /// What the several-vehicle session checks, in order.
