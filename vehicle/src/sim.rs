@@ -320,9 +320,18 @@ pub struct Sim {
     param_lists: RequestBudget,
     /// The mission protocol and the mission, fence and rally stores.
     missions: MissionProtocol,
-    /// The FENCE store generation the autopilot's geofence was built from.
-    geofence_generation: u64,
+    /// The store generations the autopilot's plans were last built from.
+    applied_generations: PlanGenerations,
+    /// When MISSION_CURRENT is next due, and the MISSION_ITEM_REACHED to send.
     mission_report: crate::autopilot::mission_exec::MissionReport,
+}
+
+/// Generations of the MISSION, FENCE and RALLY stores (each rises on every change).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct PlanGenerations {
+    mission: u64,
+    fence: u64,
+    rally: u64,
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
@@ -414,7 +423,7 @@ impl Sim {
             signing_change: None,
             param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
             missions: MissionProtocol::new(),
-            geofence_generation: 0,
+            applied_generations: PlanGenerations::default(),
             mission_report: Default::default(),
         })
     }
@@ -576,7 +585,7 @@ impl Sim {
         }
         let polled = self.missions.poll(self.now);
         self.mission_output(polled, Destination::All, &mut out);
-        self.refresh_geofence();
+        self.apply_new_plans();
         self.refresh_params();
 
         let obs = self.observation();
@@ -644,13 +653,28 @@ impl Sim {
         }
     }
 
-    /// A new FENCE upload becomes the autopilot's geofence.
-    fn refresh_geofence(&mut self) {
-        let generation = self.missions.generation(MavMissionType::MAV_MISSION_TYPE_FENCE);
-        if generation != self.geofence_generation {
-            self.geofence_generation = generation;
-            let items = self.missions.items(MavMissionType::MAV_MISSION_TYPE_FENCE);
+    /// A store whose contents changed (an upload or a clear) becomes what the autopilot
+    /// flies: MISSION the executor's plan, FENCE the geofence, RALLY AUTO.RTL's points. The
+    /// one place where the mission protocol reaches the autopilot, after its poll.
+    fn apply_new_plans(&mut self) {
+        use MavMissionType::{MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY};
+        let now = PlanGenerations {
+            mission: self.missions.generation(MAV_MISSION_TYPE_MISSION),
+            fence: self.missions.generation(MAV_MISSION_TYPE_FENCE),
+            rally: self.missions.generation(MAV_MISSION_TYPE_RALLY),
+        };
+        let applied = std::mem::replace(&mut self.applied_generations, now);
+        if now.fence != applied.fence {
+            let items = self.missions.items(MAV_MISSION_TYPE_FENCE);
             self.autopilot.set_geofence(Geofence::from_items(items, &self.origin));
+        }
+        if now.rally != applied.rally {
+            self.set_rally_points(self.missions.items(MAV_MISSION_TYPE_RALLY).to_vec());
+        }
+        if now.mission != applied.mission {
+            // As PX4 on a new plan: a mission running in AUTO.MISSION goes on with the new
+            // items from the first one, flown from where the vehicle is.
+            self.set_mission(self.missions.items(MAV_MISSION_TYPE_MISSION).to_vec());
         }
     }
 

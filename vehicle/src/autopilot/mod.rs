@@ -983,7 +983,6 @@ impl Autopilot {
                         self.fence_hold = Some(Hold::here(obs));
                     }
                 }
-                // Return: GF_ACTION 3 holds here (FenceAction::from_param) until AUTO.RTL exists.
                 FenceAction::Hold => {
                     self.notify(warn, "Geofence breached: holding");
                     self.enter(Px4Mode::AutoLoiter, obs, s);

@@ -657,3 +657,74 @@ fn the_opaque_id_is_the_zlib_crc32_of_the_item_fields() {
 
 /// `zlib.crc32(bytes([2, 20, 0, 1]) + bytes(28))`.
 const OPAQUE_ID_OF_RTL: u32 = 0x9729_AFC8;
+
+/// The store keeps exactly the MISSION commands the AUTO.MISSION executor flies: an item it
+/// would skip is refused at upload instead (UNSUPPORTED), and none it flies is refused. The
+/// list holds every command the executor knows and the ones QGroundControl, MAVSDK and
+/// MAVProxy plans commonly carry besides.
+#[test]
+fn the_mission_store_takes_exactly_the_commands_the_executor_flies() {
+    use crate::autopilot::mission_exec::{MissionPlan, Step};
+    use crate::telemetry::GeoOrigin;
+    use MavCmd::*;
+    let commands = [
+        MAV_CMD_NAV_WAYPOINT,
+        MAV_CMD_NAV_LOITER_UNLIM,
+        MAV_CMD_NAV_LOITER_TURNS,
+        MAV_CMD_NAV_LOITER_TIME,
+        MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        MAV_CMD_NAV_LAND,
+        MAV_CMD_NAV_TAKEOFF,
+        MAV_CMD_NAV_LOITER_TO_ALT,
+        MAV_CMD_NAV_SPLINE_WAYPOINT,
+        MAV_CMD_NAV_VTOL_TAKEOFF,
+        MAV_CMD_NAV_VTOL_LAND,
+        MAV_CMD_NAV_DELAY,
+        MAV_CMD_CONDITION_DELAY,
+        MAV_CMD_DO_JUMP,
+        MAV_CMD_DO_CHANGE_SPEED,
+        MAV_CMD_DO_SET_HOME,
+        MAV_CMD_DO_SET_SERVO,
+        MAV_CMD_DO_LAND_START,
+        MAV_CMD_DO_SET_ROI_LOCATION,
+        MAV_CMD_DO_DIGICAM_CONTROL,
+        MAV_CMD_DO_MOUNT_CONTROL,
+        MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+        MAV_CMD_DO_VTOL_TRANSITION,
+        MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+        MAV_CMD_IMAGE_START_CAPTURE,
+        MAV_CMD_VIDEO_START_CAPTURE,
+        MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        MAV_CMD_NAV_RALLY_POINT,
+    ];
+    for command in commands {
+        for frame in [MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MavFrame::MAV_FRAME_MISSION] {
+            let item = MISSION_ITEM_INT_DATA {
+                command,
+                frame,
+                param1: 1.0,
+                param2: 1.0,
+                ..waypoint(0, 47.3977, 8.5456, 10.0)
+            };
+            let stored = store::check_item(&item, MAV_MISSION_TYPE_MISSION, 2).is_ok();
+            let plan = MissionPlan::from_items(&[item], &GeoOrigin::default(), 0.0);
+            let flown = !matches!(plan.steps[0], Step::Unsupported(_));
+            // Positions come in a global frame, the rest in MAV_FRAME_MISSION: an item in the
+            // other frame is refused for its frame, whatever the executor would do with it.
+            let position_command = matches!(
+                command,
+                MAV_CMD_NAV_WAYPOINT
+                    | MAV_CMD_NAV_LOITER_UNLIM
+                    | MAV_CMD_NAV_LOITER_TIME
+                    | MAV_CMD_NAV_LAND
+                    | MAV_CMD_NAV_TAKEOFF
+            );
+            let right_frame = position_command == (frame == MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT);
+            if right_frame {
+                assert_eq!(stored, flown, "{command:?} in {frame:?}: stored {stored}, flown {flown}");
+            } else {
+                assert!(!stored || !flown, "{command:?} in {frame:?} stored");
+            }
+        }
+    }
+}
