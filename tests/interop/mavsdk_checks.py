@@ -30,6 +30,8 @@ from mavsdk.asyncio.plugins.geofence import (
     Point,
     Polygon,
 )
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionError, MissionPlan
+from mavsdk.asyncio.plugins.mission import MissionItem as PlanItem
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
@@ -47,7 +49,7 @@ def parse_args():
     parser.add_argument("--port", type=int, required=True, help="the UDP port MAVSDK listens on")
     parser.add_argument("--sysid", type=int, action="append", required=True, help="a vehicle's system id (repeatable)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
-    parser.add_argument("--group", choices=["flight", "several", "navigation"], required=True)
+    parser.add_argument("--group", choices=["flight", "several", "navigation", "mission"], required=True)
     return parser.parse_args()
 
 
@@ -79,6 +81,7 @@ class Drone:
         self.param = ParamAsync(system)
         self.offboard = OffboardAsync(system)
         self.mission_raw = MissionRawAsync(system)
+        self.mission = MissionAsync(system)
         self.geofence = GeofenceAsync(system)
         self.modes = []
         self.landed = []
@@ -474,6 +477,59 @@ async def check_return_to_launch(ctx):
             "landed_states": names(d.landed)}
 
 
+async def check_mission_flight(ctx):
+    """Mission.upload_mission of four items (a takeoff to 4 m over home, then three waypoints
+    12 m and 10 m apart, each with a 1 m acceptance radius), Action.arm,
+    Mission.start_mission: MISSION mode, subscribe_mission_progress rises to 4 of 4, every
+    waypoint is passed within its radius, and the vehicle holds at the last (items 23, 24)."""
+    d = ctx["drones"][0]
+    await d.wait_for("a position", lambda: d.position is not None and d.ned is not None, 3.0)
+    lat, lon, _ = d.position
+    n0, e0, _ = d.ned
+    height_m, radius_m = 4.0, 1.0
+    offsets = [(0.0, 0.0), (12.0, 0.0), (12.0, 10.0), (0.0, 10.0)]
+    items = []
+    for i, (north, east) in enumerate(offsets):
+        dlat, dlon = offset_deg(lat, north, east)
+        action = PlanItem.VehicleAction.TAKEOFF if i == 0 else PlanItem.VehicleAction.NONE
+        items.append(PlanItem(latitude_deg=lat + dlat, longitude_deg=lon + dlon, relative_altitude_m=height_m,
+                              is_fly_through=False, acceptance_radius_m=radius_m, vehicle_action=action))
+    await d.mission.upload_mission(MissionPlan(items))
+    progress = []
+
+    async def record_progress():
+        async for p in d.mission.subscribe_mission_progress():
+            if not progress or progress[-1] != (p.current, p.total):
+                progress.append((p.current, p.total))
+
+    recorder = asyncio.ensure_future(record_progress())
+    targets = [(n0 + north, e0 + east, -height_m) for north, east in offsets]
+    closest = [math.inf] * len(targets)
+    try:
+        await d.action.arm()
+        await d.wait_for("armed", lambda: d.armed is True, 3.0)
+        await d.mission.start_mission()
+        await d.wait_for("MISSION mode", lambda: FlightMode.MISSION in d.modes, 3.0)
+        deadline = time.monotonic() + wall(60.0)
+        while time.monotonic() < deadline and not (progress and progress[-1] == (4, 4)):
+            for i, t in enumerate(targets):
+                closest[i] = min(closest[i], dist(d.ned, t))
+            await asyncio.sleep(0.02)
+    finally:
+        recorder.cancel()
+    expect(progress and progress[-1] == (4, 4), f"mission progress {progress}")
+    currents = [c for c, _ in progress]
+    expect(currents == sorted(currents), f"progress went back: {progress}")
+    expect(await d.mission.is_mission_finished(), "is_mission_finished is false")
+    # Telemetry samples come every few centimetres of flight at speed 2: 0.3 m over the
+    # acceptance radius leaves room for the sample spacing and MAVSDK's latency.
+    expect(all(c < radius_m + 0.3 for c in closest[1:]), f"closest to the waypoints {closest}")
+    await d.wait_for("HOLD after the mission", lambda: d.modes[-1] == FlightMode.HOLD, wall(5.0))
+    expect(dist(d.ned, targets[-1]) < radius_m + 0.3, f"holding at {d.ned}, not {targets[-1]}")
+    return {"progress": progress, "closest_m": [round(c, 2) for c in closest], "modes": names(d.modes),
+            "holding_ned": [round(x, 2) for x in d.ned]}
+
+
 def dist(a, b):
     if a is None:
         return math.inf
@@ -496,6 +552,12 @@ GROUPS = {
         ("takeoff_disarmed_then_arm", check_takeoff_disarmed_then_arm),
         ("goto_location", check_goto_location),
         ("set_current_speed", check_set_current_speed),
+        ("return_to_launch", check_return_to_launch),
+    ],
+    "mission": [
+        ("discovered", check_discovered),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("mission_upload_start_and_progress", check_mission_flight),
         ("return_to_launch", check_return_to_launch),
     ],
     "several": [
@@ -538,7 +600,7 @@ async def main():
                 detail, ok = await check(ctx), True
             except CheckFailed as err:
                 detail, ok = str(err), False
-            except (ActionError, OffboardError, MissionRawError, GeofenceError) as err:
+            except (ActionError, OffboardError, MissionError, MissionRawError, GeofenceError) as err:
                 detail, ok = f"{type(err).__name__}: {err}", False
             except Exception:
                 detail, ok = traceback.format_exc(), False

@@ -111,6 +111,29 @@ fn mavsdk_flies_goto_speed_change_and_return_to_launch() {
     assert!((speed - 1.5).abs() < 0.1, "{speed}");
 }
 
+/// MAVSDK's Mission plugin (docs/interop.md items 23 and 24): upload_mission of a takeoff
+/// and three waypoints, start_mission, subscribe_mission_progress to the end (4 of 4, each
+/// waypoint passed within its 1 m acceptance radius, HOLD at the last); then Action's
+/// return_to_launch lands at home and disarms.
+#[test]
+fn mavsdk_uploads_and_flies_a_mission_then_returns_to_launch() {
+    let _light = load::light();
+    let results = run_group("mission", &[0]);
+    let mission = &check(&results, "mission_upload_start_and_progress")["detail"];
+    let progress: Vec<i64> =
+        mission["progress"].as_array().unwrap().iter().filter_map(|p| p[0].as_i64()).collect();
+    assert_eq!(progress.last(), Some(&4), "{mission}");
+    assert!(progress.windows(2).all(|w| w[0] <= w[1]), "{mission}");
+    let modes: Vec<&str> = mission["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["MISSION", "HOLD"]), "{mission}");
+    let rtl = &check(&results, "return_to_launch")["detail"];
+    let modes: Vec<&str> = rtl["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["RETURN_TO_LAUNCH"]), "{rtl}");
+    let landed = rtl["landed_ned"].as_array().unwrap();
+    let (north_m, east_m) = (landed[0].as_f64().unwrap(), landed[1].as_f64().unwrap());
+    assert!(north_m.hypot(east_m) < 0.5, "{rtl}");
+}
+
 /// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and
 /// takes commands meant for it alone (system 2 arms and takes off while 1 and 3, armed, stay
 /// on the ground by their own telemetry; then they follow, and all land).
