@@ -43,6 +43,8 @@ PARAMS_WITHIN = 8.0
 # MAVProxy announces a mode change ("Mode X") at most once every 2 wall seconds (link
 # module), whenever the HEARTBEAT showed it.
 MODE_ANNOUNCE = 4.0
+# The mean Earth radius [m], for the flat north/east offsets of a small mission.
+EARTH_RADIUS_M = 6371000.0
 
 
 def parse_args():
@@ -376,6 +378,56 @@ def run(s, checks):
             raise CheckFailed(f"RTL from {start} ended at {(x, y, z)}, not home")
         return {"from_ned": start, "landed_ned": [x, y, z]}
 
+    def wp_load_auto_mission_then_return():
+        # A takeoff to 4 m and three waypoints (acceptance 1 m) about 8 m apart, loaded from a
+        # QGC WPL 110 file, flown in PX4's mission mode. MAVProxy 1.8.75's `mode MISSION`
+        # fails as its `mode RTL` does (see below); `long DO_SET_MODE 1 4 4` is AUTO.MISSION.
+        s.send("param set RTL_RETURN_ALT 5.0")
+        s.send("param set RTL_DESCEND_ALT 3.0")
+        lat, lon = home_lat_lon()
+        home = s.local_position()
+        offsets = [(0.0, 0.0), (8.0, 0.0), (8.0, 8.0), (0.0, 8.0)]
+        rows = []
+        for north, east in offsets:
+            dlat = math.degrees(north / EARTH_RADIUS_M)
+            dlon = math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
+            rows.append((3, 16, (0, 1, 0, 0), lat + dlat, lon + dlon, 4.0))
+        rows[0] = (3, 22, (0, 0, 0, 0), lat, lon, 4.0)
+        path = write_wpl("flight.txt", rows)
+        since = s.mark()
+        s.send(f"wp load {path}")
+        s.wait(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 5.0, since)
+        since = s.mark()
+        s.send("arm throttle")
+        s.wait(r"^ARMED", 3.0, since)
+        s.command("long DO_SET_MODE 1 4 4", ack("DO_SET_MODE"))
+        s.wait(r"^Mode MISSION", MODE_ANNOUNCE, since)
+        # The end of the mission: AUTO.LOITER over the last waypoint.
+        s.wait(r"^Mode LOITER", wall(60.0) + MODE_ANNOUNCE, since)
+        with s.lock:
+            announced = [int(m.group(1)) for m in (re.match(r"^waypoint (\d+)$", l) for _, l in s.lines[since:]) if m]
+        if announced != [1, 2, 3]:
+            raise CheckFailed(f"MISSION_CURRENT announced {announced}, not 1, 2, 3")
+        reached = int(s.command("status MISSION_ITEM_REACHED", r"MISSION_ITEM_REACHED \{seq : (\d+)").group(1))
+        if reached != 3:
+            raise CheckFailed(f"last MISSION_ITEM_REACHED {reached}, not 3")
+        x, y, z = s.local_position()
+        north, east = offsets[-1]
+        off = math.hypot(x - home[0] - north, y - home[1] - east)
+        # Within the 1 m acceptance radius, holding at the item's point (0.3 m for the
+        # status message's age at speed 2).
+        if off > 1.3 or abs(-z - 4.0) > 0.5:
+            raise CheckFailed(f"holding at {(x, y, z)}, {off:.2f} m from the last waypoint")
+        since = s.mark()
+        s.command("long NAV_RETURN_TO_LAUNCH 0 0 0 0 0 0 0", ack("NAV_RETURN_TO_LAUNCH"))
+        s.wait(r"^Mode RTL", MODE_ANNOUNCE, since)
+        s.wait(r"^DISARMED", wall(60.0), since)
+        lx, ly, lz = s.local_position()
+        if math.hypot(lx - home[0], ly - home[1]) > 0.5 or abs(lz) > 0.15:
+            raise CheckFailed(f"returned to {(lx, ly, lz)}, not home {home}")
+        return {"waypoints_announced": announced, "last_reached": reached, "holding_ned": [x, y, z],
+                "off_last_waypoint_m": round(off, 2), "landed_ned": [lx, ly, lz]}
+
     check("connects_and_reports_posctl", connects)
     check("receives_every_parameter", parameters)
     check("param_set_and_show", param_set)
@@ -387,6 +439,7 @@ def run(s, checks):
     check("offboard_by_do_set_mode_with_velocity_stream", offboard)
     check("nav_land_lands_and_disarms", lands_and_disarms)
     check("rtl_returns_home_lands_and_disarms", return_to_launch)
+    check("wp_load_auto_mission_flies_and_returns", wp_load_auto_mission_then_return)
 
 
 class Observer:
@@ -548,7 +601,7 @@ def main():
         host = ARGS.gcs.rsplit(":", 1)[0]
         if host not in ("127.0.0.1", "localhost"):
             raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
-        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 11
+        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 12
     else:
         master, target, expected = f"udpin:127.0.0.1:{ARGS.listen}", 1, 4
     observer = Observer(ARGS.observe) if ARGS.listen is not None else None

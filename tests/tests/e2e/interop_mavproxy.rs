@@ -8,7 +8,9 @@
 //! without setpoints, `arm throttle`,
 //! `long DO_SET_MODE 1 4 2` then `long NAV_TAKEOFF` to LOITER at MIS_TAKEOFF_ALT,
 //! `long DO_SET_MODE 1 6 0` with MAVProxy's own `velocity` setpoints typed at 5 Hz and the
-//! vehicle flying along its heading, `long NAV_LAND` to the ground and automatic disarm.
+//! vehicle flying along its heading, `long NAV_LAND` to the ground and automatic disarm;
+//! `long NAV_RETURN_TO_LAUNCH` home; a second `wp load` flown in AUTO.MISSION
+//! (`long DO_SET_MODE 1 4 4`), MAVProxy announcing each waypoint, then returned home.
 //! With three vehicles pushing to one `--master=udpin:` port, MAVProxy sees each under its
 //! own system id, `vehicle N` switches between them, and `arm throttle` plus NAV_TAKEOFF
 //! for vehicle 2 fly only vehicle 2 (the others watched from their own telemetry).
@@ -22,11 +24,11 @@ use rendezvous_tests::python::{self, ScriptRun};
 use serde_json::Value;
 use std::time::Duration;
 
-/// The session takes about 24 s.
+/// The session takes about 37 s.
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(100);
 const SPEED: &str = "2";
 /// What the session checks, in order; all must pass.
-const CHECKS: [&str; 11] = [
+const CHECKS: [&str; 12] = [
     "connects_and_reports_posctl",
     "receives_every_parameter",
     "param_set_and_show",
@@ -38,6 +40,7 @@ const CHECKS: [&str; 11] = [
     "offboard_by_do_set_mode_with_velocity_stream",
     "nav_land_lands_and_disarms",
     "rtl_returns_home_lands_and_disarms",
+    "wp_load_auto_mission_flies_and_returns",
 ];
 
 /// What the several-vehicle session checks, in order.
@@ -105,6 +108,11 @@ fn a_mavproxy_session_connects_reads_parameters_and_flies() {
         "interop: MAVProxy received {} parameters {} s after it started, {} s after it detected the vehicle",
         params["received"], params["seconds_from_start"], params["seconds_from_detection"]
     );
+    // `wp load`, then AUTO.MISSION: MAVProxy announced each new MISSION_CURRENT in turn and
+    // last saw item 3 reached, before NAV_RETURN_TO_LAUNCH brought the vehicle home.
+    let mission = &results[11]["detail"];
+    assert_eq!(mission["waypoints_announced"], serde_json::json!([1, 2, 3]), "{mission}");
+    assert_eq!(mission["last_reached"], 3, "{mission}");
 }
 
 /// Three vehicles (system ids 1, 2, 3) push their GCS links to one MAVProxy
