@@ -43,6 +43,8 @@ PARAMS_WITHIN = 8.0
 # MAVProxy announces a mode change ("Mode X") at most once every 2 wall seconds (link
 # module), whenever the HEARTBEAT showed it.
 MODE_ANNOUNCE = 4.0
+# The mean Earth radius [m], for the flat north/east offsets of a small mission.
+EARTH_RADIUS_M = 6371000.0
 
 
 def parse_args():
@@ -75,6 +77,7 @@ class Session:
         mavproxy = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
         env = dict(os.environ, HOME=workdir, PYTHONUNBUFFERED="1")
         env.pop("DISPLAY", None)
+        self.workdir = workdir
         self.started = time.monotonic()
         self.proc = subprocess.Popen(
             [sys.executable, mavproxy, f"--master={master}", f"--state-basedir={workdir}",
@@ -220,6 +223,68 @@ def run(s, checks):
                 raise CheckFailed(f"param show after set: {shown.group(0)}")
             time.sleep(0.2)
 
+    def home_lat_lon():
+        m = s.command("status GLOBAL_POSITION_INT", r"GLOBAL_POSITION_INT \{.*?lat : (-?\d+), lon : (-?\d+)")
+        return int(m.group(1)) * 1e-7, int(m.group(2)) * 1e-7
+
+    def write_wpl(name, rows):
+        """A QGC WPL 110 file: seq current frame command p1 p2 p3 p4 x y z autocontinue."""
+        path = os.path.join(s.workdir, name)
+        with open(path, "w") as f:
+            f.write("QGC WPL 110\n")
+            for seq, (frame, command, params, x, y, z) in enumerate(rows):
+                f.write("\t".join(str(v) for v in [seq, 0, frame, command, *params, f"{x:.7f}", f"{y:.7f}", z, 1]) + "\n")
+        return path
+
+    def load_then_list(module, mission_type, rows, filename):
+        """`MODULE load FILE` until the vehicle's MISSION_ACK, then `MODULE list`: the items
+        listed must be the file's (x, y to the 1e-7 degree of the integer form; a global
+        frame may come back as its _INT twin, 3 as 6 and 0 as 5, as PX4 reports them)."""
+        path = write_wpl(filename, rows)
+        since = s.mark()
+        s.send(f"{module} load {path}")
+        s.wait(rf"Loaded {len(rows)} ", 3.0, since)
+        s.wait(rf"Got MISSION_ACK: TYPE_{mission_type}: ACCEPTED", 5.0, since)
+        since = s.mark()
+        s.send(f"{module} list")
+        line = r"^(\d+) (\d+) (-?[\d.]+) (-?[\d.]+) (-?[\d.]+) p1=(-?[\d.]+) p2=(-?[\d.]+) p3=(-?[\d.]+) p4=(-?[\d.]+) cur=\d+ auto=\d+"
+        s.wait(r"^Saved ", 5.0, since)
+        with s.lock:
+            listed = [re.match(line, l) for _, l in s.lines[since:]]
+        listed = [m for m in listed if m]
+        if len(listed) != len(rows):
+            raise CheckFailed(f"{module} list showed {len(listed)} items for {len(rows)} loaded")
+        int_twin = {0: 5, 3: 6}
+        for m, (frame, command, params, x, y, z) in zip(listed, rows):
+            got_command, got_frame = int(m.group(1)), int(m.group(2))
+            gx, gy, gz = float(m.group(3)), float(m.group(4)), float(m.group(5))
+            p1 = float(m.group(6))
+            if (got_command != command or got_frame not in (frame, int_twin.get(frame))
+                    or abs(gx - x) > 2e-7 or abs(gy - y) > 2e-7 or abs(gz - z) > 1e-3 or abs(p1 - params[0]) > 0.05):
+                raise CheckFailed(f"listed {m.group(0)!r} for loaded {(frame, command, params, x, y, z)}")
+        return [m.group(0) for m in listed]
+
+    def wp_load_and_list():
+        lat, lon = home_lat_lon()
+        # Takeoff, two waypoints (hold 1 s, acceptance 2 m), return: frames 3 and 2 (MISSION).
+        rows = [
+            (3, 22, (0, 0, 0, 0), lat, lon, 5.0),
+            (3, 16, (1, 2, 0, 0), lat + 1e-4, lon, 10.0),
+            (3, 16, (0, 2, 0, 0), lat + 1e-4, lon + 1e-4, 12.5),
+            (2, 20, (0, 0, 0, 0), 0.0, 0.0, 0.0),
+        ]
+        return load_then_list("wp", "MISSION", rows, "mission.txt")
+
+    def fence_load_and_list():
+        lat, lon = home_lat_lon()
+        # A square inclusion polygon of about 220 m around home and an exclusion circle of
+        # 5 m about 55 m north: nowhere near the flight that follows.
+        d = 1e-3
+        square = [(lat - d, lon - d), (lat - d, lon + d), (lat + d, lon + d), (lat + d, lon - d)]
+        rows = [(3, 5001, (4, 0, 0, 0), a, b, 0.0) for a, b in square]
+        rows.append((3, 5004, (5, 0, 0, 0), lat + 5e-4, lon, 0.0))
+        return load_then_list("fence", "FENCE", rows, "fence.txt")
+
     def offboard_refused_without_setpoints():
         s.command("long DO_SET_MODE 1 6 0", ack("DO_SET_MODE", "TEMPORARILY_REJECTED"))
         return "TEMPORARILY_REJECTED"
@@ -291,14 +356,90 @@ def run(s, checks):
             raise CheckFailed(f"disarmed at z {z}")
         return {"landed_ned": [x, y, z]}
 
+    def return_to_launch():
+        # A low return altitude keeps the flight short; the offboard leg left the vehicle
+        # about a metre and a half from home.
+        s.send("param set RTL_RETURN_ALT 4.0")
+        s.send("param set RTL_DESCEND_ALT 3.0")
+        start = s.local_position()
+        since = s.mark()
+        s.send("arm throttle")
+        s.wait(r"^ARMED", 3.0, since)
+        s.command("long NAV_TAKEOFF 0 0 0 0 0 0 0", ack("NAV_TAKEOFF"))
+        s.wait(r"^Mode LOITER", wall(30.0) + MODE_ANNOUNCE, since)
+        # MAVProxy 1.8.75's `rtl` (like `mode RTL`) hands pymavlink's PX4 mode tuple to
+        # DO_SET_MODE's float field and fails before sending; `long` sends the command itself.
+        since = s.mark()
+        s.command("long NAV_RETURN_TO_LAUNCH 0 0 0 0 0 0 0", ack("NAV_RETURN_TO_LAUNCH"))
+        s.wait(r"^Mode RTL", MODE_ANNOUNCE, since)
+        s.wait(r"^DISARMED", wall(60.0), since)
+        x, y, z = s.local_position()
+        if math.hypot(x, y) > 0.5 or abs(z) > 0.15:
+            raise CheckFailed(f"RTL from {start} ended at {(x, y, z)}, not home")
+        return {"from_ned": start, "landed_ned": [x, y, z]}
+
+    def wp_load_auto_mission_then_return():
+        # A takeoff to 4 m and three waypoints (acceptance 1 m) about 8 m apart, loaded from a
+        # QGC WPL 110 file, flown in PX4's mission mode. MAVProxy 1.8.75's `mode MISSION`
+        # fails as its `mode RTL` does (see below); `long DO_SET_MODE 1 4 4` is AUTO.MISSION.
+        s.send("param set RTL_RETURN_ALT 5.0")
+        s.send("param set RTL_DESCEND_ALT 3.0")
+        lat, lon = home_lat_lon()
+        home = s.local_position()
+        offsets = [(0.0, 0.0), (8.0, 0.0), (8.0, 8.0), (0.0, 8.0)]
+        rows = []
+        for north, east in offsets:
+            dlat = math.degrees(north / EARTH_RADIUS_M)
+            dlon = math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat))))
+            rows.append((3, 16, (0, 1, 0, 0), lat + dlat, lon + dlon, 4.0))
+        rows[0] = (3, 22, (0, 0, 0, 0), lat, lon, 4.0)
+        path = write_wpl("flight.txt", rows)
+        since = s.mark()
+        s.send(f"wp load {path}")
+        s.wait(r"Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 5.0, since)
+        since = s.mark()
+        s.send("arm throttle")
+        s.wait(r"^ARMED", 3.0, since)
+        s.command("long DO_SET_MODE 1 4 4", ack("DO_SET_MODE"))
+        s.wait(r"^Mode MISSION", MODE_ANNOUNCE, since)
+        # The end of the mission: AUTO.LOITER over the last waypoint.
+        s.wait(r"^Mode LOITER", wall(60.0) + MODE_ANNOUNCE, since)
+        with s.lock:
+            announced = [int(m.group(1)) for m in (re.match(r"^waypoint (\d+)$", l) for _, l in s.lines[since:]) if m]
+        if announced != [1, 2, 3]:
+            raise CheckFailed(f"MISSION_CURRENT announced {announced}, not 1, 2, 3")
+        reached = int(s.command("status MISSION_ITEM_REACHED", r"MISSION_ITEM_REACHED \{seq : (\d+)").group(1))
+        if reached != 3:
+            raise CheckFailed(f"last MISSION_ITEM_REACHED {reached}, not 3")
+        x, y, z = s.local_position()
+        north, east = offsets[-1]
+        off = math.hypot(x - home[0] - north, y - home[1] - east)
+        # Within the 1 m acceptance radius, holding at the item's point (0.3 m for the
+        # status message's age at speed 2).
+        if off > 1.3 or abs(-z - 4.0) > 0.5:
+            raise CheckFailed(f"holding at {(x, y, z)}, {off:.2f} m from the last waypoint")
+        since = s.mark()
+        s.command("long NAV_RETURN_TO_LAUNCH 0 0 0 0 0 0 0", ack("NAV_RETURN_TO_LAUNCH"))
+        s.wait(r"^Mode RTL", MODE_ANNOUNCE, since)
+        s.wait(r"^DISARMED", wall(60.0), since)
+        lx, ly, lz = s.local_position()
+        if math.hypot(lx - home[0], ly - home[1]) > 0.5 or abs(lz) > 0.15:
+            raise CheckFailed(f"returned to {(lx, ly, lz)}, not home {home}")
+        return {"waypoints_announced": announced, "last_reached": reached, "holding_ned": [x, y, z],
+                "off_last_waypoint_m": round(off, 2), "landed_ned": [lx, ly, lz]}
+
     check("connects_and_reports_posctl", connects)
     check("receives_every_parameter", parameters)
     check("param_set_and_show", param_set)
+    check("wp_load_then_list_returns_the_items", wp_load_and_list)
+    check("fence_load_then_list_returns_the_items", fence_load_and_list)
     check("offboard_refused_without_setpoints", offboard_refused_without_setpoints)
     check("arm_throttle", arm)
     check("do_set_mode_takeoff_then_loiter_at_mis_takeoff_alt", takeoff)
     check("offboard_by_do_set_mode_with_velocity_stream", offboard)
     check("nav_land_lands_and_disarms", lands_and_disarms)
+    check("rtl_returns_home_lands_and_disarms", return_to_launch)
+    check("wp_load_auto_mission_flies_and_returns", wp_load_auto_mission_then_return)
 
 
 class Observer:
@@ -460,7 +601,7 @@ def main():
         host = ARGS.gcs.rsplit(":", 1)[0]
         if host not in ("127.0.0.1", "localhost"):
             raise SystemExit(f"refusing a non-loopback vehicle address {ARGS.gcs}")
-        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 8
+        master, target, expected = f"udpout:{ARGS.gcs}", ARGS.sysid, 12
     else:
         master, target, expected = f"udpin:127.0.0.1:{ARGS.listen}", 1, 4
     observer = Observer(ARGS.observe) if ARGS.listen is not None else None

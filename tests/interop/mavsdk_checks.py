@@ -21,6 +21,18 @@ import traceback
 
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
 from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
+from mavsdk.asyncio.plugins.geofence import (
+    Circle,
+    FenceType,
+    GeofenceAsync,
+    GeofenceData,
+    GeofenceError,
+    Point,
+    Polygon,
+)
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionError, MissionPlan
+from mavsdk.asyncio.plugins.mission import MissionItem as PlanItem
+from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
     Attitude,
@@ -39,7 +51,7 @@ def parse_args():
     parser.add_argument("--port", type=int, required=True, help="the UDP port MAVSDK listens on")
     parser.add_argument("--sysid", type=int, action="append", required=True, help="a vehicle's system id (repeatable)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicles' --speed")
-    parser.add_argument("--group", choices=["flight", "several", "frames"], required=True)
+    parser.add_argument("--group", choices=["flight", "several", "frames", "navigation", "mission"], required=True)
     parser.add_argument("--spawn-m", action="append", default=[],
                         help="a vehicle's --spawn, E,N,U metres (repeatable, in --sysid order; group frames)")
     parser.add_argument("--world-origin", default="47.397742,8.545594,488",
@@ -74,11 +86,16 @@ class Drone:
         self.telemetry = TelemetryAsync(system)
         self.param = ParamAsync(system)
         self.offboard = OffboardAsync(system)
+        self.mission_raw = MissionRawAsync(system)
+        self.mission = MissionAsync(system)
+        self.geofence = GeofenceAsync(system)
         self.modes = []
         self.landed = []
         self.ned = None
-        self.armed = None
+        self.vel = None
         self.position = None
+        self.armed = None
+        self.global_position = None
         self.euler = None
         self.texts = []
         self.tasks = []
@@ -97,14 +114,19 @@ class Drone:
         async def ned():
             async for pv in self.telemetry.subscribe_position_velocity_ned():
                 self.ned = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+                self.vel = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+
+        async def position():
+            async for p in self.telemetry.subscribe_position():
+                self.position = (p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
 
         async def armed():
             async for a in self.telemetry.subscribe_armed():
                 self.armed = a
 
-        async def position():
+        async def global_position():
             async for p in self.telemetry.subscribe_position():
-                self.position = p
+                self.global_position = p
 
         async def euler():
             async for e in self.telemetry.subscribe_attitude_euler():
@@ -114,7 +136,7 @@ class Drone:
             async for t in self.telemetry.subscribe_status_text():
                 self.texts.append(t.text)
 
-        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed, position, euler, texts)]
+        self.tasks = [asyncio.ensure_future(f()) for f in (modes, landed, ned, armed, position, global_position, euler, texts)]
 
     def stop_recording(self):
         for t in self.tasks:
@@ -192,6 +214,63 @@ async def check_takeoff_altitude_param(ctx):
         d.takeoff_alt = alt
         out[d.sysid] = alt
     return {"MIS_TAKEOFF_ALT": out}
+
+
+async def home_deg(d):
+    """The vehicle's position (degrees), from Telemetry, while it stands at home."""
+    async for p in d.telemetry.subscribe_position():
+        return p.latitude_deg, p.longitude_deg
+
+
+async def check_mission_raw_round_trip(ctx):
+    """MissionRaw.upload_mission of four items (takeoff, two waypoints, return: frames
+    GLOBAL_RELATIVE_ALT_INT and MISSION), then download_mission: the same items back."""
+    out = {}
+    for d in ctx["drones"]:
+        lat, lon = await home_deg(d)
+        x, y = round(lat * 1e7), round(lon * 1e7)
+        nan = float("nan")
+        sent = [
+            MissionItem(0, 6, 22, 1, 1, 0.0, 0.0, 0.0, nan, x, y, 5.0, 0),
+            MissionItem(1, 6, 16, 0, 1, 1.0, 2.0, 0.0, nan, x + 1000, y, 10.0, 0),
+            MissionItem(2, 6, 16, 0, 1, 0.0, 2.0, 0.0, nan, x + 1000, y + 1000, 12.5, 0),
+            MissionItem(3, 2, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0),
+        ]
+        await d.mission_raw.upload_mission(sent)
+        got = await d.mission_raw.download_mission()
+
+        def key(i):
+            params = tuple("nan" if math.isnan(p) else round(p, 4) for p in (i.param1, i.param2, i.param3, i.param4))
+            return (i.seq, i.frame, i.command, i.autocontinue, params, i.x, i.y, round(i.z, 3), i.mission_type)
+
+        expect([key(i) for i in got] == [key(i) for i in sent],
+               f"sysid {d.sysid}: sent {[key(i) for i in sent]}, downloaded {[key(i) for i in got]}")
+        out[d.sysid] = {"items": len(got), "commands": [i.command for i in got]}
+    return out
+
+
+async def check_geofence_upload(ctx):
+    """Geofence.upload_geofence of an inclusion polygon (about 440 m across, home inside) and
+    an exclusion circle 110 m north, far from every flight that follows; the FENCE items
+    downloaded by MissionRaw are those two regions."""
+    out = {}
+    for d in ctx["drones"]:
+        lat, lon = await home_deg(d)
+        r = 2e-3
+        corners = [(lat - r, lon - r), (lat - r, lon + r), (lat + r, lon + r), (lat + r, lon - r)]
+        polygon = Polygon([Point(a, b) for a, b in corners], FenceType.INCLUSION)
+        circle = Circle(Point(lat + 1e-3, lon), 10.0, FenceType.EXCLUSION)
+        await d.geofence.upload_geofence(GeofenceData([polygon], [circle]))
+        items = await d.mission_raw.download_geofence()
+        commands = [i.command for i in items]
+        expect(commands == [5001, 5001, 5001, 5001, 5004], f"sysid {d.sysid}: fence items {commands}")
+        expect(all(round(i.param1) == 4 for i in items[:4]) and abs(items[4].param1 - 10.0) < 1e-3,
+               f"sysid {d.sysid}: params {[i.param1 for i in items]}")
+        for i, (a, b) in zip(items, corners + [(lat + 1e-3, lon)]):
+            expect(abs(i.x * 1e-7 - a) < 2e-7 and abs(i.y * 1e-7 - b) < 2e-7, f"sysid {d.sysid}: item {i.seq} at "
+                   f"{i.x}, {i.y} for {a}, {b}")
+        out[d.sysid] = {"items": len(items), "commands": commands}
+    return out
 
 
 async def check_arm_takeoff_hold_land(ctx):
@@ -309,8 +388,8 @@ async def check_offboard_global_and_attitude(ctx):
     out = {}
     earth_radius_m = 6_371_000.0
     for d in ctx["drones"]:
-        await d.wait_for("a global position", lambda: d.position is not None and d.ned is not None, 3.0)
-        lat0, lon0 = d.position.latitude_deg, d.position.longitude_deg
+        await d.wait_for("a global position", lambda: d.global_position is not None and d.ned is not None, 3.0)
+        lat0, lon0 = d.global_position.latitude_deg, d.global_position.longitude_deg
         n0, e0, _ = d.ned
         await d.action.arm()
         await d.wait_for("armed", lambda: d.armed is True, 3.0)
@@ -324,7 +403,7 @@ async def check_offboard_global_and_attitude(ctx):
         except OffboardError as err:
             raise CheckFailed(f"Offboard.start after set_position_global: {err}; vehicle said {d.texts[-3:]}")
         await d.wait_for("OFFBOARD mode", lambda: d.modes and d.modes[-1] == FlightMode.OFFBOARD, wall(2.0) + 1.0)
-        await d.wait_for("2 m above home", lambda: abs(d.position.relative_altitude_m - 2.0) < 0.1
+        await d.wait_for("2 m above home", lambda: abs(d.global_position.relative_altitude_m - 2.0) < 0.1
                          and dist(d.ned, (n0, e0, -2.0)) < 0.1, wall(15.0))
         # 2 m north: Δlat = 2/R rad (small angles; the projection is the vehicle's business).
         lat1 = lat0 + math.degrees(2.0 / earth_radius_m)
@@ -425,6 +504,139 @@ async def check_own_local_frames(ctx):
     return out
 
 
+def offset_deg(lat_deg, north_m, east_m):
+    """(dlat, dlon) [deg] of a small north/east offset on a sphere: a flat approximation,
+    independent of the vehicle's projection, good to millimetres over 30 m."""
+    dlat = math.degrees(north_m / EARTH_RADIUS_M)
+    dlon = math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat_deg))))
+    return dlat, dlon
+
+
+async def check_takeoff_disarmed_then_arm(ctx):
+    """QGroundControl's Takeoff order with MAVSDK's calls: Action.takeoff while disarmed is
+    accepted (TAKEOFF mode), then Action.arm climbs to MIS_TAKEOFF_ALT and HOLDs (item 22)."""
+    d = ctx["drones"][0]
+    await d.action.takeoff()
+    await d.wait_for("TAKEOFF mode while disarmed", lambda: d.modes and d.modes[-1] == FlightMode.TAKEOFF
+                     and d.armed is False, 3.0)
+    await d.action.arm()
+    await d.wait_for("HOLD at altitude", lambda: d.modes[-1] == FlightMode.HOLD and d.ned is not None
+                     and abs(-d.ned[2] - d.takeoff_alt) < 0.3, wall(30.0))
+    return {"modes": names(d.modes), "ned": [round(x, 2) for x in d.ned]}
+
+
+async def check_goto_location(ctx):
+    """Action.goto_location (DO_REPOSITION, AMSL) 15 m north and 10 m east at 3 m above the
+    takeoff altitude: HOLD there within 0.3 m (item 26)."""
+    d = ctx["drones"][0]
+    await d.wait_for("a position", lambda: d.position is not None and d.ned is not None, 3.0)
+    lat, lon, alt = d.position
+    n0, e0, down0 = d.ned
+    dlat, dlon = offset_deg(lat, 15.0, 10.0)
+    await d.action.goto_location(lat + dlat, lon + dlon, alt + 3.0, float("nan"))
+    target = (n0 + 15.0, e0 + 10.0, down0 - 3.0)
+    started = time.monotonic()
+    await d.wait_for(f"at {target}", lambda: dist(d.ned, target) < 0.3, wall(30.0))
+    expect(d.modes[-1] == FlightMode.HOLD, f"not HOLD: {names(d.modes)}")
+    return {"target_ned": [round(x, 2) for x in target], "reached_ned": [round(x, 2) for x in d.ned],
+            "sim_s": round((time.monotonic() - started) * ARGS.speed, 1)}
+
+
+async def check_set_current_speed(ctx):
+    """Action.set_current_speed(1.5) (DO_CHANGE_SPEED), then a 25 m goto: the flown speed
+    settles at 1.5 m/s, not the 3 m/s cruise (item 26)."""
+    d = ctx["drones"][0]
+    await d.action.set_current_speed(1.5)
+    lat, lon, alt = d.position
+    dlat, dlon = offset_deg(lat, -25.0, 0.0)
+    await d.action.goto_location(lat + dlat, lon + dlon, alt, float("nan"))
+    # Let it reach cruise (1.5 m/s at 3 m/s² takes 0.5 s), then sample for 5 sim seconds.
+    await asyncio.sleep(wall(3.0))
+    speeds = []
+    deadline = time.monotonic() + wall(5.0)
+    while time.monotonic() < deadline:
+        speeds.append(math.hypot(d.vel[0], d.vel[1]))
+        await asyncio.sleep(0.05)
+    mean = sum(speeds) / len(speeds)
+    expect(abs(mean - 1.5) < 0.1 and max(speeds) < 1.6, f"flown at {mean:.2f} m/s (max {max(speeds):.2f})")
+    return {"mean_mps": round(mean, 3), "max_mps": round(max(speeds), 3)}
+
+
+async def check_return_to_launch(ctx):
+    """Action.set_return_to_launch_altitude (RTL_RETURN_ALT), Action.return_to_launch: the
+    RETURN_TO_LAUNCH mode, then on the ground within 0.5 m of where it took off, disarmed by
+    itself (item 25)."""
+    d = ctx["drones"][0]
+    await d.action.set_return_to_launch_altitude(6.0)
+    await d.param.set_param_float("RTL_DESCEND_ALT", 3.0)
+    top = 0.0
+    await d.action.return_to_launch()
+    await d.wait_for("RETURN_TO_LAUNCH mode", lambda: FlightMode.RETURN_TO_LAUNCH in d.modes, 3.0)
+    deadline = time.monotonic() + wall(60.0)
+    while time.monotonic() < deadline and not (d.landed[-1] == LandedState.ON_GROUND and d.armed is False):
+        top = max(top, -d.ned[2])
+        await asyncio.sleep(0.02)
+    expect(d.landed[-1] == LandedState.ON_GROUND and d.armed is False,
+           f"not landed and disarmed: {names(d.landed)}, armed {d.armed}, ned {d.ned}")
+    expect(math.hypot(d.ned[0], d.ned[1]) < 0.5, f"landed at {d.ned}, not home")
+    expect(abs(top - 6.0) < 0.5, f"returned at {top:.2f} m, RTL_RETURN_ALT 6 m")
+    return {"landed_ned": [round(x, 2) for x in d.ned], "top_m": round(top, 2), "modes": names(d.modes),
+            "landed_states": names(d.landed)}
+
+
+async def check_mission_flight(ctx):
+    """Mission.upload_mission of four items (a takeoff to 4 m over home, then three waypoints
+    12 m and 10 m apart, each with a 1 m acceptance radius), Action.arm,
+    Mission.start_mission: MISSION mode, subscribe_mission_progress rises to 4 of 4, every
+    waypoint is passed within its radius, and the vehicle holds at the last (items 23, 24)."""
+    d = ctx["drones"][0]
+    await d.wait_for("a position", lambda: d.position is not None and d.ned is not None, 3.0)
+    lat, lon, _ = d.position
+    n0, e0, _ = d.ned
+    height_m, radius_m = 4.0, 1.0
+    offsets = [(0.0, 0.0), (12.0, 0.0), (12.0, 10.0), (0.0, 10.0)]
+    items = []
+    for i, (north, east) in enumerate(offsets):
+        dlat, dlon = offset_deg(lat, north, east)
+        action = PlanItem.VehicleAction.TAKEOFF if i == 0 else PlanItem.VehicleAction.NONE
+        items.append(PlanItem(latitude_deg=lat + dlat, longitude_deg=lon + dlon, relative_altitude_m=height_m,
+                              is_fly_through=False, acceptance_radius_m=radius_m, vehicle_action=action))
+    await d.mission.upload_mission(MissionPlan(items))
+    progress = []
+
+    async def record_progress():
+        async for p in d.mission.subscribe_mission_progress():
+            if not progress or progress[-1] != (p.current, p.total):
+                progress.append((p.current, p.total))
+
+    recorder = asyncio.ensure_future(record_progress())
+    targets = [(n0 + north, e0 + east, -height_m) for north, east in offsets]
+    closest = [math.inf] * len(targets)
+    try:
+        await d.action.arm()
+        await d.wait_for("armed", lambda: d.armed is True, 3.0)
+        await d.mission.start_mission()
+        await d.wait_for("MISSION mode", lambda: FlightMode.MISSION in d.modes, 3.0)
+        deadline = time.monotonic() + wall(60.0)
+        while time.monotonic() < deadline and not (progress and progress[-1] == (4, 4)):
+            for i, t in enumerate(targets):
+                closest[i] = min(closest[i], dist(d.ned, t))
+            await asyncio.sleep(0.02)
+    finally:
+        recorder.cancel()
+    expect(progress and progress[-1] == (4, 4), f"mission progress {progress}")
+    currents = [c for c, _ in progress]
+    expect(currents == sorted(currents), f"progress went back: {progress}")
+    expect(await d.mission.is_mission_finished(), "is_mission_finished is false")
+    # Telemetry samples come every few centimetres of flight at speed 2: 0.3 m over the
+    # acceptance radius leaves room for the sample spacing and MAVSDK's latency.
+    expect(all(c < radius_m + 0.3 for c in closest[1:]), f"closest to the waypoints {closest}")
+    await d.wait_for("HOLD after the mission", lambda: d.modes[-1] == FlightMode.HOLD, wall(5.0))
+    expect(dist(d.ned, targets[-1]) < radius_m + 0.3, f"holding at {d.ned}, not {targets[-1]}")
+    return {"progress": progress, "closest_m": [round(c, 2) for c in closest], "modes": names(d.modes),
+            "holding_ned": [round(x, 2) for x in d.ned]}
+
+
 def dist(a, b):
     if a is None:
         return math.inf
@@ -436,9 +648,25 @@ GROUPS = {
         ("discovered", check_discovered),
         ("health_all_ok_within_5s", check_health_all_ok),
         ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("mission_raw_upload_download_round_trip", check_mission_raw_round_trip),
+        ("geofence_upload", check_geofence_upload),
         ("arm_takeoff_hold_land", check_arm_takeoff_hold_land),
         ("offboard_pos_vel_acc_pattern", check_offboard_pattern),
         ("offboard_global_and_attitude", check_offboard_global_and_attitude),
+    ],
+    "navigation": [
+        ("discovered", check_discovered),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("takeoff_disarmed_then_arm", check_takeoff_disarmed_then_arm),
+        ("goto_location", check_goto_location),
+        ("set_current_speed", check_set_current_speed),
+        ("return_to_launch", check_return_to_launch),
+    ],
+    "mission": [
+        ("discovered", check_discovered),
+        ("takeoff_altitude_param", check_takeoff_altitude_param),
+        ("mission_upload_start_and_progress", check_mission_flight),
+        ("return_to_launch", check_return_to_launch),
     ],
     "several": [
         ("discovered_each_under_its_sysid", check_discovered),
@@ -484,7 +712,7 @@ async def main():
                 detail, ok = await check(ctx), True
             except CheckFailed as err:
                 detail, ok = str(err), False
-            except (ActionError, OffboardError) as err:
+            except (ActionError, OffboardError, MissionError, MissionRawError, GeofenceError) as err:
                 detail, ok = f"{type(err).__name__}: {err}", False
             except Exception:
                 detail, ok = traceback.format_exc(), False

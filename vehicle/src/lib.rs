@@ -9,9 +9,12 @@
 //! - [`battery`]: charge, voltage and current from the power the rotors draw.
 //! - [`control`]: the paper's tracking controller TT (PD + feedforward), differential
 //!   flatness, geometric attitude control on SO(3) and the X mixer.
+//! - [`nav_commands`]: DO_REPOSITION and DO_CHANGE_SPEED read into the world frame.
 //! - [`params`]: the parameter table (PX4 names, PARAM_* semantics, file overrides).
 //! - [`autopilot`]: PX4 modes, arming, takeoff/land, land detector, failsafes, the
 //!   OFFBOARD setpoint stream.
+//! - [`mission`]: the mission protocol and the mission, fence and rally stores.
+//! - [`geofence`]: the polygons and circles of the fence items.
 //! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
 //! - [`streams`]: the further PX4 streams and PROTOCOL_VERSION; [`set_mode`]: SET_MODE;
 //!   [`setpoints`]: global offboard setpoints into the world frame.
@@ -26,7 +29,10 @@ pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod fuzzing;
+pub mod geofence;
 pub mod local_origin;
+pub mod mission;
+pub mod nav_commands;
 pub mod params;
 pub mod set_mode;
 pub mod setpoints;

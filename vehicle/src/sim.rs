@@ -36,8 +36,8 @@
 use std::collections::VecDeque;
 
 use mavlink::dialects::common::{
-    MESSAGE_INTERVAL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA, MavMessage, MavMissionResult,
-    MavMissionType, MavResult, MavSeverity, PARAM_VALUE_DATA,
+    MESSAGE_INTERVAL_DATA, MISSION_ITEM_INT_DATA, MavMessage, MavMissionType, MavResult, MavSeverity,
+    PARAM_VALUE_DATA,
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -57,7 +57,9 @@ use crate::autopilot::{Autopilot, Demand, Home, LandedState, Notice, Observation
 use crate::battery::Battery;
 use crate::control::{ConfigError, Controller, ControllerConfig};
 use crate::dynamics::{Quadrotor, State};
+use crate::geofence::Geofence;
 use crate::local_origin::{LocalOrigin, LocalOriginMode};
+use crate::mission::{MissionOutput, MissionProtocol};
 use crate::model::VehicleModel;
 use crate::params::{Param, ParamFileError, ParamOverride, ParamTable, Settings};
 use crate::setpoints::{self, AltitudeReferences};
@@ -82,10 +84,14 @@ pub const RESEND_WINDOW: SimDuration = SimDuration::from_millis(5_000);
 /// Command numbers handled here (`MAV_CMD_*`).
 pub mod cmd {
     pub const NAV_LOITER_UNLIM: u16 = 17;
+    pub const NAV_RETURN_TO_LAUNCH: u16 = 20;
     pub const NAV_LAND: u16 = 21;
     pub const NAV_TAKEOFF: u16 = 22;
     pub const DO_SET_MODE: u16 = 176;
+    pub const DO_CHANGE_SPEED: u16 = 178;
     pub const DO_SET_HOME: u16 = 179;
+    pub const DO_REPOSITION: u16 = 192;
+    pub const DO_SET_MISSION_CURRENT: u16 = 224;
     pub const COMPONENT_ARM_DISARM: u16 = 400;
     pub const GET_MESSAGE_INTERVAL: u16 = 510;
     pub const SET_MESSAGE_INTERVAL: u16 = 511;
@@ -338,6 +344,20 @@ pub struct Sim {
     signing_change: Option<SigningChange>,
     /// How many PARAM_REQUEST_LISTs may still be answered now.
     param_lists: RequestBudget,
+    /// The mission protocol and the mission, fence and rally stores.
+    missions: MissionProtocol,
+    /// The store generations the autopilot's plans were last built from.
+    applied_generations: PlanGenerations,
+    /// When MISSION_CURRENT is next due, and the MISSION_ITEM_REACHED to send.
+    mission_report: crate::autopilot::mission_exec::MissionReport,
+}
+
+/// Generations of the MISSION, FENCE and RALLY stores (each rises on every change).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct PlanGenerations {
+    mission: u64,
+    fence: u64,
+    rally: u64,
 }
 
 /// Full parameter lists answered per second of sim time, in all, and how many may come at
@@ -431,6 +451,9 @@ impl Sim {
             signing: config.signing,
             signing_change: None,
             param_lists: RequestBudget::new(PARAM_LIST_BURST, PARAM_LISTS_PER_S),
+            missions: MissionProtocol::new(),
+            applied_generations: PlanGenerations::default(),
+            mission_report: Default::default(),
         })
     }
 
@@ -509,6 +532,16 @@ impl Sim {
         self.quad.battery()
     }
 
+    /// The stored items of `mission_type` (none for MAV_MISSION_TYPE_ALL).
+    pub fn mission_items(&self, mission_type: MavMissionType) -> &[MISSION_ITEM_INT_DATA] {
+        self.missions.items(mission_type)
+    }
+
+    /// Rises by one on every accepted change of the items of `mission_type`.
+    pub fn mission_generation(&self, mission_type: MavMissionType) -> u64 {
+        self.missions.generation(mission_type)
+    }
+
     /// A signing change accepted since the last call (SETUP_SIGNING), for the shell to apply.
     pub fn take_signing_change(&mut self) -> Option<SigningChange> {
         self.signing_change.take()
@@ -517,6 +550,25 @@ impl Sim {
     /// Whether the vehicle's links sign and check, as far as the sim knows.
     pub fn signing(&self) -> bool {
         self.signing
+    }
+
+    /// Rally points as uploaded (mission type RALLY): AUTO.RTL lands at the closest of them
+    /// and home. Items in frames other than the global ones are left out.
+    pub fn set_rally_points(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let points = items
+            .iter()
+            .filter_map(|i| crate::nav_commands::item_position_enu(i, &self.origin, home_z_m))
+            .collect();
+        self.autopilot.set_rally_points_enu(points);
+    }
+
+    /// A mission as uploaded (mission type MISSION), for AUTO.MISSION; its order is its
+    /// sequence. Positions are read against home as it is now.
+    pub fn set_mission(&mut self, items: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>) {
+        let home_z_m = self.autopilot.home().position_m.z;
+        let plan = crate::autopilot::mission_exec::MissionPlan::from_items(&items, &self.origin, home_z_m);
+        self.autopilot.set_mission(plan);
     }
 
     /// Sets a parameter as a PARAM_SET would (for the shell's command line and for tests).
@@ -566,6 +618,9 @@ impl Sim {
         for incoming in inbox {
             self.handle(incoming, &mut out);
         }
+        let polled = self.missions.poll(self.now);
+        self.mission_output(polled, Destination::All, &mut out);
+        self.apply_new_plans();
         self.refresh_params();
 
         let obs = self.observation();
@@ -614,6 +669,9 @@ impl Sim {
                 message: OutMessage::Mav(statustext(severity, &text)),
             });
         }
+        for m in self.mission_report.messages(self.now, &mut self.autopilot) {
+            out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
+        }
         let now = self.now;
         let due: Vec<Vec<u32>> = self.streams.iter_mut().map(|link| link.due(now)).collect();
         if due.iter().any(|ids| !ids.is_empty()) {
@@ -627,6 +685,46 @@ impl Sim {
             }
         }
         out
+    }
+
+    /// Replies of the mission protocol to `to`; its notices with the tick's STATUSTEXTs.
+    fn mission_output<P: Clone>(
+        &mut self,
+        output: MissionOutput,
+        to: Destination<P>,
+        out: &mut Vec<Outbound<P>>,
+    ) {
+        for m in output.replies {
+            out.push(Outbound { to: to.clone(), message: OutMessage::Mav(m) });
+        }
+        for n in output.notices {
+            self.pending_notice(n.severity, &n.text);
+        }
+    }
+
+    /// A store whose contents changed (an upload or a clear) becomes what the autopilot
+    /// flies: MISSION the executor's plan, FENCE the geofence, RALLY AUTO.RTL's points. The
+    /// one place where the mission protocol reaches the autopilot, after its poll.
+    fn apply_new_plans(&mut self) {
+        use MavMissionType::{MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY};
+        let now = PlanGenerations {
+            mission: self.missions.generation(MAV_MISSION_TYPE_MISSION),
+            fence: self.missions.generation(MAV_MISSION_TYPE_FENCE),
+            rally: self.missions.generation(MAV_MISSION_TYPE_RALLY),
+        };
+        let applied = std::mem::replace(&mut self.applied_generations, now);
+        if now.fence != applied.fence {
+            let items = self.missions.items(MAV_MISSION_TYPE_FENCE);
+            self.autopilot.set_geofence(Geofence::from_items(items, &self.origin));
+        }
+        if now.rally != applied.rally {
+            self.set_rally_points(self.missions.items(MAV_MISSION_TYPE_RALLY).to_vec());
+        }
+        if now.mission != applied.mission {
+            // As PX4 on a new plan: a mission running in AUTO.MISSION goes on with the new
+            // items from the first one, flown from where the vehicle is.
+            self.set_mission(self.missions.items(MAV_MISSION_TYPE_MISSION).to_vec());
+        }
     }
 
     /// The physics produced a non-finite state (it should not): put the vehicle back where
@@ -716,6 +814,14 @@ impl Sim {
                         .refuse_setpoint(format!("Setpoint refused: frame {} unsupported", byte(52)));
                 }
             }
+            // A mission item with a command or frame the dialect lacks still gets its answer.
+            if let Some(u) = crate::mission::raw::undecodable_item(f.message_id, &f.payload)
+                && self.address.accepts(u.target_system, u.target_component)
+            {
+                let sender = (f.system_id, f.component_id);
+                let output = self.missions.handle_undecodable_item(sender, u.seq, u.result, &u.reason);
+                self.mission_output(output, to_sender(), out);
+            }
             return;
         };
         if !self.address.accepts_message(message) {
@@ -794,6 +900,12 @@ impl Sim {
                     message: OutMessage::Ack(CommandAck::reply(f, &command, result)),
                 });
             }
+            // Answered by the MISSION_CURRENT the change sends; a refusal by STATUSTEXT.
+            // Superseded upstream by DO_SET_MISSION_CURRENT, still what QGroundControl sends.
+            #[allow(deprecated)]
+            MavMessage::MISSION_SET_CURRENT(m) => {
+                let _ = self.autopilot.set_mission_current(m.seq);
+            }
             // As PX4: addressed by system id only, no COMMAND_ACK; the new origin is announced.
             // (Deprecated upstream for MAV_CMD_DO_SET_GLOBAL_ORIGIN, which PX4 1.15 lacks.)
             #[allow(deprecated)]
@@ -868,41 +980,18 @@ impl Sim {
                     target_component: f.component_id,
                 })));
             }
-            MavMessage::MISSION_REQUEST_LIST(r) => {
-                out.push(reply(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                    count: 0,
-                    target_system: f.system_id,
-                    target_component: f.component_id,
-                    mission_type: r.mission_type,
-                    opaque_id: 0,
-                })));
-            }
-            MavMessage::MISSION_CLEAR_ALL(r) => {
-                out.push(reply(self.mission_ack(f, r.mission_type, MavMissionResult::MAV_MISSION_ACCEPTED)));
-            }
-            MavMessage::MISSION_COUNT(c) => {
-                // An upload: an empty one clears (accepted), anything else we cannot store.
-                let result = if c.count == 0 {
-                    MavMissionResult::MAV_MISSION_ACCEPTED
-                } else {
-                    MavMissionResult::MAV_MISSION_NO_SPACE
-                };
-                out.push(reply(self.mission_ack(f, c.mission_type, result)));
-            }
-            MavMessage::MISSION_REQUEST_INT(r) => {
-                out.push(reply(self.mission_ack(
-                    f,
-                    r.mission_type,
-                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
-                )));
-            }
+            // The mission protocol (docs/interop.md items 18 and 23).
             #[allow(deprecated)]
-            MavMessage::MISSION_REQUEST(r) => {
-                out.push(reply(self.mission_ack(
-                    f,
-                    r.mission_type,
-                    MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
-                )));
+            MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_CLEAR_ALL(_)
+            | MavMessage::MISSION_ACK(_) => {
+                let output = self.missions.handle(self.now, (f.system_id, f.component_id), message);
+                self.mission_output(output, to_sender(), out);
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(request) => {
                 // No files (docs/interop.md item 19): a NAK at once, so MAVFTP clients fall back
@@ -919,7 +1008,7 @@ impl Sim {
                     ))
                 }));
             }
-            // MISSION_ACK (the end of a transfer), HEARTBEAT and the rest: nothing to do.
+            // HEARTBEAT and the rest: nothing to do.
             _ => {}
         }
     }
@@ -948,16 +1037,6 @@ impl Sim {
         self.signing = matches!(change, SigningChange::Key { .. });
         self.signing_change = Some(change);
         self.pending_notice(MavSeverity::MAV_SEVERITY_NOTICE, text);
-    }
-
-    fn mission_ack(&self, f: &Frame, mission_type: MavMissionType, result: MavMissionResult) -> MavMessage {
-        MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-            target_system: f.system_id,
-            target_component: f.component_id,
-            mavtype: result,
-            mission_type,
-            opaque_id: 0,
-        })
     }
 
     /// PARAM_VALUE for parameter `index`.
@@ -1046,6 +1125,31 @@ impl Sim {
             }
             cmd::NAV_LAND => done(self.autopilot.land(&obs, &s)),
             cmd::NAV_LOITER_UNLIM => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoLoiter)),
+            cmd::NAV_RETURN_TO_LAUNCH => done(self.autopilot.set_mode(&obs, &s, Px4Mode::AutoRtl)),
+            cmd::DO_REPOSITION => {
+                let home_z_m = self.autopilot.home().position_m.z;
+                match crate::nav_commands::reposition(c, &self.origin, home_z_m) {
+                    Ok(r) => done(self.autopilot.reposition(&obs, &s, &r)),
+                    Err(e) => {
+                        self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                        e.result()
+                    }
+                }
+            }
+            cmd::DO_SET_MISSION_CURRENT => match param_id(p1).and_then(|seq| u16::try_from(seq).ok()) {
+                Some(seq) => done(self.autopilot.set_mission_current(seq)),
+                None => MAV_RESULT_DENIED,
+            },
+            cmd::DO_CHANGE_SPEED => match crate::nav_commands::change_speed(c) {
+                Ok((kind, speed_mps)) => {
+                    self.autopilot.change_speed(kind, speed_mps);
+                    MAV_RESULT_ACCEPTED
+                }
+                Err(e) => {
+                    self.pending_notice(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                    e.result()
+                }
+            },
             cmd::DO_SET_HOME => self.set_home(c, &obs),
             cmd::SET_MESSAGE_INTERVAL => {
                 let Some(id) = param_id(p1) else { return MAV_RESULT_DENIED };

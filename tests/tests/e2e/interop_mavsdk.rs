@@ -78,7 +78,9 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 }
 
 /// One vehicle: discovered as a PX4 multicopter, `health_all_ok` within 5 s, MIS_TAKEOFF_ALT
-/// by Param and Action, arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
+/// by Param and Action, a MissionRaw upload and download of four items (the same items back)
+/// and a Geofence upload (an inclusion polygon and an exclusion circle, five FENCE items),
+/// arm → takeoff (TAKEOFF, then HOLD at the altitude, IN_AIR) → land
 /// (LAND, on the ground, disarmed); then offboard: start() refused without a setpoint, an
 /// initial pos+vel+acc setpoint, OFFBOARD, a climb and a 1.5 m square of held corners, and a
 /// circle streamed with velocity and acceleration feed-forward, followed within 22 cm; then
@@ -88,6 +90,10 @@ fn check<'a>(results: &'a [Value], name: &str) -> &'a Value {
 fn mavsdk_flies_takeoff_land_and_offboard() {
     let _light = load::light();
     let results = run_group("flight", &[0]);
+    let mission = &check(&results, "mission_raw_upload_download_round_trip")["detail"]["1"];
+    assert_eq!(mission["commands"], serde_json::json!([22, 16, 16, 20]), "{mission}");
+    let fence = &check(&results, "geofence_upload")["detail"]["1"];
+    assert_eq!(fence["commands"], serde_json::json!([5001, 5001, 5001, 5001, 5004]), "{fence}");
     let flight = &check(&results, "arm_takeoff_hold_land")["detail"]["1"];
     let modes: Vec<&str> = flight["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
     assert!(modes.ends_with(&["TAKEOFF", "HOLD", "LAND"]), "{flight}");
@@ -102,6 +108,42 @@ fn mavsdk_flies_takeoff_land_and_offboard() {
     let targets = &check(&results, "offboard_global_and_attitude")["detail"]["1"];
     eprintln!("interop: MAVSDK global and attitude setpoints: {targets}");
     assert!((targets["roll_deg"].as_f64().unwrap() - 10.0).abs() < 1.0, "{targets}");
+}
+
+/// MAVSDK's Action calls for PX4's navigation modes (docs/interop.md items 22, 25, 26):
+/// takeoff before arming, goto_location, set_current_speed, return_to_launch.
+#[test]
+fn mavsdk_flies_goto_speed_change_and_return_to_launch() {
+    let _light = load::light();
+    let results = run_group("navigation", &[0]);
+    let rtl = &check(&results, "return_to_launch")["detail"];
+    let modes: Vec<&str> = rtl["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["RETURN_TO_LAUNCH"]), "{rtl}");
+    let speed = check(&results, "set_current_speed")["detail"]["mean_mps"].as_f64().unwrap();
+    assert!((speed - 1.5).abs() < 0.1, "{speed}");
+}
+
+/// MAVSDK's Mission plugin (docs/interop.md items 23 and 24): upload_mission of a takeoff
+/// and three waypoints, start_mission, subscribe_mission_progress to the end (4 of 4, each
+/// waypoint passed within its 1 m acceptance radius, HOLD at the last); then Action's
+/// return_to_launch lands at home and disarms.
+#[test]
+fn mavsdk_uploads_and_flies_a_mission_then_returns_to_launch() {
+    let _light = load::light();
+    let results = run_group("mission", &[0]);
+    let mission = &check(&results, "mission_upload_start_and_progress")["detail"];
+    let progress: Vec<i64> =
+        mission["progress"].as_array().unwrap().iter().filter_map(|p| p[0].as_i64()).collect();
+    assert_eq!(progress.last(), Some(&4), "{mission}");
+    assert!(progress.windows(2).all(|w| w[0] <= w[1]), "{mission}");
+    let modes: Vec<&str> = mission["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["MISSION", "HOLD"]), "{mission}");
+    let rtl = &check(&results, "return_to_launch")["detail"];
+    let modes: Vec<&str> = rtl["modes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(modes.ends_with(&["RETURN_TO_LAUNCH"]), "{rtl}");
+    let landed = rtl["landed_ned"].as_array().unwrap();
+    let (north_m, east_m) = (landed[0].as_f64().unwrap(), landed[1].as_f64().unwrap());
+    assert!(north_m.hypot(east_m) < 0.5, "{rtl}");
 }
 
 /// Three instances pushing to one MAVSDK: each is its own system (ids 1, 2, 3), healthy, and

@@ -1,11 +1,12 @@
 //! Interoperability with pymavlink's own client code: `tests/interop/pymavlink_checks.py`
-//! checks every docs/interop.md item that can be seen from outside (1 to 19, 28 and 29), one test per item,
-//! each against a vehicle of its own on free ports, so the items run in parallel;
+//! checks every docs/interop.md item that can be seen from outside (1 to 19, 23, 25, 26, 28
+//! and 29), one test per item, each against a vehicle of its own on free ports, so the items
+//! run in parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
 //! without ours.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
-//! one to finish also prints how many of the 21 items the run checked. The venv
+//! one to finish also prints how many of the 24 items the run checked. The venv
 //! (pymavlink from PyPI, pinned) is made once under `target/interop-venv`; without PyPI
 //! these tests fail with pip's output rather than skip.
 
@@ -23,8 +24,8 @@ use std::time::Duration;
 const SCRIPT_TIMEOUT: Duration = Duration::from_secs(150);
 /// Flying items run at three times real time (`--speed`); the script scales its waits.
 const FAST: &str = "3";
-/// docs/interop.md items 1 to 19, 28 and 29, all checked here.
-const ITEMS: usize = 21;
+/// docs/interop.md items 1 to 19, 23, 25, 26, 28 and 29, all checked here.
+const ITEMS: usize = 24;
 /// Items checked so far by this run.
 static ITEMS_CHECKED: AtomicUsize = AtomicUsize::new(0);
 
@@ -103,7 +104,7 @@ fn check_item(item: Item) {
     );
     if done == ITEMS {
         eprintln!(
-            "interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19, 28, 29)"
+            "interop: pymavlink checked all {ITEMS} observable docs/interop.md items (1 to 19, 23, 25, 26, 28, 29)"
         );
     }
 }
@@ -173,7 +174,7 @@ item!(
     item_11_every_mode_by_do_set_mode, 11, "every PX4 mode by DO_SET_MODE", &[2], FAST
 );
 item!(
-    /// NAV_TAKEOFF refused disarmed, then AUTO.TAKEOFF to AUTO.LOITER at MIS_TAKEOFF_ALT;
+    /// NAV_TAKEOFF while disarmed, then arming: AUTO.TAKEOFF to AUTO.LOITER at MIS_TAKEOFF_ALT;
     /// NAV_LAND through LANDING to ON_GROUND and an automatic disarm.
     item_12_takeoff_land_and_auto_disarm, 12, "takeoff, land, auto-disarm", &[2], FAST
 );
@@ -212,6 +213,21 @@ item!(
     /// No FTP capability; every MAVFTP request for us answered at once with a NAK that says
     /// why, others ignored.
     item_19_mavftp_nak, 19, "no MAVFTP: a NAK at once", &[1], "1"
+);
+item!(
+    /// An old client's upload in float MISSION_ITEMs (asked for with MISSION_REQUEST once it
+    /// sends them), downloaded the same way; a NaN latitude refused with INVALID_PARAM5_X.
+    item_23_float_mission_items, 23, "mission transfers in the float form", &[2], "1"
+);
+item!(
+    /// NAV_TAKEOFF disarmed then arm; a DO_REPOSITION 15 m away; NAV_RETURN_TO_LAUNCH: AUTO.RTL
+    /// climbs to RTL_RETURN_ALT, lands at home (LANDING, then ON_GROUND) and disarms.
+    item_25_return_to_launch, 25, "AUTO.RTL", &[2], FAST
+);
+item!(
+    /// DO_REPOSITION (COMMAND_INT, relative altitude) refused without the change-mode flag,
+    /// flown at a DO_CHANGE_SPEED speed to the point, then a pause with every field NaN.
+    item_26_reposition_and_change_speed, 26, "DO_REPOSITION, DO_CHANGE_SPEED", &[2], FAST
 );
 item!(
     /// SET_MESSAGE_INTERVAL on the GCS link leaves the API link's rate (a second pymavlink
