@@ -3,7 +3,7 @@
 //! and 29), one test per item, each against a vehicle of its own on free ports, so the items
 //! run in parallel;
 //! `pymavlink_own_ground.py` flies two vehicles as a user's own pymavlink ground would,
-//! without ours.
+//! without ours; `qgc_replay.py` replays QGroundControl's connect sequence and Fly view.
 //!
 //! Each item test prints `interop: item N (title) checked` with the checks it ran; the last
 //! one to finish also prints how many of the 24 items the run checked. The venv
@@ -291,4 +291,58 @@ fn a_pymavlink_ground_flies_two_vehicles_without_ours() {
         run.elapsed.as_secs_f64(),
         vehicles.iter().map(|v| v.to_string()).collect::<Vec<_>>().join("\n")
     );
+}
+
+/// The checks of `qgc_replay.py` that record a known deviation from PX4 (docs/interop.md,
+/// "QGroundControl's connect and Fly view"): anything else must pass.
+const QGC_KNOWN_DEVIATIONS: [&str; 2] = ["component_metadata", "parameter_download"];
+
+/// QGroundControl's connect sequence and Fly-view actions (its 4.4 to 5.x sources), replayed message by message
+/// (`qgc_replay.py`) on the vehicle's GCS link at speed 3: AUTOPILOT_VERSION, PROTOCOL_VERSION,
+/// standard modes, component metadata, the parameter list, mission, fence and rally downloads,
+/// then Takeoff, Pause, Go to, Change altitude, RTL, a second Takeoff and Land.
+#[test]
+fn qgroundcontrol_connect_and_fly_view_replay() {
+    let _light = load::light();
+    let env = python::pymavlink();
+    let vehicle = VehicleProcess::spawn(&["--speed", FAST]);
+    let args: Vec<String> = vec![
+        "--gcs".into(),
+        vehicle.gcs.to_string(),
+        "--sysid".into(),
+        vehicle.system_id.to_string(),
+        "--speed".into(),
+        FAST.into(),
+    ];
+    let run = env.run_script("qgc_replay.py", &args, SCRIPT_TIMEOUT);
+    drop(vehicle);
+    let lines = run.json_lines();
+    let plan: Vec<String> = lines
+        .iter()
+        .find_map(|l| l.get("plan").and_then(|p| serde_json::from_value(p.clone()).ok()))
+        .unwrap_or_default();
+    let results: Vec<&Value> = lines.iter().filter(|l| l.get("name").is_some()).collect();
+    let ran: Vec<&str> = results.iter().filter_map(|r| r["name"].as_str()).collect();
+    let failed: Vec<&&Value> =
+        results.iter().filter(|r| r["ok"] != true && r.get("xfail").is_none()).collect();
+    assert!(
+        plan.len() >= 15 && ran == plan && failed.is_empty(),
+        "QGC replay: planned {plan:?}, ran {ran:?}, failed:\n{}\n--- stderr ---\n{}",
+        failed.iter().map(|r| r.to_string()).collect::<Vec<_>>().join("\n"),
+        run.stderr
+    );
+    run.assert_success("qgc_replay.py");
+    // Exactly the deviations docs/interop.md records: a new one fails, a fixed one is named.
+    let known: Vec<&str> =
+        results.iter().filter(|r| r.get("xfail").is_some()).filter_map(|r| r["name"].as_str()).collect();
+    assert_eq!(known, QGC_KNOWN_DEVIATIONS, "known deviations changed: update docs/interop.md");
+    // Every step says which QGroundControl function it replays.
+    for r in &results {
+        let replays = r["detail"].get("replays").and_then(Value::as_str).unwrap_or("");
+        assert!(replays.contains("::"), "no QGC function named: {r}");
+    }
+    eprintln!("interop: QGroundControl replay, {} steps in {:.1} s", ran.len(), run.elapsed.as_secs_f64());
+    for r in &results {
+        eprintln!("  {r}");
+    }
 }
