@@ -669,7 +669,9 @@ impl Sim {
                 message: OutMessage::Mav(statustext(severity, &text)),
             });
         }
-        for m in self.mission_report.messages(self.now, &mut self.autopilot) {
+        // Mission events (an item reached, the current item changed) go out at once on every
+        // link; MISSION_CURRENT's periodic repeats are a stream of each link's own.
+        for m in self.mission_report.events(&mut self.autopilot) {
             out.push(Outbound { to: Destination::All, message: OutMessage::Mav(m) });
         }
         let now = self.now;
@@ -771,14 +773,20 @@ impl Sim {
     /// Any message the vehicle sends on its own (a stream, or one asked for by REQUEST_MESSAGE).
     fn telemetry_message(&self, id: u32, obs: &Observation) -> Option<MavMessage> {
         let snap = self.snapshot(obs);
-        telemetry::build(id, &snap).or_else(|| {
-            let inputs = StreamInputs {
-                system_id: self.address.system_id,
-                acceleration_enu_mps2: self.quad.acceleration_mps2(),
-                ground_height_m: self.quad.ground_height_m(),
-            };
-            streams::build(id, &snap, &inputs)
-        })
+        telemetry::build(id, &snap)
+            .or_else(|| {
+                let inputs = StreamInputs {
+                    system_id: self.address.system_id,
+                    acceleration_enu_mps2: self.quad.acceleration_mps2(),
+                    ground_height_m: self.quad.ground_height_m(),
+                };
+                streams::build(id, &snap, &inputs)
+            })
+            .or_else(|| {
+                (id == streams::ids::MISSION_CURRENT)
+                    .then(|| crate::autopilot::mission_exec::mission_current(&self.autopilot))
+                    .flatten()
+            })
     }
 
     fn handle<P: Clone + PeerLink>(&mut self, incoming: &Incoming<P>, out: &mut Vec<Outbound<P>>) {

@@ -30,6 +30,7 @@ use crate::telemetry::{self, Snapshot, Streams};
 /// Message ids of this module's messages.
 pub mod ids {
     pub const SYSTEM_TIME: u32 = 2;
+    pub const MISSION_CURRENT: u32 = 42;
     pub const HIGHRES_IMU: u32 = 105;
     pub const ALTITUDE: u32 = 141;
     pub const ESTIMATOR_STATUS: u32 = 230;
@@ -39,7 +40,7 @@ pub mod ids {
 }
 
 /// Every message the vehicle can send on its own: each may be streamed and requested.
-pub const STREAMABLE: [u32; 20] = {
+pub const STREAMABLE: [u32; 21] = {
     use telemetry::ids as t;
     [
         t::HEARTBEAT,
@@ -47,6 +48,7 @@ pub const STREAMABLE: [u32; 20] = {
         ids::SYSTEM_TIME,
         t::GPS_RAW_INT,
         t::ATTITUDE,
+        ids::MISSION_CURRENT,
         t::ATTITUDE_QUATERNION,
         t::LOCAL_POSITION_NED,
         t::GLOBAL_POSITION_INT,
@@ -81,6 +83,8 @@ impl LinkMode {
     /// The streams this mode starts with [Hz]; the rest of [`STREAMABLE`] is off.
     pub fn default_rates_hz(self) -> Vec<(u32, f64)> {
         let mut rates = telemetry::DEFAULT_RATES_HZ.to_vec();
+        // Sent only while a mission is set; its events also go out at once.
+        rates.push((ids::MISSION_CURRENT, crate::autopilot::mission_exec::MISSION_CURRENT_RATE_HZ));
         // PX4 `configure_streams_to_default`, normal and onboard modes.
         rates.extend_from_slice(match self {
             LinkMode::Normal => {

@@ -262,3 +262,52 @@ fn estimator_status_vibration_and_system_time_say_what_the_truth_state_is() {
     let MavMessage::SYSTEM_TIME(t) = m else { unreachable!() };
     assert_eq!(t.time_boot_ms, at.time_boot_ms());
 }
+
+#[test]
+#[allow(deprecated)] // MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, what mission items still carry
+fn mission_current_streams_at_1_hz_per_link_while_a_mission_is_set_and_is_requestable() {
+    use mavlink::dialects::common::{MISSION_ITEM_INT_DATA, MavCmd};
+    const MISSION_CURRENT: u32 = 42;
+    let mut sim = Sim::new(SimConfig::new(1)).unwrap();
+    count_per_link(&mut sim, ids::HEARTBEAT, 0.5);
+    let request = command(cmd::REQUEST_MESSAGE, [MISSION_CURRENT as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+    let ack_of = |out: &[rendezvous_vehicle::Outbound<LinkPeer>]| {
+        out.iter()
+            .find_map(|o| match &o.message {
+                OutMessage::Ack(a) => Some(a.result),
+                _ => None,
+            })
+            .unwrap()
+    };
+    // No mission: nothing streamed, nothing to answer a request with.
+    assert_eq!(count_per_link(&mut sim.clone(), MISSION_CURRENT, 5.0), [0, 0]);
+    let out = sim.tick(&[on_link(0, request.clone())]);
+    assert_eq!(ack_of(&out), result::UNSUPPORTED);
+    // One waypoint 10 m up: PX4's 1 Hz on both links.
+    let (lat, lon, _) = sim.origin().to_geodetic(&Vector3::new(0.0, 0.0, 10.0));
+    sim.set_mission(vec![MISSION_ITEM_INT_DATA {
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: 10.0,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        autocontinue: 1,
+        ..MISSION_ITEM_INT_DATA::DEFAULT
+    }]);
+    let [gcs, api] = count_per_link(&mut sim.clone(), MISSION_CURRENT, 10.0);
+    assert!((gcs as i64 - 10).abs() <= 1 && (api as i64 - 10).abs() <= 1, "{gcs}, {api} in 10 s");
+    // SET_MESSAGE_INTERVAL works for it, on its own link only: 5 Hz on GCS, API unchanged.
+    sim.tick(&[on_link(0, interval_cmd(MISSION_CURRENT, 200_000.0))]);
+    let [gcs, api] = count_per_link(&mut sim, MISSION_CURRENT, 10.0);
+    assert!((gcs as i64 - 50).abs() <= 1 && (api as i64 - 10).abs() <= 1, "{gcs}, {api} in 10 s");
+    // REQUEST_MESSAGE: ACCEPTED and the message, to the sender.
+    let out = sim.tick(&[on_link(1, request)]);
+    assert_eq!(ack_of(&out), result::ACCEPTED);
+    let answered = out.iter().find_map(|o| match &o.message {
+        OutMessage::Mav(MavMessage::MISSION_CURRENT(m)) if o.to == Destination::Peer((1, GCS)) => {
+            Some(m.clone())
+        }
+        _ => None,
+    });
+    assert!(matches!(&answered, Some(m) if m.seq == 0 && m.total == 1), "{answered:?}");
+}

@@ -396,23 +396,22 @@ impl MissionRun {
     }
 }
 
-/// MISSION_CURRENT is sent this often while a mission is set, and at once on a change.
-pub const MISSION_CURRENT_PERIOD: SimDuration = SimDuration::from_millis(1_000);
+/// MISSION_CURRENT's default stream rate [Hz] on every link, as PX4 sends it; it is also
+/// sent at once on a change.
+pub const MISSION_CURRENT_RATE_HZ: f64 = 1.0;
 
-/// Turns the executor's progress into MISSION_CURRENT and MISSION_ITEM_REACHED.
+/// Turns the executor's progress into MISSION_ITEM_REACHED and, on a change of the current
+/// item, MISSION_CURRENT.
 #[derive(Debug, Clone, Default)]
-pub struct MissionReport {
-    next_current: SimTime,
-}
+pub struct MissionReport;
 
 impl MissionReport {
-    /// What to send at `now`: MISSION_ITEM_REACHED for each item done, MISSION_CURRENT on a
-    /// change and every [`MISSION_CURRENT_PERIOD`].
-    pub fn messages(&mut self, now: SimTime, ap: &mut Autopilot) -> Vec<MavMessage> {
-        let events = ap.drain_mission_events();
+    /// What to send now: MISSION_ITEM_REACHED for each item done, MISSION_CURRENT if the
+    /// current item changed.
+    pub fn events(&mut self, ap: &mut Autopilot) -> Vec<MavMessage> {
         let mut out = Vec::new();
         let mut changed = false;
-        for e in events {
+        for e in ap.drain_mission_events() {
             match e {
                 MissionEvent::Reached(seq) => {
                     out.push(MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }))
@@ -420,30 +419,34 @@ impl MissionReport {
                 MissionEvent::Current(_) => changed = true,
             }
         }
-        let Some(m) = ap.mission() else { return out };
-        if changed || now >= self.next_current {
-            self.next_current = now + MISSION_CURRENT_PERIOD;
-            let in_mission = ap.mode() == Px4Mode::AutoMission;
-            let state = if m.finished() {
-                MissionState::MISSION_STATE_COMPLETE
-            } else if in_mission {
-                MissionState::MISSION_STATE_ACTIVE
-            } else if m.current_seq() == 0 {
-                MissionState::MISSION_STATE_NOT_STARTED
-            } else {
-                MissionState::MISSION_STATE_PAUSED
-            };
-            out.push(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
-                seq: m.current_seq(),
-                total: m.count().min(usize::from(u16::MAX)) as u16,
-                mission_state: state,
-                // 1: in mission mode, 2: suspended.
-                mission_mode: if in_mission { 1 } else { 2 },
-                ..MISSION_CURRENT_DATA::DEFAULT
-            }));
+        if changed {
+            out.extend(mission_current(ap));
         }
         out
     }
+}
+
+/// MISSION_CURRENT for the mission set, if any (the stream's and REQUEST_MESSAGE's message).
+pub fn mission_current(ap: &Autopilot) -> Option<MavMessage> {
+    let m = ap.mission()?;
+    let in_mission = ap.mode() == Px4Mode::AutoMission;
+    let state = if m.finished() {
+        MissionState::MISSION_STATE_COMPLETE
+    } else if in_mission {
+        MissionState::MISSION_STATE_ACTIVE
+    } else if m.current_seq() == 0 {
+        MissionState::MISSION_STATE_NOT_STARTED
+    } else {
+        MissionState::MISSION_STATE_PAUSED
+    };
+    Some(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+        seq: m.current_seq(),
+        total: m.count().min(usize::from(u16::MAX)) as u16,
+        mission_state: state,
+        // 1: in mission mode, 2: suspended.
+        mission_mode: if in_mission { 1 } else { 2 },
+        ..MISSION_CURRENT_DATA::DEFAULT
+    }))
 }
 
 #[cfg(test)]
