@@ -454,22 +454,7 @@ mod tests {
     use super::*;
 
     fn nav() -> NavSettings {
-        NavSettings {
-            cruise_speed_mps: 3.0,
-            climb_speed_mps: 2.0,
-            descent_speed_mps: 1.5,
-            max_speed_xy_mps: 3.0,
-            max_climb_mps: 2.0,
-            max_descent_mps: 1.5,
-            accel_xy_mps2: 3.0,
-            accel_up_mps2: 4.0,
-            accel_down_mps2: 3.0,
-            acceptance_radius_m: 10.0,
-            altitude_acceptance_m: 0.8,
-            rtl_return_altitude_m: 60.0,
-            rtl_descend_altitude_m: 30.0,
-            rtl_land_delay_s: Some(0.0),
-        }
+        super::super::navigator::test_settings()
     }
 
     fn wp(x: f64, y: f64, z: f64, hold_s: f64) -> Step {

@@ -224,28 +224,35 @@ impl Leg {
     }
 }
 
+/// The settings the guidance tests fly with: a crazyflie-like vehicle's limits, PX4's RTL
+/// altitudes.
+#[cfg(test)]
+pub(crate) fn test_settings() -> NavSettings {
+    NavSettings {
+        cruise_speed_mps: 3.0,
+        climb_speed_mps: 2.0,
+        descent_speed_mps: 1.5,
+        max_speed_xy_mps: 3.0,
+        max_climb_mps: 2.0,
+        max_descent_mps: 1.5,
+        accel_xy_mps2: 3.0,
+        accel_up_mps2: 4.0,
+        accel_down_mps2: 3.0,
+        acceptance_radius_m: 10.0,
+        altitude_acceptance_m: 0.8,
+        rtl_return_altitude_m: 60.0,
+        rtl_descend_altitude_m: 30.0,
+        rtl_land_delay_s: Some(0.0),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rendezvous_common::time::SimDuration;
 
     fn nav() -> NavSettings {
-        NavSettings {
-            cruise_speed_mps: 3.0,
-            climb_speed_mps: 2.0,
-            descent_speed_mps: 1.5,
-            max_speed_xy_mps: 3.0,
-            max_climb_mps: 2.0,
-            max_descent_mps: 1.5,
-            accel_xy_mps2: 3.0,
-            accel_up_mps2: 4.0,
-            accel_down_mps2: 3.0,
-            acceptance_radius_m: 10.0,
-            altitude_acceptance_m: 0.8,
-            rtl_return_altitude_m: 60.0,
-            rtl_descend_altitude_m: 30.0,
-            rtl_land_delay_s: Some(0.0),
-        }
+        test_settings()
     }
 
     fn speeds(n: &NavSettings) -> LegSpeeds {

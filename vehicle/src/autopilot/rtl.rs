@@ -132,20 +132,10 @@ mod tests {
 
     fn nav(return_alt: f64, descend_alt: f64, delay: Option<f64>) -> NavSettings {
         NavSettings {
-            cruise_speed_mps: 3.0,
-            climb_speed_mps: 2.0,
-            descent_speed_mps: 1.5,
-            max_speed_xy_mps: 3.0,
-            max_climb_mps: 2.0,
-            max_descent_mps: 1.5,
-            accel_xy_mps2: 3.0,
-            accel_up_mps2: 4.0,
-            accel_down_mps2: 3.0,
-            acceptance_radius_m: 10.0,
-            altitude_acceptance_m: 0.8,
             rtl_return_altitude_m: return_alt,
             rtl_descend_altitude_m: descend_alt,
             rtl_land_delay_s: delay,
+            ..super::super::navigator::test_settings()
         }
     }
 
