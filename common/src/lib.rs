@@ -1,8 +1,9 @@
 //! Shared by the rendezvous vehicle and ground.
 //!
 //! - [`time`]: simulation time as integer nanoseconds, the one clock every message carries.
-//! - [`frames`]: ENU/NED world frames and FLU/FRD body frames; the only place conversions
-//!   between them happen.
+//! - [`frames`]: ENU/NED world frames and FLU/FRD body frames, the geodetic origin and its
+//!   projection, and a vehicle's local frame in the world ([`frames::LocalFrame`]); the only
+//!   place conversions between them happen.
 //! - [`model`]: vehicle models as validated JSON data (`crazyflie`, `quad500` built in),
 //!   standard gravity, and the position controller's default limits.
 //! - [`limits`]: the seven position-controller limits a vehicle reports to the ground, as

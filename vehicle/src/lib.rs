@@ -15,7 +15,9 @@
 //!   OFFBOARD setpoint stream.
 //! - [`mission`]: the mission protocol and the mission, fence and rally stores.
 //! - [`geofence`]: the polygons and circles of the fence items.
-//! - [`telemetry`]: geodetic origin, stream rates, the messages the vehicle sends.
+//! - [`local_origin`]: the local (EKF) frame of its MAVLink positions, from its boot point:
+//!   GPS_GLOBAL_ORIGIN and SET_GPS_GLOBAL_ORIGIN.
+//! - [`telemetry`]: stream rates, the messages the vehicle sends.
 //! - [`streams`]: the further PX4 streams and PROTOCOL_VERSION; [`set_mode`]: SET_MODE;
 //!   [`setpoints`]: global offboard setpoints into the world frame.
 //! - [`sim`]: [`Sim`], the one deterministic step `tick(inbox) -> outbox` the shell runs.
