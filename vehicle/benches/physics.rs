@@ -1,12 +1,15 @@
 //! Physics and control cost: one 1 kHz step, and the real-time factor of a 10 s flight, for
-//! one vehicle and for 100 flown together in one process.
+//! one vehicle and for 100 flown together in one process; and the whole core (`Sim::tick`:
+//! autopilot, physics and the telemetry it builds) for one sim second, with PX4 SITL's two
+//! links and with the API link alone, whose ratio is what the GCS link's streams cost.
 //!
 //! The `hover_10s` and `track_10s` groups report throughput in "elements" that are simulated
 //! seconds, so criterion's elem/s figure is the real-time factor (goal ≥ 5000×).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use rendezvous_vehicle::{Controller, Quadrotor, Setpoint, VehicleModel};
+use rendezvous_vehicle::streams::LinkMode;
+use rendezvous_vehicle::{Controller, Incoming, Quadrotor, Setpoint, Sim, SimConfig, VehicleModel};
 use std::hint::black_box;
 
 const DT_S: f64 = 1e-3;
@@ -123,5 +126,32 @@ fn real_time_factor_team(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, step, real_time_factor, real_time_factor_team);
+/// One sim second of the whole core on the ground, disarmed (no peer speaks): what a vehicle
+/// process computes between its sockets, per link configuration.
+fn sim_second(c: &mut Criterion) {
+    let mut group = c.benchmark_group("sim_tick_1s");
+    group.throughput(Throughput::Elements(1)); // simulated seconds per iteration
+    group.sample_size(20);
+    for (name, links) in
+        [("gcs_and_api_links", LinkMode::PX4_SITL.to_vec()), ("api_link_only", vec![LinkMode::Onboard])]
+    {
+        let mut config = SimConfig::new(1);
+        config.links = links;
+        let mut sim = Sim::new(config).expect("the default configuration is valid");
+        let steps = (1.0 / sim.step().as_secs_f64()).round() as usize;
+        let inbox: Vec<Incoming<u32>> = Vec::new();
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                let mut sent = 0;
+                for _ in 0..steps {
+                    sent += sim.tick(black_box(&inbox)).len();
+                }
+                sent
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, step, real_time_factor, real_time_factor_team, sim_second);
 criterion_main!(benches);
